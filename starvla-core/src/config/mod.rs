@@ -8,6 +8,7 @@
 pub mod datasets;
 pub mod framework;
 pub mod lenient;
+pub mod lora;
 pub mod overrides;
 pub mod trainer;
 
@@ -18,6 +19,7 @@ use serde_json::Value;
 
 pub use datasets::{DatasetsConfig, VlaDataConfig, VlmDataConfig};
 pub use framework::{ActionModelConfig, AttentionMode, DiffusionModelConfig, FrameworkConfig, QwenVlConfig, VitConfig};
+pub use lora::{LoraConfig, LoraSave};
 pub use overrides::{Override, apply_override, parse_override_args};
 pub use trainer::{LossScale, OptimizerConfig, Schedule, SchedulerKwargs, SchedulerType, TrainerConfig};
 
@@ -68,6 +70,9 @@ pub struct TrainConfig {
     pub datasets: DatasetsConfig,
     #[serde(default)]
     pub trainer: TrainerConfig,
+    /// Low-rank adapters (absent: full fine-tuning).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lora: Option<LoraConfig>,
     #[serde(default = "d_seed")]
     pub seed: u64,
     #[serde(default = "d_root")]

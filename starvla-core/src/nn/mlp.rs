@@ -2,7 +2,9 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::{Linear, LinearConfig};
+use burn::nn::LinearConfig;
+
+use super::lora::LoraLinear;
 use burn::tensor::{Tensor, activation::silu, backend::Backend};
 
 /// Config of [`SwiGluMlp`].
@@ -17,7 +19,7 @@ pub struct SwiGluMlpConfig {
 
 impl SwiGluMlpConfig {
     pub fn init<B: Backend>(&self, device: &B::Device) -> SwiGluMlp<B> {
-        let lin = |i, o| LinearConfig::new(i, o).with_bias(self.bias).init(device);
+        let lin = |i, o| -> LoraLinear<B> { LinearConfig::new(i, o).with_bias(self.bias).init(device).into() };
         SwiGluMlp {
             gate_proj: lin(self.hidden_size, self.intermediate_size),
             up_proj: lin(self.hidden_size, self.intermediate_size),
@@ -29,9 +31,9 @@ impl SwiGluMlpConfig {
 /// Gated MLP with SiLU.
 #[derive(Module, Debug)]
 pub struct SwiGluMlp<B: Backend> {
-    pub gate_proj: Linear<B>,
-    pub up_proj: Linear<B>,
-    pub down_proj: Linear<B>,
+    pub gate_proj: LoraLinear<B>,
+    pub up_proj: LoraLinear<B>,
+    pub down_proj: LoraLinear<B>,
 }
 
 impl<B: Backend> SwiGluMlp<B> {

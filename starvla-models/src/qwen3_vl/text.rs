@@ -6,9 +6,10 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::{Embedding, EmbeddingConfig, Linear, LinearConfig};
+use burn::nn::{Embedding, EmbeddingConfig, LinearConfig};
 use burn::tensor::{Bool, Int, Tensor, backend::Backend};
 use starvla_core::nn::{
+    LoraLinear,
     MropeLayout, RmsNorm, RmsNormConfig, RotaryEmbedding, RotaryEmbeddingConfig, SwiGluMlp,
     SwiGluMlpConfig, apply_rotary, attention, repeat_kv,
 };
@@ -28,7 +29,7 @@ pub struct TextAttentionConfig {
 
 impl TextAttentionConfig {
     pub fn init<B: Backend>(&self, device: &B::Device) -> TextAttention<B> {
-        let lin = |i, o| LinearConfig::new(i, o).with_bias(self.bias).init(device);
+        let lin = |i, o| -> LoraLinear<B> { LinearConfig::new(i, o).with_bias(self.bias).init(device).into() };
         let norm = || {
             RmsNormConfig::new(self.head_dim)
                 .with_eps(self.rms_norm_eps)
@@ -51,10 +52,10 @@ impl TextAttentionConfig {
 /// Causal grouped-query self-attention.
 #[derive(Module, Debug)]
 pub struct TextAttention<B: Backend> {
-    pub q_proj: Linear<B>,
-    pub k_proj: Linear<B>,
-    pub v_proj: Linear<B>,
-    pub o_proj: Linear<B>,
+    pub q_proj: LoraLinear<B>,
+    pub k_proj: LoraLinear<B>,
+    pub v_proj: LoraLinear<B>,
+    pub o_proj: LoraLinear<B>,
     pub q_norm: RmsNorm<B>,
     pub k_norm: RmsNorm<B>,
     pub num_heads: usize,

@@ -12,7 +12,7 @@ use burn::module::Module;
 use burn::nn::conv::{Conv3d, Conv3dConfig};
 use burn::nn::{Embedding, EmbeddingConfig, Linear, LinearConfig};
 use burn::tensor::{DType, Int, Tensor, TensorData, activation, backend::Backend};
-use starvla_core::nn::{LayerNorm, LayerNormConfig, apply_rotary, attention, gelu_tanh};
+use starvla_core::nn::{LayerNorm, LayerNormConfig, LoraLinear, apply_rotary, attention, gelu_tanh};
 
 use super::config::VisionConfig;
 
@@ -29,8 +29,8 @@ pub struct VisionMlpConfig {
 impl VisionMlpConfig {
     pub fn init<B: Backend>(&self, device: &B::Device) -> VisionMlp<B> {
         VisionMlp {
-            linear_fc1: LinearConfig::new(self.hidden_size, self.intermediate_size).init(device),
-            linear_fc2: LinearConfig::new(self.intermediate_size, self.hidden_size).init(device),
+            linear_fc1: LinearConfig::new(self.hidden_size, self.intermediate_size).init(device).into(),
+            linear_fc2: LinearConfig::new(self.intermediate_size, self.hidden_size).init(device).into(),
         }
     }
 }
@@ -38,8 +38,8 @@ impl VisionMlpConfig {
 /// `linear_fc2(gelu_tanh(linear_fc1(x)))`.
 #[derive(Module, Debug)]
 pub struct VisionMlp<B: Backend> {
-    pub linear_fc1: Linear<B>,
-    pub linear_fc2: Linear<B>,
+    pub linear_fc1: LoraLinear<B>,
+    pub linear_fc2: LoraLinear<B>,
 }
 
 impl<B: Backend> VisionMlp<B> {
@@ -60,8 +60,8 @@ pub struct VisionAttentionConfig {
 impl VisionAttentionConfig {
     pub fn init<B: Backend>(&self, device: &B::Device) -> VisionAttention<B> {
         VisionAttention {
-            qkv: LinearConfig::new(self.hidden_size, 3 * self.hidden_size).init(device),
-            proj: LinearConfig::new(self.hidden_size, self.hidden_size).init(device),
+            qkv: LinearConfig::new(self.hidden_size, 3 * self.hidden_size).init(device).into(),
+            proj: LinearConfig::new(self.hidden_size, self.hidden_size).init(device).into(),
             num_heads: self.num_heads,
         }
     }
@@ -70,8 +70,8 @@ impl VisionAttentionConfig {
 /// Bidirectional attention within each image (HF's `cu_seqlens` blocks).
 #[derive(Module, Debug)]
 pub struct VisionAttention<B: Backend> {
-    pub qkv: Linear<B>,
-    pub proj: Linear<B>,
+    pub qkv: LoraLinear<B>,
+    pub proj: LoraLinear<B>,
     pub num_heads: usize,
 }
 

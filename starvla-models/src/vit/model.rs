@@ -4,7 +4,7 @@ use burn::module::{Module, Param};
 use burn::nn::{Embedding, EmbeddingConfig, Initializer, Linear, LinearConfig};
 use burn::tensor::{Bool, Int, Tensor, TensorData, backend::Backend};
 use starvla_core::example::validate_batch;
-use starvla_core::nn::{LayerNorm, LayerNormConfig, attention, gelu_tanh};
+use starvla_core::nn::{LayerNorm, LayerNormConfig, LoraLinear, attention, gelu_tanh};
 use starvla_core::{Backbone, BackboneOutput, BackboneRequest, Error, Result, RgbImage};
 
 use super::config::VitBackboneConfig;
@@ -15,11 +15,11 @@ use super::tokenizer::ByteTokenizer;
 pub struct VitBlock<B: Backend> {
     pub norm1: LayerNorm<B>,
     /// `[H] -> [3H]`: q, k, v.
-    pub qkv: Linear<B>,
-    pub proj: Linear<B>,
+    pub qkv: LoraLinear<B>,
+    pub proj: LoraLinear<B>,
     pub norm2: LayerNorm<B>,
-    pub fc1: Linear<B>,
-    pub fc2: Linear<B>,
+    pub fc1: LoraLinear<B>,
+    pub fc2: LoraLinear<B>,
     pub num_heads: usize,
 }
 
@@ -28,11 +28,11 @@ impl<B: Backend> VitBlock<B> {
         let h = cfg.hidden_size;
         Self {
             norm1: LayerNormConfig::new(h).with_eps(1e-6).init(device),
-            qkv: LinearConfig::new(h, 3 * h).init(device),
-            proj: LinearConfig::new(h, h).init(device),
+            qkv: LinearConfig::new(h, 3 * h).init(device).into(),
+            proj: LinearConfig::new(h, h).init(device).into(),
             norm2: LayerNormConfig::new(h).with_eps(1e-6).init(device),
-            fc1: LinearConfig::new(h, cfg.intermediate_size).init(device),
-            fc2: LinearConfig::new(cfg.intermediate_size, h).init(device),
+            fc1: LinearConfig::new(h, cfg.intermediate_size).init(device).into(),
+            fc2: LinearConfig::new(cfg.intermediate_size, h).init(device).into(),
             num_heads: cfg.num_heads,
         }
     }
