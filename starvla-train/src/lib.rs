@@ -11,5 +11,8 @@ pub mod data;
 pub mod default_job;
 #[cfg(feature = "lerobot")]
 pub mod lerobot_job;
+pub mod init;
+pub mod plot;
+pub mod progress;
 pub mod optim;
 pub mod trainer;

@@ -99,11 +99,6 @@ fn run(args: &[String]) -> Result<()> {
             "datasets.vlm_data: VLM co-training is not implemented yet".into(),
         ));
     }
-    if cfg.trainer.pretrained_checkpoint.is_some() {
-        return Err(Error::Unsupported(
-            "trainer.pretrained_checkpoint: initialising from a checkpoint is not implemented yet".into(),
-        ));
-    }
     if !cli.backend.compiled() {
         return Err(cli.backend.not_compiled());
     }

@@ -14,7 +14,8 @@ use burn::module::{AutodiffModule, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::optim::GradientsParams;
 use burn::tensor::backend::{AutodiffBackend, Backend};
 use burn::tensor::{Tensor, TensorData};
-use starvla_core::config::TrainerConfig;
+use starvla_core::config::{LoraConfig, TrainerConfig};
+use starvla_core::nn::is_lora_param;
 use starvla_core::tensor_io::{HostTensor, ModulePath};
 use starvla_core::{Error, Result};
 
@@ -62,7 +63,33 @@ impl ParamGroups {
     /// Assigns parameters as StarVLA's `build_param_lr_groups` does, except that a module path
     /// that matches no parameter is an error (StarVLA silently ignores it).
     pub fn new<B: Backend, M: burn::module::Module<B>>(model: &M, cfg: &TrainerConfig) -> Result<Self> {
+        Self::with_lora::<B, M>(model, cfg, None)
+    }
+
+    /// As [`new`](Self::new); with LoRA, the base weights under `lora.base_modules` are frozen
+    /// as well, except the adapters and `lora.modules_to_save`.
+    pub fn with_lora<B: Backend, M: burn::module::Module<B>>(
+        model: &M,
+        cfg: &TrainerConfig,
+        lora: Option<&LoraConfig>,
+    ) -> Result<Self> {
         let params = param_paths::<B, M>(model);
+        if let Some(l) = lora {
+            for (key, list) in [("lora.base_modules", &l.base_modules), ("lora.modules_to_save", &l.modules_to_save)] {
+                for m in list {
+                    if !params.iter().any(|(p, _, _)| under(p, m)) {
+                        return Err(Error::config("config", key, format!("no parameters under module path `{m}`")));
+                    }
+                }
+            }
+        }
+        let lora_frozen = |path: &str| {
+            lora.is_some_and(|l| {
+                l.base_modules.iter().any(|b| under(path, b))
+                    && !is_lora_param(path)
+                    && !l.modules_to_save.iter().any(|m| under(path, m))
+            })
+        };
         for f in &cfg.freeze_modules {
             if !params.iter().any(|(p, _, _)| under(p, f)) {
                 return Err(Error::config(
@@ -92,7 +119,7 @@ impl ParamGroups {
         let mut counts = vec![0; names.len()];
         let mut frozen_count = 0;
         for (path, _, n) in &params {
-            let group = if cfg.freeze_modules.iter().any(|f| under(path, f)) {
+            let group = if cfg.freeze_modules.iter().any(|f| under(path, f)) || lora_frozen(path) {
                 None
             } else {
                 Some(names[..base].iter().position(|g| under(path, g)).unwrap_or(base))
@@ -110,6 +137,36 @@ impl ParamGroups {
             counts,
             frozen_count,
         })
+    }
+
+    /// Whether the parameter at `path` trains.
+    pub fn trains(&self, path: &str) -> bool {
+        matches!(self.assignment.get(path), Some(Some(_)))
+    }
+
+    /// Marks frozen parameters as not requiring gradients, so backward neither computes nor keeps
+    /// their gradients (what makes LoRA and frozen backbones cheap in memory).
+    pub fn stop_frozen_gradients<B: Backend, M: burn::module::Module<B>>(&self, model: M) -> M {
+        struct Stop<'a> {
+            stack: ModulePath,
+            groups: &'a ParamGroups,
+        }
+        impl<B: Backend> ModuleMapper<B> for Stop<'_> {
+            fn enter_module(&mut self, name: &str, container_type: &str) {
+                self.stack.enter(name, container_type);
+            }
+            fn exit_module(&mut self, _: &str, _: &str) {
+                self.stack.exit();
+            }
+            fn map_float<const D: usize>(&mut self, param: Param<Tensor<B, D>>) -> Param<Tensor<B, D>> {
+                if self.groups.trains(&self.stack.path()) {
+                    param
+                } else {
+                    param.set_require_grad(false)
+                }
+            }
+        }
+        model.map(&mut Stop { stack: ModulePath::default(), groups: self })
     }
 
     /// Number of trained parameters.

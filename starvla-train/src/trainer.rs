@@ -1,7 +1,7 @@
 //! The training loop: micro-batches accumulated into one optimizer step, the schedule, global
 //! clipping, logging, evaluation and checkpoints with full resume state.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::io::Write;
 use std::time::Instant;
 
@@ -11,13 +11,15 @@ use burn::tensor::backend::AutodiffBackend;
 use burn::tensor::{Tensor, TensorData, backend::Backend};
 use serde_json::json;
 use starvla_core::checkpoint::{RunDir, TrainState};
-use starvla_core::config::TrainConfig;
+use starvla_core::config::{LoraSave, TrainConfig};
+use starvla_core::nn::{is_lora_param, merge_lora};
 use starvla_core::framework::IntoScalarF64;
-use starvla_core::tensor_io::{LoadOptions, collect_params, load_module};
+use starvla_core::tensor_io::{HostTensor, LoadOptions, TensorSource, collect_params, load_module};
 use starvla_core::{Error, Example, Framework, Result};
 
 use crate::data::BatchSource;
 use crate::optim::{GroupedAdamW, ParamGroups};
+use crate::progress::Progress;
 
 /// One line of `metrics.jsonl`.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
@@ -73,6 +75,52 @@ pub fn action_mse<B: Backend, F: Framework<B>>(model: &F, examples: &[Example]) 
     Ok((diff.square().sum() / mask.sum().clamp_min(1.0)).into_scalar_f64())
 }
 
+/// The loss and learning-rate curves, redrawn at every save.
+pub const CURVES_FILE: &str = "training_curves.png";
+
+/// Names of LoRA adapter tensors inside the train state of a merged-LoRA checkpoint.
+const ADAPTER_PREFIX: &str = "lora_adapter.";
+
+fn adapter_tensors(state: &TrainState) -> BTreeMap<String, HostTensor> {
+    state
+        .tensors
+        .iter()
+        .filter_map(|(k, v)| k.strip_prefix(ADAPTER_PREFIX).map(|p| (p.to_string(), v.clone())))
+        .collect()
+}
+
+/// The model file's tensors, and the extra tensors the train state must carry: without LoRA
+/// every parameter; with `lora.save: merged` the merged model (adapters go to the train state
+/// so a resume can unmerge); with `lora.save: adapters` only the parameters that train.
+fn checkpoint_tensors<AB, M>(
+    cfg: &TrainConfig,
+    model: &M,
+    groups: &crate::optim::ParamGroups,
+) -> (BTreeMap<String, HostTensor>, BTreeMap<String, HostTensor>)
+where
+    AB: AutodiffBackend,
+    M: AutodiffModule<AB>,
+{
+    let valid = model.valid();
+    match cfg.lora.as_ref().map(|l| l.save) {
+        None => (collect_params::<AB::InnerBackend, _>(&valid, None), BTreeMap::new()),
+        Some(LoraSave::Merged) => {
+            let all = collect_params::<AB::InnerBackend, _>(&valid, None);
+            let adapters = all
+                .iter()
+                .filter(|(k, _)| is_lora_param(k))
+                .map(|(k, v)| (format!("{ADAPTER_PREFIX}{k}"), v.clone()))
+                .collect();
+            let (merged, _) = merge_lora::<AB::InnerBackend, _>(valid);
+            (collect_params::<AB::InnerBackend, _>(&merged, None), adapters)
+        }
+        Some(LoraSave::Adapters) => {
+            let all = collect_params::<AB::InnerBackend, _>(&valid, None);
+            (all.into_iter().filter(|(k, _)| groups.trains(k)).collect(), BTreeMap::new())
+        }
+    }
+}
+
 fn train_state<B: AutodiffBackend>(opt: &GroupedAdamW<B>, step: u64, cursor: u64) -> TrainState {
     let (tensors, adam_steps) = opt.state_dict();
     TrainState {
@@ -84,7 +132,7 @@ fn train_state<B: AutodiffBackend>(opt: &GroupedAdamW<B>, step: u64, cursor: u64
 /// Trains `model` on `data` as `cfg.trainer` says, writing into `run`.
 pub fn train<AB, M>(
     cfg: &TrainConfig,
-    mut model: M,
+    model: M,
     data: &mut dyn BatchSource,
     eval_batch: Option<&[Example]>,
     run: &RunDir,
@@ -96,7 +144,64 @@ where
     M::InnerModule: Framework<AB::InnerBackend>,
 {
     let t = &cfg.trainer;
-    let groups = ParamGroups::new::<AB, M>(&model, t)?;
+    let model = crate::init::load_pretrained::<AB, M>(cfg, model, options.progress)?;
+    let mut model = crate::init::attach_adapters::<AB, M>(cfg, model, options.progress)?;
+    let max_steps = options.max_steps.unwrap_or(t.max_train_steps);
+    let accum = t.gradient_accumulation_steps;
+    let mut start = 0;
+    let mut resumed: Option<(TrainState, u64)> = None;
+    if t.is_resume
+        && let Some(step) = run.latest_step()?
+    {
+        let file = run.model_path(step).display().to_string();
+        let (m, report) = load_module(model, &run.load_model(step)?, &LoadOptions::default())?;
+        let state = run.load_train_state(step)?;
+        model = match cfg.lora.as_ref().map(|l| l.save) {
+            None => {
+                report.strict(&file)?;
+                m
+            }
+            // A merged checkpoint: base weights hold W + BA; the adapters are in the train state.
+            Some(LoraSave::Merged) => {
+                let adapters = adapter_tensors(&state);
+                let (m, r) = load_module(m, &TensorSource::from_map(adapters, "train state (LoRA adapters)"), &LoadOptions::default())?;
+                let still_missing: Vec<&String> = report.missing.iter().filter(|p| !r.loaded.contains(p)).collect();
+                if !still_missing.is_empty() || !report.unexpected.is_empty() || !r.unexpected.is_empty() {
+                    return Err(Error::Checkpoint {
+                        file,
+                        message: format!(
+                            "does not match the LoRA model: missing {still_missing:?}, unexpected {:?}",
+                            [report.unexpected.clone(), r.unexpected].concat()
+                        ),
+                    });
+                }
+                starvla_core::nn::unmerge_lora::<AB, M>(m).0
+            }
+            // An adapters-only checkpoint: what trains is in the file, the base came from init.
+            Some(LoraSave::Adapters) => {
+                if !report.unexpected.is_empty() {
+                    return Err(Error::Checkpoint { file, message: format!("unexpected tensors {:?}", report.unexpected) });
+                }
+                m
+            }
+        };
+        start = step;
+        resumed = Some((state, step));
+    }
+    let groups = ParamGroups::with_lora::<AB, M>(&model, t, cfg.lora.as_ref())?;
+    if cfg.lora.as_ref().is_some_and(|l| l.save == LoraSave::Adapters)
+        && let Some((_, step)) = &resumed
+    {
+        let names: BTreeSet<String> = run.load_model(*step)?.names().map(str::to_string).collect();
+        let absent: Vec<&String> = groups.assignment.iter().filter(|(p, g)| g.is_some() && !names.contains(*p)).map(|(p, _)| p).collect();
+        if !absent.is_empty() {
+            return Err(Error::Checkpoint {
+                file: run.model_path(*step).display().to_string(),
+                message: format!("an adapters-only checkpoint lacks trained parameters {absent:?}"),
+            });
+        }
+    }
+    let mut model = groups.stop_frozen_gradients::<AB, M>(model);
     if options.progress {
         let parts: Vec<String> = groups
             .names
@@ -114,35 +219,29 @@ where
     }
     let mut opt = GroupedAdamW::<AB>::new(groups, t)?;
     let schedule = t.schedule()?;
-    let max_steps = options.max_steps.unwrap_or(t.max_train_steps);
-    let accum = t.gradient_accumulation_steps;
-    let mut start = 0;
-    if t.is_resume
-        && let Some(step) = run.latest_step()?
-    {
-        let (m, report) = load_module(model, &run.load_model(step)?, &LoadOptions::default())?;
-        report.strict(&run.model_path(step).display().to_string())?;
-        model = m;
-        let state = run.load_train_state(step)?;
+    if let Some((state, step)) = resumed {
         let adam_steps: BTreeMap<String, u64> = serde_json::from_value(state.meta["adam_steps"].clone())
             .map_err(|e| Error::Checkpoint { file: run.state_meta_path(step).display().to_string(), message: e.to_string() })?;
         let device = model.devices().into_iter().next().unwrap_or_default();
-        opt.load_state_dict(&state.tensors, &adam_steps, &device)?;
+        let moments: BTreeMap<String, HostTensor> =
+            state.tensors.iter().filter(|(k, _)| !k.starts_with(ADAPTER_PREFIX)).map(|(k, v)| (k.clone(), v.clone())).collect();
+        opt.load_state_dict(&moments, &adam_steps, &device)?;
         let cursor = state.meta["data_cursor"].as_u64().ok_or_else(|| Error::Checkpoint {
             file: run.state_meta_path(step).display().to_string(),
             message: "no `data_cursor`".into(),
         })?;
         data.seek(cursor);
-        start = step;
         if options.progress {
             eprintln!("resumed from {} at step {step}", run.model_path(step).display());
         }
     }
     let metrics_path = run.root().join("metrics.jsonl");
     let mut history = Vec::new();
-    let clock = Instant::now();
+    let progress = Progress::new(start, max_steps, options.progress);
     let mut last_log = (Instant::now(), start);
+    let mut rate_ema: Option<f64> = None;
     for step in start..max_steps {
+        let step_started = Instant::now();
         let mut accumulator = GradientsAccumulator::<M>::new();
         let mut sums: BTreeMap<String, f64> = BTreeMap::new();
         let mut objective = 0.0;
@@ -172,6 +271,9 @@ where
             .map_err(|e| Error::Input(format!("step {}: {e}", step + 1)))?;
         model = m;
         let done = step + 1;
+        let rate = (batch_size as u64 * accum) as f64 / step_started.elapsed().as_secs_f64().max(1e-9);
+        let rate = *rate_ema.insert(rate_ema.map_or(rate, |r| 0.9 * r + 0.1 * rate));
+        let lr_now = t.base_lr() * factor;
         let eval_now = done % t.eval_interval == 0 || done == max_steps;
         let log_now = done % t.logging_frequency == 0 || done == max_steps;
         let eval_action_mse = match (eval_now, eval_batch) {
@@ -203,23 +305,24 @@ where
                 .open(&metrics_path)
                 .map_err(|e| Error::io(&metrics_path, e))?;
             writeln!(f, "{}", serde_json::to_string(&line).expect("json")).map_err(|e| Error::io(&metrics_path, e))?;
-            if options.progress {
-                let per_step = clock.elapsed().as_secs_f64() / (done - start) as f64;
-                let eta = per_step * (max_steps - done) as f64;
-                eprintln!(
-                    "step {done}/{max_steps}  loss {:.4}  lr {:.2e}  {:.1} samples/s  ETA {:.0}s{}",
-                    line.loss,
-                    t.base_lr() * factor,
-                    line.samples_per_s,
-                    eta,
-                    eval_action_mse.map_or(String::new(), |m| format!("  eval action MSE {m:.4}")),
-                );
-            }
             history.push(line);
         }
+        progress.update(
+            done,
+            objective,
+            lr_now,
+            rate,
+            &eval_action_mse.map_or(String::new(), |m| format!("  eval action MSE {m:.4}")),
+            log_now,
+        );
         if done % t.save_interval == 0 || done == max_steps {
-            let weights = collect_params::<AB::InnerBackend, _>(&model.valid(), None);
-            run.save_checkpoint(done, &weights, Some(&train_state(&opt, done, data.cursor())))?;
+            let (weights, adapters) = checkpoint_tensors::<AB, M>(cfg, &model, &opt.groups);
+            let mut state = train_state(&opt, done, data.cursor());
+            state.tensors.extend(adapters);
+            run.save_checkpoint(done, &weights, Some(&state))?;
+            if metrics_path.exists() {
+                crate::plot::write_curves(&metrics_path, &run.root().join(CURVES_FILE))?;
+            }
         }
     }
     Ok(TrainOutcome {

@@ -109,6 +109,18 @@ impl<B: Backend> LoraLinear<B> {
         base.into()
     }
 
+    /// Subtracts the adapter's update from the base weight, keeping the adapter.
+    pub fn unmerged(self) -> Self {
+        let LoraLinearParts { mut base, adapter } = self.parts;
+        if let Some(a) = &adapter {
+            let w = base.weight.val() - a.delta_weight();
+            base.weight = Param::initialized(base.weight.id, w.detach().require_grad());
+        }
+        Self {
+            parts: LoraLinearParts { base, adapter },
+        }
+    }
+
     fn with_adapter(self, spec: &LoraConfig) -> Self {
         let base = self.parts.base;
         let [d_in, d_out] = base.weight.dims();
@@ -144,6 +156,13 @@ impl<B: Backend> LoraLinear<B> {
 enum Op {
     Attach(LoraConfig),
     Merge,
+    Unmerge,
+}
+
+enum Action {
+    Attach(LoraConfig),
+    Merge,
+    Unmerge,
 }
 
 struct Walk {
@@ -256,6 +275,13 @@ pub fn merge_lora<B: Backend, M: Module<B>>(module: M) -> (M, Vec<String>) {
     (module, walk.touched)
 }
 
+/// The inverse of [`merge_lora`] for a model whose base weights hold merged values and whose
+/// adapters are attached: `W - scaling * B A`, adapters kept (resuming from a merged checkpoint).
+pub fn unmerge_lora<B: Backend, M: Module<B>>(module: M) -> (M, Vec<String>) {
+    let (module, walk) = run_walk::<B, M>(module, Op::Unmerge);
+    (module, walk.touched)
+}
+
 /// Whether a parameter path belongs to a LoRA adapter.
 pub fn is_lora_param(path: &str) -> bool {
     path.contains(".lora_A.") || path.contains(".lora_B.") || path.starts_with("lora_A.") || path.starts_with("lora_B.")
@@ -314,18 +340,23 @@ impl<B: Backend> Module<B> for LoraLinear<B> {
                 Op::Attach(spec) => (this.parts.adapter.is_none() && lora_target_matches(&path, &spec.target_modules))
                     .then(|| {
                         w.touched.push(path);
-                        Some(spec.clone())
+                        Action::Attach(spec.clone())
                     }),
                 Op::Merge => this.parts.adapter.is_some().then(|| {
                     w.touched.push(path);
-                    None
+                    Action::Merge
+                }),
+                Op::Unmerge => this.parts.adapter.is_some().then(|| {
+                    w.touched.push(path);
+                    Action::Unmerge
                 }),
             }
         });
         match action {
             None => this,
-            Some(Some(spec)) => this.with_adapter(&spec),
-            Some(None) => this.merged(),
+            Some(Action::Attach(spec)) => this.with_adapter(&spec),
+            Some(Action::Merge) => this.merged(),
+            Some(Action::Unmerge) => this.unmerged(),
         }
     }
 

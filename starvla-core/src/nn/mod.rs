@@ -13,7 +13,7 @@ pub mod timestep;
 
 pub use activation::gelu_tanh;
 pub use attention::{attention, repeat_kv};
-pub use lora::{LoraAdapter, LoraLinear, attach_lora, is_lora_param, lora_target_matches, merge_lora};
+pub use lora::{LoraAdapter, LoraLinear, attach_lora, is_lora_param, lora_target_matches, merge_lora, unmerge_lora};
 pub use layer_norm::{LayerNorm, LayerNormConfig};
 pub use mlp::{SwiGluMlp, SwiGluMlpConfig};
 pub use rms_norm::{RmsNorm, RmsNormConfig};
