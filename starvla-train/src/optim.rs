@@ -13,7 +13,7 @@ use std::collections::{BTreeMap, HashMap};
 use burn::module::{AutodiffModule, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::optim::GradientsParams;
 use burn::tensor::backend::{AutodiffBackend, Backend};
-use burn::tensor::{Tensor, TensorData};
+use burn::tensor::{DType, Tensor, TensorData};
 use starvla_core::config::{LoraConfig, TrainerConfig};
 use starvla_core::nn::is_lora_param;
 use starvla_core::tensor_io::{HostTensor, ModulePath};
@@ -181,6 +181,9 @@ struct Moments<B: Backend> {
     m: Tensor<B, 1>,
     v: Tensor<B, 1>,
     t: u64,
+    /// The f32 master copy of a parameter stored in a lower precision (bf16 training): updates
+    /// accumulate here and the parameter is this, rounded.
+    master: Option<Tensor<B, 1>>,
 }
 
 /// What a step did.
@@ -316,28 +319,36 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
     ) -> Tensor<B::InnerBackend, D> {
         let shape = p.dims();
         let n: usize = shape.iter().product();
-        let g = g.reshape([n]);
+        // Moments and the update in f32 whatever the parameter's dtype (mixed precision).
+        let dtype = p.dtype();
+        let low_precision = dtype != DType::F32;
+        let g = g.reshape([n]).cast(DType::F32);
         let (b1, b2) = (self.beta1, self.beta2);
-        let st = match self.state.remove(path) {
+        let prev = self.state.remove(path);
+        let master = prev.as_ref().and_then(|s| s.master.clone());
+        let st = match prev {
             Some(s) => Moments {
                 m: s.m.mul_scalar(b1) + g.clone().mul_scalar(1.0 - b1),
                 v: s.v.mul_scalar(b2) + g.square().mul_scalar(1.0 - b2),
                 t: s.t + 1,
+                master: None,
             },
             None => Moments {
                 m: g.clone().mul_scalar(1.0 - b1),
                 v: g.square().mul_scalar(1.0 - b2),
                 t: 1,
+                master: None,
             },
         };
         let bc1 = 1.0 - b1.powi(st.t as i32);
         let bc2 = 1.0 - b2.powi(st.t as i32);
         let denom = st.v.clone().sqrt().div_scalar(bc2.sqrt()).add_scalar(self.eps);
-        let p = p.reshape([n]);
+        let p = master.unwrap_or_else(|| p.reshape([n]).cast(DType::F32));
         let p = if self.weight_decay != 0.0 { p.mul_scalar(1.0 - lr * self.weight_decay) } else { p };
         let p = p - (st.m.clone() / denom).mul_scalar(lr / bc1);
-        self.state.insert(path.to_string(), st);
-        p.reshape(shape)
+        let out = p.clone().cast(dtype).reshape(shape);
+        self.state.insert(path.to_string(), Moments { master: low_precision.then_some(p), ..st });
+        out
     }
 
     /// Moments as named host tensors plus per-parameter step counts (for a checkpoint).
@@ -345,7 +356,8 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
         let mut tensors = BTreeMap::new();
         let mut steps = BTreeMap::new();
         for (path, s) in &self.state {
-            for (kind, t) in [("exp_avg", &s.m), ("exp_avg_sq", &s.v)] {
+            for (kind, t) in [("exp_avg", Some(&s.m)), ("exp_avg_sq", Some(&s.v)), ("master", s.master.as_ref())] {
+                let Some(t) = t else { continue };
                 let data = t.clone().into_data();
                 tensors.insert(
                     format!("{kind}.{path}"),
@@ -384,7 +396,8 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
                     device,
                 ))
             };
-            self.state.insert(path.clone(), Moments { m: get("exp_avg")?, v: get("exp_avg_sq")?, t });
+            let master = if tensors.contains_key(&format!("master.{path}")) { Some(get("master")?) } else { None };
+            self.state.insert(path.clone(), Moments { m: get("exp_avg")?, v: get("exp_avg_sq")?, t, master });
         }
         Ok(())
     }

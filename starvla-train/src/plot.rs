@@ -12,7 +12,7 @@ use crate::trainer::LogLine;
 
 const W: usize = 720;
 const PANEL_H: usize = 240;
-const MARGIN_L: usize = 64;
+const MARGIN_L: usize = 80;
 const MARGIN_R: usize = 16;
 const MARGIN_T: usize = 18;
 const MARGIN_B: usize = 22;
@@ -101,6 +101,9 @@ fn glyph(c: char) -> [u8; 5] {
         '+' => [0, 2, 7, 2, 0],
         'e' => [0, 7, 7, 4, 7],
         'a' => [0, 7, 1, 7, 7],
+        'b' => [4, 4, 7, 5, 7],
+        'd' => [1, 1, 7, 5, 7],
+        ':' => [0, 2, 0, 2, 0],
         'g' => [7, 5, 7, 1, 7],
         'i' => [2, 0, 2, 2, 2],
         'l' => [6, 2, 2, 2, 7],
@@ -118,8 +121,10 @@ fn glyph(c: char) -> [u8; 5] {
     }
 }
 
-fn fmt_num(v: f64) -> String {
-    if v == 0.0 {
+fn fmt_num(v: f64, fine: bool) -> String {
+    if fine {
+        format!("{v:.3e}")
+    } else if v == 0.0 {
         "0".into()
     } else if (1e-2..1e4).contains(&v.abs()) {
         let s = format!("{v:.3}");
@@ -150,13 +155,15 @@ fn panel(c: &mut Canvas, top: usize, title: &str, series: &[(f64, f64)], dots: &
         let v = lo + (hi - lo) * k as f64 / 4.0;
         let y = y0 + (y1 - y0) * k as f64 / 4.0;
         c.line((x0, y), (x1, y), if k == 0 { black } else { grey });
-        let label = fmt_num(if log { 10f64.powf(v) } else { v });
+        // A narrow range (a flat learning rate) needs more digits to tell the ticks apart.
+        let fine = !log && (hi - lo) < 1e-2 * hi.abs().max(lo.abs());
+        let label = fmt_num(if log { 10f64.powf(v) } else { v }, fine);
         c.text(4, (y as usize).saturating_sub(5), &label, black);
     }
     for k in 0..=4 {
         let step = x_max * k as f64 / 4.0;
         let x = x0 + (x1 - x0) * k as f64 / 4.0;
-        c.text((x as usize).saturating_sub(8), y0 as usize + 6, &fmt_num(step.round()), black);
+        c.text((x as usize).saturating_sub(8), y0 as usize + 6, &fmt_num(step.round(), false), black);
     }
     c.text(MARGIN_L + 8, top + 2, title, black);
     let map = |(sx, sy): (f64, f64)| (x0 + (x1 - x0) * sx / x_max.max(1.0), y0 + (y1 - y0) * (tf(sy) - lo) / (hi - lo));
