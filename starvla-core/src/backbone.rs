@@ -79,4 +79,12 @@ pub trait Backbone<B: Backend> {
 
     /// Raw examples -> hidden states of every layer, mask and named token positions.
     fn encode(&self, request: &BackboneRequest<'_>) -> Result<BackboneOutput<B>>;
+
+    /// Causal-LM loss over chat samples (labels on loss-carrying segments only), for VLM
+    /// co-training. Backbones without a language-model head say so.
+    fn lm_loss(&self, _conversations: &[crate::conversation::Conversation]) -> Result<Tensor<B, 1>> {
+        Err(Error::Unsupported(
+            "this backbone has no language-model head: VLM co-training (datasets.vlm_data) needs a Qwen-VL backbone".into(),
+        ))
+    }
 }

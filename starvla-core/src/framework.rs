@@ -114,4 +114,14 @@ pub trait Framework<B: Backend> {
 
     /// Inference: raw examples -> normalised actions `[B, T, D]`.
     fn predict_action(&self, examples: &[Example]) -> Result<Tensor<B, 3>>;
+
+    /// The causal-LM loss of a batch of chat samples, for co-training on VLM data
+    /// (`datasets.vlm_data`, weighted by `trainer.loss_scale.vlm`). Frameworks whose backbone
+    /// has no language-model head return an error saying so.
+    fn vlm_loss(&self, _conversations: &[crate::conversation::Conversation]) -> Result<Tensor<B, 1>> {
+        Err(Error::Unsupported(format!(
+            "framework `{}` has no language-model head: VLM co-training (datasets.vlm_data) needs a Qwen-VL framework",
+            self.name()
+        )))
+    }
 }

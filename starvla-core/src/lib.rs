@@ -28,6 +28,7 @@ pub mod atomic;
 pub mod backbone;
 pub mod checkpoint;
 pub mod config;
+pub mod conversation;
 pub mod error;
 pub mod example;
 pub mod framework;
@@ -41,6 +42,7 @@ pub mod tensor_io;
 
 pub use backbone::{Backbone, BackboneOutput, BackboneRequest};
 pub use error::{Error, Result};
+pub use conversation::Conversation;
 pub use example::{Example, Matrix, RgbImage};
 pub use framework::{Framework, Losses};
 pub use head::ActionHead;

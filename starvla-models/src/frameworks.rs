@@ -80,6 +80,13 @@ impl<B: Backend, V: Backbone<B> + Module<B> + ModuleDisplay, H: ActionHead<B> + 
         let (out, batch) = self.run(examples, false)?;
         self.action_model.sample(&out, &batch)
     }
+
+    fn vlm_loss(&self, conversations: &[starvla_core::Conversation]) -> Result<Tensor<B, 1>> {
+        self.qwen_vl_interface.lm_loss(conversations).map_err(|e| match e {
+            starvla_core::Error::Unsupported(m) => starvla_core::Error::Unsupported(format!("framework `{}`: {m}", self.name)),
+            other => other,
+        })
+    }
 }
 
 /// Every composition, as one module type the trainer and the server can hold.
@@ -112,6 +119,9 @@ impl<B: Backend> Framework<B> for AnyFramework<B> {
     }
     fn predict_action(&self, examples: &[Example]) -> Result<Tensor<B, 3>> {
         delegate!(self, f => f.predict_action(examples))
+    }
+    fn vlm_loss(&self, conversations: &[starvla_core::Conversation]) -> Result<Tensor<B, 1>> {
+        delegate!(self, f => f.vlm_loss(conversations))
     }
 }
 

@@ -195,8 +195,11 @@ where
         eprintln!("note: {line}");
     }
     let model: AnyFramework<AB> = build(cfg, device)?;
-    let mut data = InMemorySource::new(train_set, vla.per_device_batch_size, cfg.seed);
-    let outcome = train::<AB, _>(cfg, model, &mut data, Some(&heldout[..32]), &run, options)?;
+    let data = InMemorySource::new(train_set, vla.per_device_batch_size, cfg.seed);
+    let outcome = match crate::data::conversation_source(cfg)? {
+        Some(vlm) => train::<AB, _>(cfg, model, &mut crate::data::CoTrainSource::new(data, vlm), Some(&heldout[..32]), &run, options)?,
+        None => train::<AB, _>(cfg, model, &mut { data }, Some(&heldout[..32]), &run, options)?,
+    };
 
     // Evaluation on all held-out scenes, in the task's units.
     let model = outcome.model.valid();

@@ -124,7 +124,10 @@ pub fn run_mixture<AB: AutodiffBackend>(cfg: &TrainConfig, device: &AB::Device, 
     let b = vla.per_device_batch_size.max(1);
     let eval_batch = (0..b as u64).map(|i| mixture.get(u64::MAX, i)).collect::<Result<Vec<_>>>()?;
     let mut source = MixtureSource::new(mixture, LoaderOptions::from_config(vla, 0))?;
-    let outcome = train::<AB, _>(&cfg, model, &mut source, Some(&eval_batch), &run, options)?;
+    let outcome = match crate::data::conversation_source(&cfg)? {
+        Some(vlm) => train::<AB, _>(&cfg, model, &mut crate::data::CoTrainSource::new(source, vlm), Some(&eval_batch), &run, options)?,
+        None => train::<AB, _>(&cfg, model, &mut source, Some(&eval_batch), &run, options)?,
+    };
     Ok(MixtureReport {
         run_dir: run.root().to_path_buf(),
         steps: outcome.steps,

@@ -94,11 +94,6 @@ fn run(args: &[String]) -> Result<()> {
             "datasets.vla_data: LeRobot datasets need the `lerobot` feature of starvla-train".into(),
         ));
     }
-    if cfg.datasets.vlm_data.is_some() {
-        return Err(Error::Unsupported(
-            "datasets.vlm_data: VLM co-training is not implemented yet".into(),
-        ));
-    }
     if !cli.backend.compiled() {
         return Err(cli.backend.not_compiled());
     }

@@ -15,7 +15,7 @@ use starvla_core::config::{LoraSave, TrainConfig};
 use starvla_core::nn::{is_lora_param, merge_lora};
 use starvla_core::framework::IntoScalarF64;
 use starvla_core::tensor_io::{HostTensor, LoadOptions, TensorSource, collect_params, load_module};
-use starvla_core::{Error, Example, Framework, Result};
+use starvla_core::{Error, Example, Framework, Losses, Result};
 
 use crate::data::BatchSource;
 use crate::optim::{GroupedAdamW, ParamGroups};
@@ -249,7 +249,13 @@ where
         for _ in 0..accum {
             let batch = data.next_batch()?;
             batch_size = batch.len();
-            let losses = model.forward(&batch)?;
+            let mut losses = model.forward(&batch)?;
+            if cfg.datasets.vlm_data.is_some() {
+                let conversations = data.next_vlm_batch()?.ok_or_else(|| {
+                    Error::config("config", "datasets.vlm_data", "is set but the trainer was given no VLM data source")
+                })?;
+                losses.insert(Losses::<AB>::VLM, model.vlm_loss(&conversations)?);
+            }
             let total = losses.weighted_total(|n| t.loss_scale.weight(n))?;
             let value = total.clone().into_scalar_f64();
             if !value.is_finite() {

@@ -198,3 +198,26 @@ fn pretrained_checkpoint_with_reload_modules_loads_only_those_modules() {
     let err = train::<AB, _>(&bad, model(&bad, false), &mut source(), None, &run_dir, &TrainOptions::default()).err().unwrap().to_string();
     assert!(err.contains("trainer.pretrained_checkpoint"), "{err}");
 }
+
+#[test]
+fn co_training_on_a_backbone_without_a_language_model_head_is_a_named_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    let img = tmp.path().join("a.png");
+    image::RgbImage::from_pixel(8, 8, image::Rgb([10, 20, 30])).save(&img).unwrap();
+    std::fs::write(
+        tmp.path().join("chat.json"),
+        r#"[{"image": "a.png", "conversations": [{"from": "human", "value": "<image>\nWhat colour?"}, {"from": "gpt", "value": "Dark blue."}]}]"#,
+    )
+    .unwrap();
+    let root = tmp.path().display().to_string();
+    let c = cfg(&[
+        ("lora", "null"),
+        ("datasets.vlm_data", &format!("{{dataformat: llava_json, dataset_use: chat, data_root_dir: {root}, per_device_batch_size: 1}}")),
+    ]);
+    let vlm = starvla_train::data::conversation_source(&c).unwrap().expect("a VLM source");
+    assert_eq!(vlm.batch(0).unwrap()[0].images.len(), 1);
+    let mut src = starvla_train::data::CoTrainSource::new(source(), vlm);
+    let run_dir = RunDir::create(tmp.path().join("run")).unwrap();
+    let err = train::<AB, _>(&c, model(&c, false), &mut src, None, &run_dir, &TrainOptions::default()).err().unwrap().to_string();
+    assert!(err.contains("VitOFT") && err.contains("language-model head"), "{err}");
+}
