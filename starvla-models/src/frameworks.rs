@@ -13,7 +13,9 @@ use starvla_core::head::ActionBatch;
 use starvla_core::registry::Registry;
 use starvla_core::{ActionHead, Backbone, BackboneRequest, Example, Framework, Losses, Result};
 
+use crate::heads::fast::{FastTokenizer, QwenFast};
 use crate::heads::{OftHead, OftHeadConfig};
+use crate::qwen3_vl::{Precision, QwenBackbone};
 use crate::vit::{VitBackbone, VitBackboneConfig};
 
 /// A backbone (`qwen_vl_interface`, StarVLA's attribute name, so its `learning_rate` and
@@ -87,12 +89,21 @@ impl<B: Backend, V: Backbone<B> + Module<B> + ModuleDisplay, H: ActionHead<B> + 
 pub enum AnyFramework<B: Backend> {
     /// `VitOFT`: the small ViT backbone with the OFT head.
     VitOft(Vla<B, VitBackbone<B>, OftHead<B>>),
+    /// `QwenOFT`: Qwen3-VL with the OFT head (OpenVLA-OFT, Kim et al. 2025): the prompt ends in
+    /// `T` copies of StarVLA's placeholder "🔍"; the last layer's hidden states there go through
+    /// the per-token MLPResNet to the `T` actions, trained with L1. The same head code as `VitOFT`.
+    QwenOft(Vla<B, QwenBackbone<B>, OftHead<B>>),
+    /// `QwenFast`: Qwen3-VL answering with FAST action tokens (Pertsch et al. 2025, pi0-FAST);
+    /// see [`crate::heads::fast::qwen_fast`].
+    QwenFast(QwenFast<B>),
 }
 
 macro_rules! delegate {
     ($self:ident, $f:ident => $body:expr) => {
         match $self {
             AnyFramework::VitOft($f) => $body,
+            AnyFramework::QwenOft($f) => $body,
+            AnyFramework::QwenFast($f) => $body,
         }
     };
 }
@@ -120,7 +131,10 @@ pub type Builder<B> = fn(&TrainConfig, &Device<B>) -> Result<AnyFramework<B>>;
 
 /// The registry of frameworks by `framework.name`.
 pub fn registry<B: Backend>() -> Registry<Builder<B>> {
-    Registry::new("framework").register("VitOFT", build_vit_oft::<B> as Builder<B>)
+    Registry::new("framework")
+        .register("VitOFT", build_vit_oft::<B> as Builder<B>)
+        .register("QwenOFT", build_qwen_oft::<B> as Builder<B>)
+        .register("QwenFast", build_qwen_fast::<B> as Builder<B>)
 }
 
 /// Builds the framework `cfg.framework.name` names.
@@ -161,4 +175,89 @@ fn build_vit_oft<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<An
         name: "VitOFT".into(),
         phantom: PhantomData,
     }))
+}
+
+/// The placeholder StarVLA's QwenOFT repeats `T` times; its first token id marks the positions.
+pub const QWEN_OFT_PLACEHOLDER: &str = "🔍";
+
+/// The Qwen3-VL backbone `framework.qwenvl` describes: `base_vlm` is a local HF snapshot
+/// directory, loaded with its weights, or with random weights when `random_init` is set;
+/// `use_bf16` picks bf16 parameters; `vl_hidden_dim` / `num_vl_layers`, when given, must agree
+/// with the snapshot; `datasets.vla_data.CoT_prompt` is the prompt template.
+pub fn qwen_backbone<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<QwenBackbone<B>> {
+    let file = "config";
+    let q = cfg.framework.qwenvl.as_ref().ok_or_else(|| {
+        starvla_core::Error::config(file, "framework.qwenvl", format!("{} needs a Qwen-VL backbone", cfg.framework.name))
+    })?;
+    let dir = q.base_vlm.as_ref().ok_or_else(|| {
+        starvla_core::Error::config(file, "framework.qwenvl.base_vlm", "is missing: set it to a local HF snapshot directory")
+    })?;
+    let precision = if q.use_bf16.unwrap_or(false) { Precision::Bf16 } else { Precision::F32 };
+    let dir = std::path::Path::new(dir);
+    let backbone = if q.random_init.unwrap_or(false) {
+        QwenBackbone::random_from_dir(dir, precision, device)?
+    } else {
+        QwenBackbone::from_dir(dir, precision, device)?
+    };
+    for (key, given, actual) in [
+        ("framework.qwenvl.vl_hidden_dim", q.vl_hidden_dim, backbone.hidden_size()),
+        ("framework.qwenvl.num_vl_layers", q.num_vl_layers, backbone.num_layers()),
+    ] {
+        if let Some(g) = given
+            && g != actual
+        {
+            return Err(starvla_core::Error::config(file, key, format!("is {g}, the snapshot `{}` has {actual}", dir.display())));
+        }
+    }
+    let cot = cfg.datasets.vla_data.as_ref().and_then(|v| v.cot_prompt.clone());
+    Ok(backbone.with_cot_prompt(cot))
+}
+
+fn build_qwen_oft<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
+    let am = &cfg.framework.action_model;
+    let horizon = am.horizon_or(8);
+    let action_dim = am.padded_action_dim();
+    let backbone = qwen_backbone::<B>(cfg, device)?;
+    let h = backbone.hidden_size();
+    let head = OftHeadConfig::new(h, am.action_hidden_dim.unwrap_or(2 * h), action_dim, horizon)
+        .with_placeholder(QWEN_OFT_PLACEHOLDER.to_string())
+        .init(device);
+    Ok(AnyFramework::QwenOft(Vla {
+        qwen_vl_interface: backbone,
+        action_model: head,
+        action_horizon: horizon,
+        action_dim,
+        state_dim: None,
+        name: "QwenOFT".into(),
+        phantom: PhantomData,
+    }))
+}
+
+fn build_qwen_fast<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
+    let am = &cfg.framework.action_model;
+    // StarVLA's QwenFast default chunk.
+    let horizon = am.horizon_or(16);
+    let action_dim = am.padded_action_dim();
+    let mut fast = QwenFast::new(qwen_backbone::<B>(cfg, device)?, horizon, action_dim)?;
+    if let Some(dir) = &am.fast_tokenizer {
+        let tok = FastTokenizer::from_dir(std::path::Path::new(dir), horizon, action_dim)?;
+        fast = fast.with_action_tokenizer(tok)?;
+    }
+    Ok(AnyFramework::QwenFast(fast))
+}
+
+impl<B: Backend> AnyFramework<B> {
+    /// Prepares a framework whose tokenisation is learned from the data before training: QwenFast
+    /// without a loaded tokenizer fits its BPE on these training examples' action chunks and
+    /// saves it under `dir` (the run directory's `fast_tokenizer/`). Others: nothing to do.
+    pub fn fit_to_data(self, examples: &[Example], dir: &std::path::Path) -> Result<Self> {
+        match self {
+            AnyFramework::QwenFast(f) if f.action_tokenizer.is_none() => {
+                let f = f.fit_action_tokenizer(examples)?;
+                f.save_action_tokenizer(&dir.join("fast_tokenizer"))?;
+                Ok(AnyFramework::QwenFast(f))
+            }
+            other => Ok(other),
+        }
+    }
 }

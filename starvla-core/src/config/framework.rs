@@ -61,6 +61,10 @@ pub struct QwenVlConfig {
     pub num_vl_layers: Option<usize>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub use_bf16: Option<bool>,
+    /// Not a StarVLA key: build the model from `base_vlm`'s `config.json`, tokenizer and processor
+    /// settings with random weights instead of loading its safetensors (tests, from-scratch runs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub random_init: Option<bool>,
 }
 
 /// `framework.action_model:` — the union of the keys StarVLA's OFT, GR00T, PI and FAST heads read.
@@ -109,6 +113,11 @@ pub struct ActionModelConfig {
     pub num_target_vision_tokens: Option<usize>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub diffusion_model_cfg: Option<DiffusionModelConfig>,
+    /// FAST: a fitted action-tokenizer directory (the FAST processor's `save_pretrained` layout:
+    /// `processor_config.json` + `tokenizer.json`). Absent: the BPE is fitted on the training
+    /// actions and saved in the run directory.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fast_tokenizer: Option<String>,
 }
 
 fn default_action_dim() -> usize {

@@ -149,6 +149,7 @@ pub fn expand_image_pads(prompt: &str, tokens: &[usize]) -> Result<String> {
 }
 
 /// A `tokenizer.json` with the ids of Qwen's special tokens.
+#[derive(Clone)]
 pub struct QwenTokenizer {
     pub tokenizer: Tokenizer,
     pub pad_id: u32,
@@ -196,6 +197,59 @@ impl QwenTokenizer {
         self.tokenizer
             .token_to_id(token)
             .ok_or_else(|| Error::Input(format!("token `{token}` is not in the vocabulary")))
+    }
+
+    /// The id a head's placeholder is found by: the token's own id when it is in the vocabulary,
+    /// else the first id of its tokenisation (StarVLA's
+    /// `tokenizer(token, add_special_tokens=False)["input_ids"][0]`, e.g. OFT's "🔍").
+    pub fn placeholder_id(&self, token: &str) -> Result<u32> {
+        if let Some(id) = self.tokenizer.token_to_id(token) {
+            return Ok(id);
+        }
+        self.encode(token)?
+            .first()
+            .copied()
+            .ok_or_else(|| Error::Input(format!("placeholder `{token}` tokenises to nothing")))
+    }
+
+    /// Vocabulary size including added tokens (the id the next added token gets).
+    pub fn len(&self) -> usize {
+        self.tokenizer.get_vocab_size(true)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Appends `tokens` as special tokens (never split, never merged); returns the id of the
+    /// first. Tokens already present keep their ids and must then be consecutive.
+    pub fn add_special_tokens(&mut self, tokens: &[String]) -> Result<u32> {
+        if let Some(first) = tokens.first().and_then(|t| self.tokenizer.token_to_id(t)) {
+            for (k, t) in tokens.iter().enumerate() {
+                if self.tokenizer.token_to_id(t) != Some(first + k as u32) {
+                    return Err(Error::Input(format!(
+                        "tokenizer already holds `{}` but not `{t}` at id {}: cannot reuse its added tokens",
+                        tokens[0],
+                        first + k as u32
+                    )));
+                }
+            }
+            return Ok(first);
+        }
+        let first = self.len() as u32;
+        let added: Vec<tokenizers::AddedToken> = tokens
+            .iter()
+            .map(|t| tokenizers::AddedToken::from(t.clone(), true))
+            .collect();
+        self.tokenizer
+            .add_special_tokens(added)
+            .map_err(|e| Error::Input(format!("adding {} tokens to the tokenizer: {e}", tokens.len())))?;
+        for (k, t) in tokens.iter().enumerate() {
+            if self.tokenizer.token_to_id(t) != Some(first + k as u32) {
+                return Err(Error::Input(format!("added token `{t}` did not get id {}", first + k as u32)));
+            }
+        }
+        Ok(first)
     }
 
     /// Text of `ids`, special tokens skipped.

@@ -23,9 +23,13 @@ pub struct GenerateOptions {
 fn argmax_last<B: Backend>(
     model: &Qwen3VlForConditionalGeneration<B>,
     hidden: Tensor<B, 3>,
+    bias: Option<&Tensor<B, 3>>,
 ) -> Vec<u32> {
     let [_, l, _] = hidden.dims();
-    let logits = model.logits(hidden.narrow(1, l - 1, 1)); // [B, 1, V]
+    let mut logits = model.logits(hidden.narrow(1, l - 1, 1)); // [B, 1, V]
+    if let Some(bias) = bias {
+        logits = logits.cast(burn::tensor::DType::F32) + bias.clone();
+    }
     logits
         .argmax(2)
         .into_data()
@@ -70,7 +74,34 @@ pub fn greedy<B: Backend>(
     batch: &MultimodalBatch,
     options: &GenerateOptions,
 ) -> Result<Vec<Vec<u32>>> {
+    greedy_constrained(model, config, batch, options, None)
+}
+
+/// [`greedy`] restricted to the `allowed` token ids (the argmax over those only; FAST decodes
+/// over its action tokens and the end token). `None` allows every token.
+pub fn greedy_constrained<B: Backend>(
+    model: &Qwen3VlForConditionalGeneration<B>,
+    config: &Qwen3VlConfig,
+    batch: &MultimodalBatch,
+    options: &GenerateOptions,
+    allowed: Option<&[u32]>,
+) -> Result<Vec<Vec<u32>>> {
     let b = batch.batch_size();
+    let bias = match allowed {
+        Some(ids) => {
+            let v = model.vocab_rows();
+            let mut row = vec![f32::NEG_INFINITY; v];
+            for &i in ids {
+                let slot = row.get_mut(i as usize).ok_or_else(|| {
+                    starvla_core::Error::Input(format!("allowed token {i} is outside the vocabulary of {v}"))
+                })?;
+                *slot = 0.0;
+            }
+            let device = model.model.language_model.embed_tokens.weight.device();
+            Some(Tensor::<B, 3>::from_data(TensorData::new(row, [1, 1, v]), &device))
+        }
+        None => None,
+    };
     let mut out = vec![Vec::with_capacity(options.max_new_tokens); b];
     if options.max_new_tokens == 0 {
         return Ok(out);
@@ -84,6 +115,7 @@ pub fn greedy<B: Backend>(
     let mut next = argmax_last(
         model,
         prefill.hidden_states.last().expect("final hidden").clone(),
+        bias.as_ref(),
     );
     let mut done = vec![false; b];
     for step in 0..options.max_new_tokens {
@@ -129,7 +161,7 @@ pub fn greedy<B: Backend>(
             Some(&mut cache),
             false,
         );
-        next = argmax_last(model, hidden.last().expect("final hidden").clone());
+        next = argmax_last(model, hidden.last().expect("final hidden").clone(), bias.as_ref());
     }
     Ok(out)
 }

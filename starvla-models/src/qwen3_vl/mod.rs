@@ -20,9 +20,11 @@
 //! after layers `1..=len(deepstack_visual_indexes)`, at the image tokens), and entry `L` the last
 //! layer's output after the final RMSNorm (what StarVLA's heads read as `hidden_states[-1]`).
 
+pub mod backbone;
 pub mod chat;
 pub mod config;
 pub mod generate;
+pub mod lm_loss;
 pub mod positions;
 pub mod processor;
 pub mod text;
@@ -34,7 +36,7 @@ use std::path::Path;
 
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
-use burn::tensor::{Bool, Int, Tensor, TensorData, backend::Backend};
+use burn::tensor::{Bool, Distribution, Int, Tensor, TensorData, backend::Backend};
 use starvla_core::tensor_io::{LoadOptions, LoadReport, TensorSource, load_module};
 use starvla_core::{Backbone, BackboneOutput, BackboneRequest, Error, Result, RgbImage};
 
@@ -43,6 +45,7 @@ use config::Qwen3VlConfig;
 use processor::{ImageProcessor, ImageProcessorConfig, ProcessedImage};
 use text::{Deepstack, KvCache, TextModel, TextModelConfig};
 use vision::{VisionModel, VisionModelConfig};
+pub use backbone::{QwenBackbone, ChatSample};
 pub use weights::Precision;
 
 /// HF `Qwen3VLModel`: parameters under `model.`.
@@ -108,6 +111,22 @@ pub struct ForwardOutput<B: Backend> {
     pub rope: positions::RopeIndex,
 }
 
+/// `table` `[V, H]` -> `[max(V, first + count), H]` with rows `first..first + count` drawn from
+/// N(0, 0.02) (zero rows fill any gap between `V` and `first`).
+fn splice_rows<B: Backend>(table: Tensor<B, 2>, first: usize, count: usize) -> Tensor<B, 2> {
+    let [v, h] = table.dims();
+    let (device, dtype) = (table.device(), table.dtype());
+    let mut parts = vec![table.clone().narrow(0, 0, first.min(v))];
+    if first > v {
+        parts.push(Tensor::<B, 2>::zeros([first - v, h], &device).cast(dtype));
+    }
+    parts.push(Tensor::<B, 2>::random([count, h], Distribution::Normal(0.0, 0.02), &device).cast(dtype));
+    if first + count < v {
+        parts.push(table.narrow(0, first + count, v - first - count));
+    }
+    Tensor::cat(parts, 0)
+}
+
 fn bool_tensor<B: Backend>(mask: &[Vec<bool>], device: &B::Device) -> Tensor<B, 2, Bool> {
     let (b, l) = (mask.len(), mask.first().map_or(0, |r| r.len()));
     let data: Vec<bool> = mask.iter().flatten().copied().collect();
@@ -156,6 +175,26 @@ impl<B: Backend> Qwen3VlForConditionalGeneration<B> {
 
     pub fn num_layers(&self) -> usize {
         self.model.language_model.layers.len()
+    }
+
+    /// Rows of the token embedding (the model's vocabulary size).
+    pub fn vocab_rows(&self) -> usize {
+        self.model.language_model.embed_tokens.weight.dims()[0]
+    }
+
+    /// Makes room for `count` new tokens at ids `first..first + count` (HF's
+    /// `resize_token_embeddings` when the tokenizer grows): the embedding and, when untied, the
+    /// `lm_head` grow to at least `first + count` rows, and the rows of the new ids are drawn from
+    /// N(0, 0.02) (StarVLA's initialisation of added tokens); every other row keeps its value.
+    pub fn init_new_tokens(mut self, first: usize, count: usize) -> Self {
+        let embed = self.model.language_model.embed_tokens.weight.val(); // [V, H]
+        let embed = splice_rows(embed, first, count);
+        self.model.language_model.embed_tokens.weight = burn::module::Param::from_tensor(embed);
+        if let Some(head) = self.lm_head.as_mut() {
+            let w = head.weight.val().transpose(); // burn stores [H, V]
+            head.weight = burn::module::Param::from_tensor(splice_rows(w, first, count).transpose());
+        }
+        self
     }
 
     /// `[B, L, H]` -> logits `[B, L, V]`.
@@ -324,39 +363,90 @@ impl<B: Backend> Qwen3Vl<B> {
     /// Chat-templated, tokenised, left-padded batch: one user turn per prompt with its images
     /// first, then its text.
     pub fn prepare(&self, prompts: &[(Vec<RgbImage>, String)]) -> Result<MultimodalBatch> {
-        let merge = self.processor.config.merge_size;
-        let mut images = Vec::new();
-        let mut rows = Vec::new();
-        for (imgs, text) in prompts {
-            let processed: Vec<ProcessedImage> = imgs
-                .iter()
-                .map(|i| self.processor.process(i))
-                .collect::<Result<_>>()?;
-            let tokens: Vec<usize> = processed.iter().map(|p| p.num_tokens(merge)).collect();
-            let prompt = chat::expand_image_pads(
-                &self.chat_template.render_user_turn(imgs.len(), text)?,
-                &tokens,
-            )?;
-            rows.push(self.tokenizer.encode(&prompt)?);
-            images.extend(processed);
-        }
-        let l = rows.iter().map(Vec::len).max().unwrap_or(0);
-        let pad = self.tokenizer.pad_id;
-        let mut input_ids = Vec::with_capacity(rows.len());
-        let mut attention_mask = Vec::with_capacity(rows.len());
-        for r in rows {
-            let n = l - r.len();
-            attention_mask.push((0..l).map(|j| j >= n).collect());
-            let mut ids = vec![pad; n];
-            ids.extend(r);
-            input_ids.push(ids);
-        }
-        Ok(MultimodalBatch {
-            input_ids,
-            attention_mask,
-            images,
-        })
+        prepare_user_turns(&self.processor, &self.tokenizer, &self.chat_template, prompts)
     }
+}
+
+/// Chat-templated, tokenised, left-padded batch: one user turn per prompt with its images first,
+/// then its text, then the generation prompt.
+pub fn prepare_user_turns(
+    processor: &ImageProcessor,
+    tokenizer: &QwenTokenizer,
+    template: &chat::ChatTemplate,
+    prompts: &[(Vec<RgbImage>, String)],
+) -> Result<MultimodalBatch> {
+    let rendered = prompts
+        .iter()
+        .map(|(imgs, text)| Ok((imgs.clone(), template.render_user_turn(imgs.len(), text)?)))
+        .collect::<Result<Vec<_>>>()?;
+    prepare_rendered(processor, tokenizer, &rendered)
+}
+
+/// Tokenised, left-padded batch of already rendered chat texts, each holding one
+/// `<|image_pad|>` per image (expanded here to the image's visual tokens).
+pub fn prepare_rendered(
+    processor: &ImageProcessor,
+    tokenizer: &QwenTokenizer,
+    prompts: &[(Vec<RgbImage>, String)],
+) -> Result<MultimodalBatch> {
+    let merge = processor.config.merge_size;
+    let mut images = Vec::new();
+    let mut rows = Vec::new();
+    for (imgs, text) in prompts {
+        let processed: Vec<ProcessedImage> = imgs
+            .iter()
+            .map(|i| processor.process(i))
+            .collect::<Result<_>>()?;
+        let tokens: Vec<usize> = processed.iter().map(|p| p.num_tokens(merge)).collect();
+        let prompt = chat::expand_image_pads(text, &tokens)?;
+        rows.push(tokenizer.encode(&prompt)?);
+        images.extend(processed);
+    }
+    Ok(left_pad(rows, tokenizer.pad_id, images))
+}
+
+/// Left-pads token rows into a batch.
+pub fn left_pad(rows: Vec<Vec<u32>>, pad: u32, images: Vec<ProcessedImage>) -> MultimodalBatch {
+    let l = rows.iter().map(Vec::len).max().unwrap_or(0);
+    let mut input_ids = Vec::with_capacity(rows.len());
+    let mut attention_mask = Vec::with_capacity(rows.len());
+    for r in rows {
+        let n = l - r.len();
+        attention_mask.push((0..l).map(|j| j >= n).collect());
+        let mut ids = vec![pad; n];
+        ids.extend(r);
+        input_ids.push(ids);
+    }
+    MultimodalBatch {
+        input_ids,
+        attention_mask,
+        images,
+    }
+}
+
+/// Per example, the positions of each named token's id (see [`QwenTokenizer::placeholder_id`]).
+pub fn named_positions(
+    tokenizer: &QwenTokenizer,
+    batch: &MultimodalBatch,
+    names: &[String],
+) -> Result<BTreeMap<String, Vec<Vec<usize>>>> {
+    let mut out = BTreeMap::new();
+    for name in names {
+        let id = tokenizer.placeholder_id(name)?;
+        let per: Vec<Vec<usize>> = batch
+            .input_ids
+            .iter()
+            .map(|row| {
+                row.iter()
+                    .enumerate()
+                    .filter(|(_, t)| **t == id)
+                    .map(|(j, _)| j)
+                    .collect()
+            })
+            .collect();
+        out.insert(name.clone(), per);
+    }
+    Ok(out)
 }
 
 impl<B: Backend> Backbone<B> for Qwen3Vl<B> {
@@ -380,22 +470,7 @@ impl<B: Backend> Backbone<B> for Qwen3Vl<B> {
             })
             .collect();
         let batch = self.prepare(&prompts)?;
-        let mut named_positions = BTreeMap::new();
-        for name in &request.named_tokens {
-            let id = self.tokenizer.token_id(name)?;
-            let per: Vec<Vec<usize>> = batch
-                .input_ids
-                .iter()
-                .map(|row| {
-                    row.iter()
-                        .enumerate()
-                        .filter(|(_, t)| **t == id)
-                        .map(|(j, _)| j)
-                        .collect()
-                })
-                .collect();
-            named_positions.insert(name.clone(), per);
-        }
+        let named_positions = named_positions(&self.tokenizer, &batch, &request.named_tokens)?;
         let out = self.model.forward(&self.config, &batch, true, None)?;
         Ok(BackboneOutput {
             hidden_states: out.hidden_states,

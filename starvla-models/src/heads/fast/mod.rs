@@ -1,0 +1,25 @@
+//! **FAST** (Pertsch et al. 2025, "FAST: Efficient Action Tokenization for Vision-Language-Action
+//! Models"; StarVLA's `QwenFast`, after pi0-FAST): actions become discrete tokens the VLM predicts
+//! as its answer.
+//!
+//! - [`dct`]: the orthonormal DCT-II along time and its inverse;
+//! - [`tokenizer`]: scale, round, offset, byte-level BPE (fitted here or loaded from a FAST
+//!   processor directory);
+//! - [`qwen_fast`]: the `QwenFast` framework: BPE id `k` is the LLM token `<robot_action_k>`,
+//!   training is causal-LM cross-entropy on the action answer, inference a generation constrained
+//!   to action tokens and the end token.
+
+pub mod dct;
+pub mod qwen_fast;
+pub mod tokenizer;
+
+pub use qwen_fast::QwenFast;
+pub use tokenizer::FastTokenizer;
+
+/// LLM tokens appended for FAST (StarVLA: 2048, Qwen3-VL ids 151669..153716).
+pub const ACTION_TOKEN_COUNT: usize = 2048;
+
+/// The LLM token of BPE id `k`.
+pub fn action_token(k: usize) -> String {
+    format!("<robot_action_{k}>")
+}

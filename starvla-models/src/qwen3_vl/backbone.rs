@@ -1,0 +1,163 @@
+//! Qwen3-VL as a StarVLA backbone (`qwen_vl_interface`): raw examples -> StarVLA's prompt -> the
+//! processor -> the model with every hidden state.
+//!
+//! The prompt is StarVLA's (contracts §3): one user turn, the example's images first, then the
+//! text `CoT_prompt` with `{instruction}` filled (the bare instruction without a template) and the
+//! head's prompt suffix appended, chat-templated with `add_generation_prompt=True`, left-padded.
+//! The module's parameters sit under `model.` (HF's `Qwen3VLForConditionalGeneration`), so a
+//! framework's paths are StarVLA's `qwen_vl_interface.model.model.language_model...`.
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::tensor::backend::Backend;
+use starvla_core::{Backbone, BackboneOutput, BackboneRequest, Error, Result, RgbImage};
+
+use super::chat::{ChatTemplate, QwenTokenizer};
+use super::config::Qwen3VlConfig;
+use super::processor::{ImageProcessor, ImageProcessorConfig};
+use super::{MultimodalBatch, Precision, Qwen3Vl, Qwen3VlForConditionalGeneration, named_positions, prepare_rendered};
+
+/// Qwen3-VL with its processor, tokenizer, chat template and StarVLA prompt template.
+#[derive(Module, Debug)]
+pub struct QwenBackbone<B: Backend> {
+    /// HF `Qwen3VLForConditionalGeneration`.
+    pub model: Qwen3VlForConditionalGeneration<B>,
+    pub config: Qwen3VlConfig,
+    pub processor: ImageProcessor,
+    pub tokenizer: QwenTokenizer,
+    pub chat_template: ChatTemplate,
+    /// StarVLA's `datasets.vla_data.CoT_prompt` (with `{instruction}`); `None` = the instruction.
+    pub cot_prompt: Option<String>,
+}
+
+/// A chat conversation for the causal-LM loss (VLM co-training): images in `<|image_pad|>`
+/// order and the rendered chat text as segments, each saying whether its tokens carry the loss
+/// (assistant turns). starvla-data's `VlmSample` converts to this.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChatSample {
+    pub images: Vec<RgbImage>,
+    /// `(text, carries_loss)`; text holds one `<|image_pad|>` per image.
+    pub segments: Vec<(String, bool)>,
+}
+
+impl<B: Backend> From<Qwen3Vl<B>> for QwenBackbone<B> {
+    fn from(v: Qwen3Vl<B>) -> Self {
+        Self {
+            model: v.model,
+            config: v.config,
+            processor: v.processor,
+            tokenizer: v.tokenizer,
+            chat_template: v.chat_template,
+            cot_prompt: None,
+        }
+    }
+}
+
+impl<B: Backend> QwenBackbone<B> {
+    /// Loads an HF snapshot (`config.json`, weights, `tokenizer.json`, chat template, processor).
+    pub fn from_dir(dir: &Path, precision: Precision, device: &B::Device) -> Result<Self> {
+        check_snapshot_dir(dir)?;
+        Ok(Qwen3Vl::<B>::from_dir(dir, precision, device)?.into())
+    }
+
+    /// The snapshot's config, tokenizer, template and processor with randomly initialised weights
+    /// (burn's default initialisers, drawn from the backend's seeded RNG).
+    pub fn random_from_dir(dir: &Path, precision: Precision, device: &B::Device) -> Result<Self> {
+        check_snapshot_dir(dir)?;
+        let config = Qwen3VlConfig::from_dir(dir)?;
+        let model = Qwen3VlForConditionalGeneration::<B>::init(&config, device);
+        let model = match precision {
+            Precision::F32 => model,
+            other => super::weights::cast_module(model, other.dtype()),
+        };
+        Ok(Self {
+            processor: ImageProcessor::new(ImageProcessorConfig::from_dir(dir)?),
+            tokenizer: QwenTokenizer::from_dir(dir)?,
+            chat_template: ChatTemplate::from_dir(dir)?,
+            config,
+            model,
+            cot_prompt: None,
+        })
+    }
+
+    pub fn with_cot_prompt(mut self, cot_prompt: Option<String>) -> Self {
+        self.cot_prompt = cot_prompt;
+        self
+    }
+
+    /// The user text of one example: `CoT_prompt` filled with the instruction, then `suffix`.
+    pub fn user_text(&self, instruction: &str, suffix: &str) -> String {
+        let body = match &self.cot_prompt {
+            Some(t) => t.replace("{instruction}", instruction),
+            None => instruction.to_string(),
+        };
+        format!("{body}{suffix}")
+    }
+
+    /// The rendered user turn (generation prompt included) of each example, with its images.
+    pub fn user_turns(&self, request: &BackboneRequest<'_>) -> Result<Vec<(Vec<RgbImage>, String)>> {
+        request
+            .examples
+            .iter()
+            .enumerate()
+            .map(|(i, ex)| {
+                let suffix = request.prompt_suffixes.get(i).map_or("", String::as_str);
+                let text = self.user_text(&ex.instruction, suffix);
+                Ok((ex.images.clone(), self.chat_template.render_user_turn(ex.images.len(), &text)?))
+            })
+            .collect()
+    }
+
+    /// Tokenised, left-padded batch of rendered chat texts (one `<|image_pad|>` per image).
+    pub fn prepare_rendered(&self, prompts: &[(Vec<RgbImage>, String)]) -> Result<MultimodalBatch> {
+        prepare_rendered(&self.processor, &self.tokenizer, prompts)
+    }
+
+    /// Appends `tokens` to the vocabulary as special tokens, growing the embedding (and an untied
+    /// `lm_head`) with N(0, 0.02) rows for them; returns the id of the first. Tokens the tokenizer
+    /// already holds (a checkpoint that was extended before) keep their ids and weights.
+    pub fn add_tokens(mut self, tokens: &[String]) -> Result<(Self, u32)> {
+        let known = tokens.first().and_then(|t| self.tokenizer.tokenizer.token_to_id(t)).is_some();
+        let first = self.tokenizer.add_special_tokens(tokens)?;
+        let end = first as usize + tokens.len();
+        if !known || self.model.vocab_rows() < end {
+            self.model = self.model.init_new_tokens(first as usize, tokens.len());
+        }
+        self.config.text_config.vocab_size = self.model.vocab_rows();
+        Ok((self, first))
+    }
+}
+
+fn check_snapshot_dir(dir: &Path) -> Result<()> {
+    if !dir.is_dir() {
+        return Err(Error::Input(format!(
+            "framework.qwenvl.base_vlm: `{}` is not a directory; point it at a local HF snapshot \
+             (config.json, tokenizer.json, safetensors): snapshots cannot be downloaded here",
+            dir.display()
+        )));
+    }
+    Ok(())
+}
+
+impl<B: Backend> Backbone<B> for QwenBackbone<B> {
+    fn hidden_size(&self) -> usize {
+        self.model.hidden_size()
+    }
+
+    fn num_layers(&self) -> usize {
+        self.model.num_layers()
+    }
+
+    fn encode(&self, request: &BackboneRequest<'_>) -> Result<BackboneOutput<B>> {
+        starvla_core::example::validate_batch(request.examples)?;
+        let batch = self.prepare_rendered(&self.user_turns(request)?)?;
+        let named_positions = named_positions(&self.tokenizer, &batch, &request.named_tokens)?;
+        let out = self.model.forward(&self.config, &batch, true, None)?;
+        Ok(BackboneOutput {
+            hidden_states: out.hidden_states,
+            attention_mask: out.attention_mask,
+            named_positions,
+        })
+    }
+}

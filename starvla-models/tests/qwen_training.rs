@@ -1,0 +1,173 @@
+//! QwenOFT and QwenFast learn a small synthetic task on the CPU, from the tiny Qwen3-VL config of
+//! fixtures/qwen3_vl/model_a with random weights (hidden 64, 3 layers; vision 32 wide, 3 blocks):
+//! the image colour (red / blue) sets the y of the chunk, the instruction (left / right) the
+//! direction of x, so neither input alone decides the action. A plain burn AdamW loop trains the
+//! whole model; the loss must fall at least 5x and `predict_action` must recover every chunk.
+//! Also prints the heads' parameter counts at StarVLA's default size (Qwen3-VL-4B).
+
+use std::path::{Path, PathBuf};
+
+use burn::backend::{Autodiff, NdArray};
+use burn::module::{AutodiffModule, Module};
+use burn::optim::{AdamWConfig, GradientsParams, Optimizer};
+use starvla_core::config::TrainConfig;
+use starvla_core::framework::IntoScalarF64;
+use starvla_core::{Example, Framework, Matrix, RgbImage};
+use starvla_models::frameworks::{AnyFramework, build};
+use starvla_models::heads::OftHeadConfig;
+
+type AB = Autodiff<NdArray<f32>>;
+
+const T: usize = 4;
+const D: usize = 2;
+
+fn model_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/qwen3_vl/model_a")
+}
+
+fn cfg(name: &str, extra: &str) -> TrainConfig {
+    let text = format!(
+        "framework:\n  name: {name}\n  qwenvl: {{base_vlm: '{}', random_init: true}}\n  action_model: {{action_dim: {D}, action_horizon: {T}{extra}}}\n",
+        model_dir().display()
+    );
+    TrainConfig::from_yaml_str(&text, "test.yaml").unwrap()
+}
+
+/// Seeded build with every (lazily initialised) parameter materialised under one lock: burn's
+/// RNG is global and the tests of this binary run in parallel.
+fn seeded_build(cfg: &TrainConfig, seed: u64) -> AnyFramework<AB> {
+    static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _guard = INIT.lock().unwrap();
+    <AB as burn::tensor::backend::Backend>::seed(&Default::default(), seed);
+    let m = build::<AB>(cfg, &Default::default()).unwrap();
+    starvla_core::tensor_io::param_shapes::<AB, _>(&m);
+    m
+}
+
+/// The chunk of (colour, direction): x moves 0.2 per step left or right, y is +-0.5 by colour.
+fn target(color: usize, dir: usize) -> Matrix {
+    let sx = if dir == 0 { -1.0 } else { 1.0 };
+    let y = if color == 0 { 0.5 } else { -0.5 };
+    let rows: Vec<Vec<f32>> = (0..T).map(|t| vec![sx * 0.2 * (t + 1) as f32, y]).collect();
+    Matrix::from_rows(&rows).unwrap()
+}
+
+fn example(color: usize, dir: usize, variant: u32) -> Example {
+    // 32x32 (one visual token after the 2x2 merge), a deterministic speckle per variant.
+    let base = if color == 0 { [200u8, 40, 40] } else { [40u8, 40, 200] };
+    let mut data = Vec::with_capacity(32 * 32 * 3);
+    for i in 0..32 * 32u32 {
+        let n = (i.wrapping_mul(2654435761).wrapping_add(variant * 97) >> 27) as u8;
+        data.extend(base.iter().map(|&c| c.saturating_add(n)));
+    }
+    let instruction = if dir == 0 { "move the gripper left" } else { "move the gripper right" };
+    Example::new(vec![RgbImage::new(32, 32, data).unwrap()], instruction).with_action(target(color, dir))
+}
+
+fn task(variant: u32) -> Vec<Example> {
+    (0..4).map(|k| example(k / 2, k % 2, variant + k as u32)).collect()
+}
+
+/// Full-batch AdamW until the loss is 20x below its start (or `max_steps`); returns the model,
+/// the first and the last loss.
+fn train(mut model: AnyFramework<AB>, examples: &[Example], lr: f64, max_steps: usize) -> (AnyFramework<AB>, f64, f64) {
+    let mut optim = AdamWConfig::new().with_weight_decay(0.0).init::<AB, AnyFramework<AB>>();
+    let (mut first, mut last) = (f64::NAN, f64::NAN);
+    for step in 0..max_steps {
+        let loss = model.forward(examples).unwrap().action_loss().unwrap().clone();
+        last = loss.clone().into_scalar_f64();
+        if step == 0 {
+            first = last;
+        }
+        if step % 20 == 0 {
+            println!("step {step}: loss {last:.5}");
+        }
+        if last < first / 20.0 {
+            println!("step {step}: loss {last:.5} (stop)");
+            break;
+        }
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        model = optim.step(lr, model, grads);
+    }
+    (model, first, last)
+}
+
+fn max_error(pred: burn::tensor::Tensor<NdArray<f32>, 3>, examples: &[Example]) -> f32 {
+    let p: Vec<f32> = pred.into_data().iter::<f32>().collect();
+    let want: Vec<f32> = examples.iter().flat_map(|e| e.action.as_ref().unwrap().as_slice().to_vec()).collect();
+    assert_eq!(p.len(), want.len());
+    p.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max)
+}
+
+#[test]
+fn qwen_oft_learns_the_image_and_instruction_task() {
+    let model = seeded_build(&cfg("QwenOFT", ""), 5);
+    let examples: Vec<Example> = task(0).into_iter().chain(task(10)).collect();
+    let (model, first, last) = train(model, &examples, 2e-3, 300);
+    println!("QwenOFT L1: {first:.4} -> {last:.4} ({:.1}x)", first / last);
+    assert!(last * 5.0 <= first, "loss fell only {first} -> {last}");
+    // Unseen speckle variants: the mapping, not the pixels, was learned.
+    let held_out = task(100);
+    let err = max_error(model.valid().predict_action(&held_out).unwrap(), &held_out);
+    println!("QwenOFT held-out max abs action error {err:.4} (tolerance 0.1)");
+    assert!(err < 0.1, "max abs error {err}");
+}
+
+#[test]
+fn qwen_fast_learns_the_task_and_decodes_its_answers() {
+    let mut model = seeded_build(&cfg("QwenFast", ""), 6);
+    let examples: Vec<Example> = task(0).into_iter().chain(task(10)).collect();
+    // Training without a tokenizer is a named error; fitting on the data saves it in the run dir.
+    let err = model.forward(&examples).unwrap_err().to_string();
+    assert!(err.contains("no action tokenizer"), "{err}");
+    let run = tempfile::tempdir().unwrap();
+    model = model.fit_to_data(&examples, run.path()).unwrap();
+    let saved = run.path().join("fast_tokenizer");
+    assert!(saved.join("processor_config.json").exists() && saved.join("tokenizer.json").exists());
+    let (model, first, last) = train(model, &examples, 2e-3, 300);
+    println!("QwenFast CE: {first:.4} -> {last:.4} ({:.1}x)", first / last);
+    assert!(last * 5.0 <= first, "loss fell only {first} -> {last}");
+    let held_out = task(100);
+    let valid = model.valid();
+    let err = max_error(valid.predict_action(&held_out).unwrap(), &held_out);
+    // Exactly right tokens leave only the quantisation error: 0.5 / scale * sqrt(T) = 0.1.
+    println!("QwenFast held-out max abs action error {err:.4} (tolerance 0.1, the quantisation bound)");
+    assert!(err <= 0.1 + 1e-4, "max abs error {err}");
+
+    // The saved tokenizer loads through the config key and tokenises identically.
+    let AnyFramework::QwenFast(fast) = &valid else { panic!("QwenFast") };
+    let reloaded = seeded_build(&cfg("QwenFast", &format!(", fast_tokenizer: '{}'", saved.display())), 6);
+    let AnyFramework::QwenFast(reloaded) = &reloaded else { panic!("QwenFast") };
+    for ex in &examples {
+        let a = ex.action.as_ref().unwrap();
+        assert_eq!(fast.action_ids(a).unwrap(), reloaded.action_ids(a).unwrap());
+    }
+    // Answers that do not decode are errors naming why, never zeros.
+    let err = fast.decode_answer(&[fast.end_token]).unwrap_err().to_string();
+    assert!(err.contains("0 DCT coefficients"), "{err}");
+    let err = fast.decode_answer(&[3, fast.end_token]).unwrap_err().to_string();
+    assert!(err.contains("token 3 is not an action token"), "{err}");
+}
+
+#[test]
+fn head_parameter_counts_at_starvla_default_sizes() {
+    use starvla_models::qwen3_vl::config::{QWEN3_VL_4B_CONFIG, Qwen3VlConfig};
+    let c = Qwen3VlConfig::from_json_str(QWEN3_VL_4B_CONFIG, "4b").unwrap();
+    let h = c.text_config.hidden_size;
+    // OFT at Qwen3-VL-4B: input H, MLPResNet width 2H, 7-dim actions, chunk 8 (StarVLA defaults).
+    let oft = OftHeadConfig::new(h, 2 * h, 7, 8).init::<NdArray<f32>>(&Default::default());
+    let n_oft = oft.num_params();
+    println!("OFT head (Qwen3-VL-4B, H={h}, hidden 2H, D=7): {n_oft} parameters");
+    let expected = 2 * h + (h * 2 * h + 2 * h) + 2 * (2 * 2 * h + 2 * h * 2 * h + 2 * h) + 2 * 2 * h + (2 * h * 7 + 7);
+    assert_eq!(n_oft, expected);
+    // FAST adds 2048 action tokens at ids 151669..153716: the tied embedding grows to 153717 rows.
+    let first = 151669usize;
+    let rows = c.text_config.vocab_size.max(first + 2048);
+    let tied = c.tied_embeddings();
+    let added = (rows - c.text_config.vocab_size) * h * if tied { 1 } else { 2 };
+    println!(
+        "FAST on Qwen3-VL-4B (tied: {tied}): embedding {} -> {rows} rows, {added} new parameters, {} rows drawn N(0, 0.02)",
+        c.text_config.vocab_size, 2048
+    );
+    assert_eq!(rows, 153717);
+}
