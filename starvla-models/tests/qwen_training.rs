@@ -33,11 +33,16 @@ fn cfg(name: &str, extra: &str) -> TrainConfig {
     TrainConfig::from_yaml_str(&text, "test.yaml").unwrap()
 }
 
-/// Seeded build with every (lazily initialised) parameter materialised under one lock: burn's
-/// RNG is global and the tests of this binary run in parallel.
+/// burn's RNG is global and the tests of this binary run in parallel threads: each training test
+/// holds this lock from its seeded build to its last prediction, and every other test that
+/// initialises parameters holds it too, so that no test draws from the RNG in between.
+fn rng_lock() -> std::sync::MutexGuard<'static, ()> {
+    static RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    RNG.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Seeded build with every (lazily initialised) parameter materialised; call under [`rng_lock`].
 fn seeded_build(cfg: &TrainConfig, seed: u64) -> AnyFramework<AB> {
-    static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    let _guard = INIT.lock().unwrap();
     <AB as burn::tensor::backend::Backend>::seed(&Default::default(), seed);
     let m = build::<AB>(cfg, &Default::default()).unwrap();
     starvla_core::tensor_io::param_shapes::<AB, _>(&m);
@@ -68,9 +73,9 @@ fn task(variant: u32) -> Vec<Example> {
     (0..4).map(|k| example(k / 2, k % 2, variant + k as u32)).collect()
 }
 
-/// Full-batch AdamW until the loss is 20x below its start (or `max_steps`); returns the model,
-/// the first and the last loss.
-fn train(mut model: AnyFramework<AB>, examples: &[Example], lr: f64, max_steps: usize) -> (AnyFramework<AB>, f64, f64) {
+/// Full-batch AdamW until the loss is `factor` times below its start (or `max_steps`); returns the
+/// model, the first and the last loss.
+fn train(mut model: AnyFramework<AB>, examples: &[Example], lr: f64, max_steps: usize, factor: f64) -> (AnyFramework<AB>, f64, f64) {
     let mut optim = AdamWConfig::new().with_weight_decay(0.0).init::<AB, AnyFramework<AB>>();
     let (mut first, mut last) = (f64::NAN, f64::NAN);
     for step in 0..max_steps {
@@ -82,7 +87,7 @@ fn train(mut model: AnyFramework<AB>, examples: &[Example], lr: f64, max_steps: 
         if step % 20 == 0 {
             println!("step {step}: loss {last:.5}");
         }
-        if last < first / 20.0 {
+        if last < first / factor {
             println!("step {step}: loss {last:.5} (stop)");
             break;
         }
@@ -101,9 +106,11 @@ fn max_error(pred: burn::tensor::Tensor<NdArray<f32>, 3>, examples: &[Example]) 
 
 #[test]
 fn qwen_oft_learns_the_image_and_instruction_task() {
+    let _rng = rng_lock();
     let model = seeded_build(&cfg("QwenOFT", ""), 5);
     let examples: Vec<Example> = task(0).into_iter().chain(task(10)).collect();
-    let (model, first, last) = train(model, &examples, 2e-3, 300);
+    // To 40x below the start: the held-out tolerance below needs the margin.
+    let (model, first, last) = train(model, &examples, 2e-3, 300, 40.0);
     println!("QwenOFT L1: {first:.4} -> {last:.4} ({:.1}x)", first / last);
     assert!(last * 5.0 <= first, "loss fell only {first} -> {last}");
     // Unseen speckle variants: the mapping, not the pixels, was learned.
@@ -115,6 +122,7 @@ fn qwen_oft_learns_the_image_and_instruction_task() {
 
 #[test]
 fn qwen_fast_learns_the_task_and_decodes_its_answers() {
+    let _rng = rng_lock();
     let mut model = seeded_build(&cfg("QwenFast", ""), 6);
     let examples: Vec<Example> = task(0).into_iter().chain(task(10)).collect();
     // Training without a tokenizer is a named error; fitting on the data saves it in the run dir.
@@ -124,7 +132,13 @@ fn qwen_fast_learns_the_task_and_decodes_its_answers() {
     model = model.fit_to_data(&examples, run.path()).unwrap();
     let saved = run.path().join("fast_tokenizer");
     assert!(saved.join("processor_config.json").exists() && saved.join("tokenizer.json").exists());
-    let (model, first, last) = train(model, &examples, 2e-3, 300);
+    if let AnyFramework::QwenFast(f) = &model {
+        for ex in &examples[..4] {
+            println!("answer tokens: {:?}", f.action_ids(ex.action.as_ref().unwrap()).unwrap());
+        }
+    }
+    // To 200x below the start: the answer's end tokens are easy, the action tokens must be sure.
+    let (model, first, last) = train(model, &examples, 2e-3, 300, 200.0);
     println!("QwenFast CE: {first:.4} -> {last:.4} ({:.1}x)", first / last);
     assert!(last * 5.0 <= first, "loss fell only {first} -> {last}");
     let held_out = task(100);
@@ -151,6 +165,8 @@ fn qwen_fast_learns_the_task_and_decodes_its_answers() {
 
 #[test]
 fn head_parameter_counts_at_starvla_default_sizes() {
+    // Initialising the head draws from the RNG too.
+    let _rng = rng_lock();
     use starvla_models::qwen3_vl::config::{QWEN3_VL_4B_CONFIG, Qwen3VlConfig};
     let c = Qwen3VlConfig::from_json_str(QWEN3_VL_4B_CONFIG, "4b").unwrap();
     let h = c.text_config.hidden_size;

@@ -187,12 +187,14 @@ impl<B: Backend> Qwen3VlForConditionalGeneration<B> {
     /// `lm_head` grow to at least `first + count` rows, and the rows of the new ids are drawn from
     /// N(0, 0.02) (StarVLA's initialisation of added tokens); every other row keeps its value.
     pub fn init_new_tokens(mut self, first: usize, count: usize) -> Self {
+        // The grown tables are detached into new leaves (under autodiff, `cat` of parameters is a
+        // tracked intermediate, which cannot become a parameter).
         let embed = self.model.language_model.embed_tokens.weight.val(); // [V, H]
-        let embed = splice_rows(embed, first, count);
+        let embed = splice_rows(embed, first, count).detach();
         self.model.language_model.embed_tokens.weight = burn::module::Param::from_tensor(embed);
         if let Some(head) = self.lm_head.as_mut() {
             let w = head.weight.val().transpose(); // burn stores [H, V]
-            head.weight = burn::module::Param::from_tensor(splice_rows(w, first, count).transpose());
+            head.weight = burn::module::Param::from_tensor(splice_rows(w, first, count).transpose().detach());
         }
         self
     }
