@@ -16,7 +16,10 @@ use starvla_core::{Backbone, BackboneOutput, BackboneRequest, Error, Result, Rgb
 use super::chat::{ChatTemplate, QwenTokenizer};
 use super::config::Qwen3VlConfig;
 use super::processor::{ImageProcessor, ImageProcessorConfig};
-use super::{MultimodalBatch, Precision, Qwen3Vl, Qwen3VlForConditionalGeneration, named_positions, prepare_rendered};
+use super::{
+    MultimodalBatch, Precision, Qwen3Vl, Qwen3VlForConditionalGeneration, named_positions,
+    prepare_rendered,
+};
 
 /// Qwen3-VL with its processor, tokenizer, chat template and StarVLA prompt template.
 #[derive(Module, Debug)]
@@ -96,7 +99,10 @@ impl<B: Backend> QwenBackbone<B> {
     }
 
     /// The rendered user turn (generation prompt included) of each example, with its images.
-    pub fn user_turns(&self, request: &BackboneRequest<'_>) -> Result<Vec<(Vec<RgbImage>, String)>> {
+    pub fn user_turns(
+        &self,
+        request: &BackboneRequest<'_>,
+    ) -> Result<Vec<(Vec<RgbImage>, String)>> {
         request
             .examples
             .iter()
@@ -104,7 +110,11 @@ impl<B: Backend> QwenBackbone<B> {
             .map(|(i, ex)| {
                 let suffix = request.prompt_suffixes.get(i).map_or("", String::as_str);
                 let text = self.user_text(&ex.instruction, suffix);
-                Ok((ex.images.clone(), self.chat_template.render_user_turn(ex.images.len(), &text)?))
+                Ok((
+                    ex.images.clone(),
+                    self.chat_template
+                        .render_user_turn(ex.images.len(), &text)?,
+                ))
             })
             .collect()
     }
@@ -118,7 +128,10 @@ impl<B: Backend> QwenBackbone<B> {
     /// `lm_head`) with N(0, 0.02) rows for them; returns the id of the first. Tokens the tokenizer
     /// already holds (a checkpoint that was extended before) keep their ids and weights.
     pub fn add_tokens(mut self, tokens: &[String]) -> Result<(Self, u32)> {
-        let known = tokens.first().and_then(|t| self.tokenizer.tokenizer.token_to_id(t)).is_some();
+        let known = tokens
+            .first()
+            .and_then(|t| self.tokenizer.tokenizer.token_to_id(t))
+            .is_some();
         let first = self.tokenizer.add_special_tokens(tokens)?;
         let end = first as usize + tokens.len();
         if !known || self.model.vocab_rows() < end {

@@ -44,13 +44,18 @@ pub struct QwenFast<B: Backend> {
 
 impl<B: Backend> QwenFast<B> {
     /// Extends the backbone's vocabulary with the 2048 action tokens.
-    pub fn new(backbone: QwenBackbone<B>, action_horizon: usize, action_dim: usize) -> Result<Self> {
+    pub fn new(
+        backbone: QwenBackbone<B>,
+        action_horizon: usize,
+        action_dim: usize,
+    ) -> Result<Self> {
         let names: Vec<String> = (0..ACTION_TOKEN_COUNT).map(action_token).collect();
         let (backbone, base) = backbone.add_tokens(&names)?;
-        let end_token = backbone
-            .tokenizer
-            .im_end_id
-            .ok_or_else(|| Error::Input(format!("QwenFast: the tokenizer has no `{IM_END}` to end answers with")))?;
+        let end_token = backbone.tokenizer.im_end_id.ok_or_else(|| {
+            Error::Input(format!(
+                "QwenFast: the tokenizer has no `{IM_END}` to end answers with"
+            ))
+        })?;
         Ok(Self {
             qwen_vl_interface: backbone,
             action_tokenizer: None,
@@ -146,7 +151,10 @@ impl<B: Backend> QwenFast<B> {
     /// malformed.
     pub fn decode_answer(&self, ids: &[u32]) -> Result<Matrix> {
         let tok = self.tokenizer()?;
-        let end = ids.iter().position(|&t| t == self.end_token).unwrap_or(ids.len());
+        let end = ids
+            .iter()
+            .position(|&t| t == self.end_token)
+            .unwrap_or(ids.len());
         let range = self.action_token_base..self.action_token_base + tok.bpe_vocab_size() as u32;
         let bpe = ids[..end]
             .iter()
@@ -190,7 +198,9 @@ impl<B: Backend> QwenFast<B> {
         let bb = &self.qwen_vl_interface;
         let chats = self.chats(examples, None)?;
         let (batch, _) = bb.tokenize_chats(&chats)?;
-        let mut allowed: Vec<u32> = (0..tok.bpe_vocab_size() as u32).map(|k| self.action_token_base + k).collect();
+        let mut allowed: Vec<u32> = (0..tok.bpe_vocab_size() as u32)
+            .map(|k| self.action_token_base + k)
+            .collect();
         allowed.push(self.end_token);
         let options = GenerateOptions {
             // Every BPE token decodes to at least one coefficient.
@@ -226,7 +236,10 @@ impl<B: Backend> Framework<B> for QwenFast<B> {
         let (batch, labels) = bb.tokenize_chats(&self.chats(examples, Some(&answers))?)?;
         let out = bb.model.forward(&bb.config, &batch, false, None)?;
         let last = out.hidden_states.last().expect("final hidden").clone();
-        Ok(Losses::action(causal_lm_loss(bb.model.logits(last), &labels)?))
+        Ok(Losses::action(causal_lm_loss(
+            bb.model.logits(last),
+            &labels,
+        )?))
     }
 
     fn predict_action(&self, examples: &[Example]) -> Result<Tensor<B, 3>> {
@@ -240,12 +253,25 @@ impl<B: Backend> Framework<B> for QwenFast<B> {
                 .map_err(|e| Error::Input(format!("example {i}: {e}")))?;
             for r in 0..t {
                 for (c, &v) in chunk.row(r).iter().enumerate() {
-                    let real = ex.action_mask.as_ref().is_none_or(|m| m.get(c).copied().unwrap_or(false));
+                    let real = ex
+                        .action_mask
+                        .as_ref()
+                        .is_none_or(|m| m.get(c).copied().unwrap_or(false));
                     data.push(if real { v } else { 0.0 });
                 }
             }
         }
-        let device = self.qwen_vl_interface.model.model.language_model.embed_tokens.weight.device();
-        Ok(Tensor::from_data(TensorData::new(data, [examples.len(), t, d]), &device))
+        let device = self
+            .qwen_vl_interface
+            .model
+            .model
+            .language_model
+            .embed_tokens
+            .weight
+            .device();
+        Ok(Tensor::from_data(
+            TensorData::new(data, [examples.len(), t, d]),
+            &device,
+        ))
     }
 }

@@ -70,7 +70,9 @@ fn to_chars(coeffs: &[i64], min_token: i64) -> Result<String> {
         .map(|&c| {
             let v = (c - min_token).max(0) as u32;
             char::from_u32(v).ok_or_else(|| {
-                Error::Input(format!("FAST encode: coefficient {c} maps to {v}, which is not a character"))
+                Error::Input(format!(
+                    "FAST encode: coefficient {c} maps to {v}, which is not a character"
+                ))
             })
         })
         .collect()
@@ -97,7 +99,9 @@ impl FastTokenizer {
     /// Fits the BPE on training chunks (all `[time_horizon, action_dim]`), as
     /// `UniversalActionProcessor.fit(chunks, scale, vocab_size)`.
     pub fn fit(chunks: &[Matrix], scale: f64, vocab_size: usize) -> Result<Self> {
-        let first = chunks.first().ok_or_else(|| Error::Input("FAST fit: no action chunks".into()))?;
+        let first = chunks
+            .first()
+            .ok_or_else(|| Error::Input("FAST fit: no action chunks".into()))?;
         let (t, d) = (first.rows(), first.cols());
         if let Some((i, c)) = chunks.iter().enumerate().find(|(_, c)| c.shape() != [t, d]) {
             return Err(Error::Input(format!(
@@ -107,7 +111,8 @@ impl FastTokenizer {
         }
         let coeffs: Vec<Vec<i64>> = chunks.iter().map(|c| quantised_dct(c, scale)).collect();
         let all = coeffs.iter().flatten();
-        let (min_token, max_token) = all.fold((i64::MAX, i64::MIN), |(lo, hi), &c| (lo.min(c), hi.max(c)));
+        let (min_token, max_token) =
+            all.fold((i64::MAX, i64::MIN), |(lo, hi), &c| (lo.min(c), hi.max(c)));
         if (max_token - min_token) as usize > vocab_size {
             return Err(Error::Input(format!(
                 "FAST fit: vocab size {vocab_size} is too small for the range of tokens {}",
@@ -118,7 +123,9 @@ impl FastTokenizer {
             .iter()
             .map(|c| to_chars(c, min_token))
             .collect::<Result<Vec<_>>>()?;
-        let alphabet: HashSet<char> = (0..=(max_token - min_token) as u32).filter_map(char::from_u32).collect();
+        let alphabet: HashSet<char> = (0..=(max_token - min_token) as u32)
+            .filter_map(char::from_u32)
+            .collect();
         let trainer = BpeTrainerBuilder::new()
             .vocab_size(vocab_size)
             .min_frequency(2)
@@ -128,8 +135,11 @@ impl FastTokenizer {
             .max_token_length(Some(10000))
             .build();
         let mut bpe = byte_level_bpe();
-        bpe.train(&mut TrainerWrapper::BpeTrainer(trainer), strings.into_iter())
-            .map_err(|e| Error::Input(format!("FAST fit: BPE training failed: {e}")))?;
+        bpe.train(
+            &mut TrainerWrapper::BpeTrainer(trainer),
+            strings.into_iter(),
+        )
+        .map_err(|e| Error::Input(format!("FAST fit: BPE training failed: {e}")))?;
         Ok(Self {
             bpe,
             scale,
@@ -182,10 +192,18 @@ impl FastTokenizer {
                 }
             }
         }
-        let tok_path = [dir.join("tokenizer.json"), dir.join("bpe_tokenizer").join("tokenizer.json")]
-            .into_iter()
-            .find(|p| p.exists())
-            .ok_or_else(|| Error::Input(format!("FAST tokenizer directory `{}` has no tokenizer.json", dir.display())))?;
+        let tok_path = [
+            dir.join("tokenizer.json"),
+            dir.join("bpe_tokenizer").join("tokenizer.json"),
+        ]
+        .into_iter()
+        .find(|p| p.exists())
+        .ok_or_else(|| {
+            Error::Input(format!(
+                "FAST tokenizer directory `{}` has no tokenizer.json",
+                dir.display()
+            ))
+        })?;
         let bpe = Tokenizer::from_file(&tok_path).map_err(|e| Error::Parse {
             file: tok_path.display().to_string(),
             message: e.to_string(),
@@ -212,7 +230,8 @@ impl FastTokenizer {
             "vocab_size": self.vocab_size,
         });
         let p = dir.join("processor_config.json");
-        std::fs::write(&p, serde_json::to_string_pretty(&cfg).expect("json")).map_err(|e| Error::io(&p, e))?;
+        std::fs::write(&p, serde_json::to_string_pretty(&cfg).expect("json"))
+            .map_err(|e| Error::io(&p, e))?;
         let t = dir.join("tokenizer.json");
         self.bpe
             .save(&t, true)
