@@ -198,6 +198,13 @@ fn lm_loss_of_conversations_matches_transformers() {
     );
     let loss = backbone.lm_loss(&samples).unwrap().into_scalar_f64();
     let want = m["lm_loss"]["loss"].as_f64().unwrap();
+    // The framework-level entry the trainer co-trains with: QwenOFT built from the snapshot.
+    let oft = build::<B>(&cfg(""), &Default::default()).unwrap();
+    let framework_loss = oft.vlm_loss(&samples).unwrap().into_scalar_f64();
+    assert!(
+        (framework_loss - want).abs() < 1e-4 * want.abs(),
+        "{framework_loss} vs {want}"
+    );
     println!("lm_loss: ours {loss:.6}, transformers {want:.6}");
     assert!((loss - want).abs() < 1e-4 * want.abs(), "{loss} vs {want}");
     // A conversation whose placeholders do not match its images is a named error.
