@@ -270,17 +270,4 @@ impl<B: Backend> AnyFramework<B> {
             other => Ok(other),
         }
     }
-
-    /// StarVLA's `forward_vlm`: the causal-LM loss of chat conversations (VLM co-training), for
-    /// the frameworks with a Qwen-VL backbone; an error naming the framework otherwise.
-    pub fn vlm_loss(&self, samples: &[crate::qwen3_vl::ChatSample]) -> Result<Tensor<B, 1>> {
-        match self {
-            AnyFramework::QwenOft(f) => f.qwen_vl_interface.lm_loss(samples),
-            AnyFramework::QwenFast(f) => f.qwen_vl_interface.lm_loss(samples),
-            other => Err(starvla_core::Error::Unsupported(format!(
-                "{} has no language model to co-train on VLM data",
-                other.name()
-            ))),
-        }
-    }
 }

@@ -200,7 +200,14 @@ fn lm_loss_of_conversations_matches_transformers() {
     let want = m["lm_loss"]["loss"].as_f64().unwrap();
     // The framework-level entry the trainer co-trains with: QwenOFT built from the snapshot.
     let oft = build::<B>(&cfg(""), &Default::default()).unwrap();
-    let framework_loss = oft.vlm_loss(&samples).unwrap().into_scalar_f64();
+    let conversations: Vec<starvla_core::Conversation> = samples
+        .iter()
+        .map(|s| starvla_core::Conversation {
+            images: s.images.clone(),
+            segments: s.segments.iter().map(|(t, l)| starvla_core::conversation::Segment { text: t.clone(), loss: *l }).collect(),
+        })
+        .collect();
+    let framework_loss = starvla_core::Framework::vlm_loss(&oft, &conversations).unwrap().into_scalar_f64();
     assert!(
         (framework_loss - want).abs() < 1e-4 * want.abs(),
         "{framework_loss} vs {want}"

@@ -195,6 +195,8 @@ where
         eprintln!("note: {line}");
     }
     let model: AnyFramework<AB> = build(cfg, device)?;
+    // QwenFast fits its action BPE on the training chunks (saved in the run directory).
+    let model = model.fit_to_data(&train_set, run.root())?;
     let data = InMemorySource::new(train_set, vla.per_device_batch_size, cfg.seed);
     let outcome = match crate::data::conversation_source(cfg)? {
         Some(vlm) => train::<AB, _>(cfg, model, &mut crate::data::CoTrainSource::new(data, vlm), Some(&heldout[..32]), &run, options)?,

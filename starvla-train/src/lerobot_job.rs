@@ -121,6 +121,14 @@ pub fn run_mixture<AB: AutodiffBackend>(cfg: &TrainConfig, device: &AB::Device, 
         eprintln!("note: {line}");
     }
     let model: AnyFramework<AB> = build(&cfg, device)?;
+    // QwenFast fits its action BPE on (up to 4096) training chunks, saved in the run directory.
+    let model = if matches!(model, AnyFramework::QwenFast(_)) {
+        let n = mixture.len().min(4096) as u64;
+        let fit = (0..n).map(|i| mixture.get(0, i)).collect::<Result<Vec<_>>>()?;
+        model.fit_to_data(&fit, run.root())?
+    } else {
+        model
+    };
     let b = vla.per_device_batch_size.max(1);
     let eval_batch = (0..b as u64).map(|i| mixture.get(u64::MAX, i)).collect::<Result<Vec<_>>>()?;
     let mut source = MixtureSource::new(mixture, LoaderOptions::from_config(vla, 0))?;

@@ -44,6 +44,12 @@ pub struct ChatSample {
     pub segments: Vec<(String, bool)>,
 }
 
+impl From<&starvla_core::Conversation> for ChatSample {
+    fn from(c: &starvla_core::Conversation) -> Self {
+        Self { images: c.images.clone(), segments: c.segments.iter().map(|s| (s.text.clone(), s.loss)).collect() }
+    }
+}
+
 impl<B: Backend> From<Qwen3Vl<B>> for QwenBackbone<B> {
     fn from(v: Qwen3Vl<B>) -> Self {
         Self {
@@ -160,6 +166,11 @@ impl<B: Backend> Backbone<B> for QwenBackbone<B> {
 
     fn num_layers(&self) -> usize {
         self.model.num_layers()
+    }
+
+    fn lm_loss(&self, conversations: &[starvla_core::Conversation]) -> Result<Tensor<B, 1>> {
+        let samples: Vec<ChatSample> = conversations.iter().map(ChatSample::from).collect();
+        QwenBackbone::lm_loss(self, &samples)
     }
 
     fn encode(&self, request: &BackboneRequest<'_>) -> Result<BackboneOutput<B>> {

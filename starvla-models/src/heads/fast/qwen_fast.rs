@@ -225,6 +225,10 @@ impl<B: Backend> Framework<B> for QwenFast<B> {
         self.action_dim
     }
 
+    fn vlm_loss(&self, conversations: &[starvla_core::Conversation]) -> Result<Tensor<B, 1>> {
+        starvla_core::Backbone::lm_loss(&self.qwen_vl_interface, conversations)
+    }
+
     fn forward(&self, examples: &[Example]) -> Result<Losses<B>> {
         validate_batch(examples)?;
         let answers = examples
