@@ -1,5 +1,20 @@
 //! # starvla-sim
 //!
-//! Will hold the MuJoCo tasks (MetaWorld, ALOHA), scripted experts and the closed-loop
-//! evaluation runner (issue "starvla-sim"). Nothing is implemented in this crate yet; the
-//! README's status table says so.
+//! The embedded benchmark: MuJoCo 3.17.0 (through `mujoco-rs`) tasks, scripted experts,
+//! demonstrations written as LeRobot v3.0 datasets, and closed-loop evaluation of any starvla
+//! `Framework`.
+//!
+//! - [`physics`]: one MuJoCo model and its data, elements found by MJCF name.
+//! - [`render`]: offscreen RGB rendering through EGL.
+//! - [`assets`]: where `setup.sh` unpacked libmujoco and the MetaWorld / gym-aloha packages.
+//!
+//! MuJoCo itself comes from the PyPI wheel `mujoco==3.17.0`: run `starvla-sim/setup.sh` once; the
+//! workspace's `.cargo/config.toml` points `mujoco-rs` at it and `build.rs` adds the rpath.
+
+pub mod assets;
+pub mod cli;
+pub mod error;
+pub mod physics;
+
+pub use error::{Result, SimError};
+pub use physics::{Kind, Physics};
