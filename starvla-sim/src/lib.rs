@@ -15,6 +15,8 @@ pub mod assets;
 pub mod cli;
 pub mod error;
 pub mod physics;
+pub mod render;
+pub mod rng;
 
 pub use error::{Result, SimError};
 pub use physics::{Kind, Physics};
