@@ -14,9 +14,11 @@
 pub mod assets;
 pub mod cli;
 pub mod error;
+pub mod experts;
 pub mod physics;
 pub mod render;
 pub mod rng;
+pub mod tasks;
 
 pub use error::{Result, SimError};
 pub use physics::{Kind, Physics};

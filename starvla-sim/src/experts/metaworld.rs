@@ -1,0 +1,80 @@
+//! MetaWorld's scripted policies (`metaworld/policies/sawyer_*_v3_policy.py`), line for line:
+//! each reads the flat 39-D observation and returns `[dx, dy, dz, grab]` as float32 (`Action`
+//! stores a float32 array).
+
+use crate::tasks::metaworld::OBS_DIM;
+
+type Obs = [f64; OBS_DIM];
+type V3 = [f64; 3];
+
+fn hand(o: &Obs) -> V3 {
+    [o[0], o[1], o[2]]
+}
+fn obj(o: &Obs) -> V3 {
+    [o[4], o[5], o[6]]
+}
+fn goal(o: &Obs) -> V3 {
+    [o[36], o[37], o[38]]
+}
+fn add(a: V3, b: V3) -> V3 {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+fn norm2(a: V3, b: V3) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+}
+fn norm3(a: V3, b: V3) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// `policy.move(from, to, p)` and the float32 action array.
+fn action(from: V3, to: V3, p: f64, grab: f64) -> [f32; 4] {
+    [
+        (p * (to[0] - from[0])) as f32,
+        (p * (to[1] - from[1])) as f32,
+        (p * (to[2] - from[2])) as f32,
+        grab as f32,
+    ]
+}
+
+/// `SawyerReachV3Policy`.
+pub fn reach(o: &Obs) -> [f32; 4] {
+    action(hand(o), goal(o), 5.0, 0.0)
+}
+
+/// `SawyerPushV3Policy`.
+pub fn push(o: &Obs) -> [f32; 4] {
+    let pos_curr = hand(o);
+    let pos_puck = add(obj(o), [-0.005, 0.0, 0.0]);
+    let desired = if norm2(pos_curr, pos_puck) > 0.02 {
+        add(pos_puck, [0.0, 0.0, 0.2])
+    } else if (pos_curr[2] - pos_puck[2]).abs() > 0.04 {
+        add(pos_puck, [0.0, 0.0, 0.03])
+    } else {
+        goal(o)
+    };
+    let puck = obj(o);
+    let grab = if norm2(pos_curr, puck) > 0.02 || (pos_curr[2] - puck[2]).abs() > 0.10 {
+        0.0
+    } else {
+        0.6
+    };
+    action(pos_curr, desired, 10.0, grab)
+}
+
+/// `SawyerPickPlaceV3Policy`.
+pub fn pick_place(o: &Obs) -> [f32; 4] {
+    let pos_curr = hand(o);
+    let pos_puck = add(obj(o), [-0.005, 0.0, 0.0]);
+    let gripper_separation = o[3];
+    let desired = if norm2(pos_curr, pos_puck) > 0.02 {
+        add(pos_puck, [0.0, 0.0, 0.1])
+    } else if (pos_curr[2] - pos_puck[2]).abs() > 0.05 && pos_puck[2] < 0.04 {
+        add(pos_puck, [0.0, 0.0, 0.03])
+    } else if gripper_separation > 0.73 {
+        pos_curr
+    } else {
+        goal(o)
+    };
+    let grab = if norm3(pos_curr, obj(o)) < 0.07 { 1.0 } else { 0.0 };
+    action(pos_curr, desired, 10.0, grab)
+}

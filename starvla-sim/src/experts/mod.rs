@@ -1,0 +1,3 @@
+//! Scripted experts: ports of the Python packages' policies.
+
+pub mod metaworld;

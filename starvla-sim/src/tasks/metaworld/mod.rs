@@ -1,0 +1,16 @@
+//! MetaWorld (the PyPI package `metaworld` 3.1.1) on our MuJoCo: the Sawyer arm driven through
+//! its mocap weld (`sawyer_xyz_env.py`), one file per task with the package's reset ranges,
+//! success function and scripted policy, MJCF and meshes read from the unpacked package.
+//!
+//! Observation for a policy, as LeRobot's MetaWorld env (`lerobot/envs/metaworld.py`): the
+//! `corner2` camera (with LeRobot's camera position and its 180 degree flip) and the 4-D state
+//! `[hand x, y, z, gripper opening]`; action: 4-D `[dx, dy, dz, grip]` in [-1, 1]. Resets follow
+//! LeRobot's seeded reset (`env.seed(seed)`, then `env.reset()`), and draw from numpy's generator
+//! bit for bit ([`crate::rng`]), so seed `s` puts objects and goals where Python's does.
+
+mod sawyer;
+mod quat;
+pub mod tasks;
+
+pub use sawyer::{SawyerCore, SawyerEnv, SawyerTask, TaskDef, OBS_DIM};
+pub use tasks::TASKS;

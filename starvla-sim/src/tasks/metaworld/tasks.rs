@@ -1,0 +1,39 @@
+//! The registry of ported MetaWorld tasks.
+
+use super::sawyer::{SawyerTask, TaskDef};
+use crate::error::{Result, SimError};
+
+#[path = "pick_place.rs"]
+mod pick_place;
+#[path = "push.rs"]
+mod push;
+#[path = "reach.rs"]
+mod reach;
+
+/// Every ported task's constants, in MT10 order first.
+pub static TASKS: &[TaskDef] = &[reach::DEF, push::DEF, pick_place::DEF];
+
+/// A task by its MetaWorld name (`reach-v3`).
+pub fn build(name: &str) -> Result<Box<dyn SawyerTask>> {
+    Ok(match name {
+        "reach-v3" => Box::new(reach::Reach::default()),
+        "push-v3" => Box::new(push::Push::default()),
+        "pick-place-v3" => Box::new(pick_place::PickPlace::default()),
+        _ => {
+            return Err(SimError::UnknownTask {
+                name: name.to_string(),
+                known: TASKS.iter().map(|t| t.name).collect::<Vec<_>>().join(", "),
+            });
+        }
+    })
+}
+
+/// Euclidean norm of `a - b`.
+pub(crate) fn dist(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+}
+
+/// The three-position helper most tasks share: `[x, y, z]` from a slice.
+pub(crate) fn xyz(v: &[f64]) -> [f64; 3] {
+    [v[0], v[1], v[2]]
+}
