@@ -1,15 +1,68 @@
-//! The `starvla-sim` command line.
+//! The `starvla-sim` command line: thin wrappers over library calls that tests also make.
+
+use std::path::PathBuf;
+use std::time::Instant;
 
 use crate::error::{Result, SimError};
+use crate::render::save_png;
+use crate::tasks::{self, Env};
 
 const USAGE: &str = "usage: starvla-sim <command> [options]
 commands:
   tasks                                        list suites, tasks and their instructions
-  render --task T --seed S --out img.png       render a task's camera after reset
-  bench-render --task T --frames N             print rendering speed (frames/s)
-  demo --task T --episodes N --out DIR         record scripted-expert demonstrations (LeRobot v3.0)
+  render --task T --seed S --out img.png [--size 224]
+                                               render the policy camera after a seeded reset
+  bench-render --task T --frames N [--size 224]
+                                               print rendering speed (frames/s, one physics step per frame)
+  demo --task T --episodes N --out DIR [--seed S] [--size 224]
+                                               record scripted-expert demonstrations (LeRobot v3.0)
   eval --task T (--ckpt DIR | --server ws://HOST:PORT) --episodes N --out DIR
+       [--seed S] [--size 224] [--videos K] [--ensemble] [--chunk C]
                                                closed-loop evaluation";
+
+/// `--name value` options after the command.
+struct Options {
+    pairs: Vec<(String, Option<String>)>,
+}
+
+impl Options {
+    fn parse(args: &[String]) -> Result<Self> {
+        let mut pairs = Vec::new();
+        let mut i = 0;
+        while i < args.len() {
+            let Some(name) = args[i].strip_prefix("--") else {
+                return Err(SimError::Input(format!("unexpected argument `{}`\n{USAGE}", args[i])));
+            };
+            let value = args.get(i + 1).filter(|v| !v.starts_with("--")).cloned();
+            i += if value.is_some() { 2 } else { 1 };
+            pairs.push((name.to_string(), value));
+        }
+        Ok(Self { pairs })
+    }
+    fn get(&self, name: &str) -> Option<&str> {
+        self.pairs.iter().find(|(n, _)| n == name).and_then(|(_, v)| v.as_deref())
+    }
+    fn flag(&self, name: &str) -> bool {
+        self.pairs.iter().any(|(n, _)| n == name)
+    }
+    fn required(&self, name: &str) -> Result<&str> {
+        self.get(name).ok_or_else(|| SimError::Input(format!("missing --{name}\n{USAGE}")))
+    }
+    fn number<T: std::str::FromStr>(&self, name: &str, default: Option<T>) -> Result<T> {
+        match self.get(name) {
+            Some(v) => v.parse().map_err(|_| SimError::Input(format!("--{name}: `{v}` is not a number"))),
+            None => default.ok_or_else(|| SimError::Input(format!("missing --{name}\n{USAGE}"))),
+        }
+    }
+    fn check_known(&self, known: &[&str]) -> Result<()> {
+        for (n, _) in &self.pairs {
+            if !known.contains(&n.as_str()) {
+                return Err(SimError::Input(format!("unknown option --{n}; this command takes --{}", known.join(", --"))));
+            }
+        }
+        Ok(())
+    }
+}
 
 /// Runs one command; `args` excludes the program name.
 pub fn run(args: Vec<String>) -> Result<()> {
@@ -17,11 +70,104 @@ pub fn run(args: Vec<String>) -> Result<()> {
         println!("{USAGE}");
         return Ok(());
     };
+    let opts = Options::parse(&args[1..])?;
     match command.as_str() {
         "-h" | "--help" | "help" => {
             println!("{USAGE}");
             Ok(())
         }
+        "tasks" => {
+            opts.check_known(&[])?;
+            let mut suite = "";
+            for (s, name, instruction) in tasks::list() {
+                if s != suite {
+                    println!("{s}:");
+                    suite = s;
+                }
+                println!("  {name:<28} {instruction}");
+            }
+            Ok(())
+        }
+        "render" => {
+            opts.check_known(&["task", "seed", "out", "size"])?;
+            let mut env = tasks::make(opts.required("task")?)?;
+            let size = opts.number("size", Some(224usize))?;
+            env.reset(opts.number("seed", Some(0u64))?)?;
+            let mut cam = tasks::camera(env.as_mut(), size, size)?;
+            let image = tasks::observe(env.as_mut(), &mut cam)?;
+            let out = PathBuf::from(opts.required("out")?);
+            save_png(&image, &out)?;
+            println!("wrote {} ({size}x{size}, camera {})", out.display(), env.info().camera);
+            Ok(())
+        }
+        "bench-render" => {
+            opts.check_known(&["task", "frames", "size"])?;
+            let mut env = tasks::make(opts.required("task")?)?;
+            let size = opts.number("size", Some(224usize))?;
+            let frames = opts.number("frames", Some(100usize))?;
+            let fps = bench_render(env.as_mut(), size, frames)?;
+            println!(
+                "{}: {frames} frames at {size}x{size}: {fps:.1} frames/s ({:.2} ms/frame, incl. one control step each)",
+                env.info().name,
+                1000.0 / fps
+            );
+            Ok(())
+        }
+        "demo" => {
+            opts.check_known(&["task", "episodes", "out", "seed", "size"])?;
+            let report = crate::demo::record(&crate::demo::DemoConfig {
+                task: opts.required("task")?.to_string(),
+                episodes: opts.number("episodes", None)?,
+                first_seed: opts.number("seed", Some(0u64))?,
+                size: opts.number("size", Some(224usize))?,
+                out: PathBuf::from(opts.required("out")?),
+            })?;
+            println!("{}", serde_json::to_string_pretty(&report).expect("json"));
+            Ok(())
+        }
+        "eval" => {
+            opts.check_known(&["task", "ckpt", "server", "episodes", "out", "seed", "size", "videos", "ensemble", "chunk", "backend"])?;
+            if let Some(server) = opts.get("server") {
+                return Err(SimError::Unsupported(format!(
+                    "--server {server}: the websocket policy client lands with starvla-serve (not in this build); use --ckpt DIR"
+                )));
+            }
+            let config = crate::eval::EvalConfig {
+                task: opts.required("task")?.to_string(),
+                episodes: opts.number("episodes", None)?,
+                first_seed: opts.number("seed", Some(1000u64))?,
+                size: opts.number("size", Some(224usize))?,
+                videos: opts.number("videos", Some(0usize))?,
+                ensemble: opts.flag("ensemble"),
+                execute: opts.get("chunk").map(|c| c.parse()).transpose().map_err(|_| SimError::Input("--chunk: not a number".into()))?,
+                out: PathBuf::from(opts.required("out")?),
+                checkpoint: Some(PathBuf::from(opts.required("ckpt")?)),
+            };
+            let mut policy = crate::policy::CheckpointPolicy::load(config.checkpoint.as_ref().expect("ckpt"))?;
+            let report = crate::eval::evaluate(&config, &mut policy)?;
+            println!("{}", serde_json::to_string_pretty(&report).expect("json"));
+            Ok(())
+        }
         other => Err(SimError::Input(format!("unknown command `{other}`\n{USAGE}"))),
     }
+}
+
+/// Frames per second of reset-free rendering: each frame one control step (the expert's action)
+/// plus one render, as a rollout does. The first frame (context warm-up) is not timed.
+pub fn bench_render(env: &mut dyn Env, size: usize, frames: usize) -> Result<f64> {
+    if frames == 0 {
+        return Err(SimError::Input("--frames must be at least 1".into()));
+    }
+    env.reset(0)?;
+    let mut cam = tasks::camera(env, size, size)?;
+    tasks::observe(env, &mut cam)?;
+    let start = Instant::now();
+    for _ in 0..frames {
+        let a = env.expert_action()?;
+        if env.step(&a)?.truncated {
+            env.reset(0)?;
+        }
+        tasks::observe(env, &mut cam)?;
+    }
+    Ok(frames as f64 / start.elapsed().as_secs_f64())
 }

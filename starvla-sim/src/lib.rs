@@ -13,9 +13,12 @@
 
 pub mod assets;
 pub mod cli;
+pub mod demo;
 pub mod error;
+pub mod eval;
 pub mod experts;
 pub mod physics;
+pub mod policy;
 pub mod render;
 pub mod rng;
 pub mod tasks;

@@ -1,0 +1,143 @@
+//! Policies the evaluation runner can drive: anything that turns an observation into an action
+//! chunk in the environment's units. [`CheckpointPolicy`] runs any starvla `Framework` in
+//! process from a run directory (StarVLA layout), un-normalising with the run's statistics.
+
+use std::path::{Path, PathBuf};
+
+use burn::backend::NdArray;
+use burn::tensor::Tensor;
+use starvla_core::checkpoint::RunDir;
+use starvla_core::config::TrainConfig;
+use starvla_core::normalize::Normalizer;
+use starvla_core::resize::{Filter, resize};
+use starvla_core::tensor_io::{LoadOptions, load_module};
+use starvla_core::{Example, Framework, Matrix, RgbImage};
+use starvla_models::frameworks::{AnyFramework, build};
+
+use crate::error::{Result, SimError};
+
+/// What a policy sees at one step.
+pub struct Observation<'a> {
+    /// The policy camera, as the task renders it.
+    pub image: &'a RgbImage,
+    /// Proprioceptive state.
+    pub state: &'a [f32],
+    pub instruction: &'a str,
+    pub robot_tag: &'a str,
+}
+
+/// A policy: observation -> chunk of actions (rows), in the environment's units.
+pub trait Policy {
+    /// A short description for the results' protocol (checkpoint, step, framework).
+    fn describe(&self) -> serde_json::Value;
+    /// Called at each episode start.
+    fn reset(&mut self) {}
+    /// Predicts an action chunk `[T][D]`.
+    fn predict(&mut self, obs: &Observation) -> Result<Vec<Vec<f32>>>;
+}
+
+/// The CPU backend of the in-process policy.
+pub type Cpu = NdArray<f32>;
+
+/// A trained starvla run directory (`config.yaml`, `dataset_statistics.json`,
+/// `checkpoints/steps_<N>_model.safetensors`) as a policy.
+pub struct CheckpointPolicy {
+    framework: AnyFramework<Cpu>,
+    normalizer: Normalizer,
+    config: TrainConfig,
+    root: PathBuf,
+    step: u64,
+    tag: String,
+    image_size: Option<[usize; 2]>,
+}
+
+fn perr(e: impl std::fmt::Display) -> SimError {
+    SimError::Policy(e.to_string())
+}
+
+impl CheckpointPolicy {
+    /// Loads the latest checkpoint of the run at `root`.
+    pub fn load(root: &Path) -> Result<Self> {
+        let run = RunDir::open(root).map_err(perr)?;
+        let config = run.read_config().map_err(perr)?;
+        let stats = run.read_statistics().map_err(perr)?;
+        let step = run
+            .latest_step()
+            .map_err(perr)?
+            .ok_or_else(|| SimError::Policy(format!("{}: no checkpoint in summary.jsonl / checkpoints/", root.display())))?;
+        let vla = config.datasets.vla_data.clone().ok_or_else(|| {
+            SimError::Policy(format!(
+                "{}: config.yaml has no datasets.vla_data (a run of the built-in job?); the policy needs the LeRobot data config its statistics belong to",
+                root.display()
+            ))
+        })?;
+        if let Some(mode) = vla.action_mode.as_deref().filter(|m| *m != "abs") {
+            return Err(SimError::Unsupported(format!(
+                "{}: datasets.vla_data.action_mode `{mode}`: evaluation executes the predicted actions as they are (abs); relative modes are not converted back yet",
+                root.display()
+            )));
+        }
+        let tag = stats
+            .single_tag()
+            .map(str::to_string)
+            .ok_or_else(|| SimError::Policy(format!("{}: dataset_statistics.json has several embodiments; one expected", root.display())))?;
+        let normalizer = starvla_data::stats::normalizer_for(stats.get(&tag).map_err(perr)?, &vla).map_err(perr)?;
+        let device = Default::default();
+        let framework = build::<Cpu>(&config, &device).map_err(perr)?;
+        let source = run.load_model(step).map_err(perr)?;
+        let (framework, report) = load_module(framework, &source, &LoadOptions::default()).map_err(perr)?;
+        if !report.missing.is_empty() {
+            return Err(SimError::Policy(format!(
+                "{}: checkpoint step {step} lacks parameters {:?}",
+                root.display(),
+                report.missing
+            )));
+        }
+        Ok(Self {
+            framework,
+            normalizer,
+            config,
+            root: root.to_path_buf(),
+            step,
+            tag,
+            image_size: Some(vla.obs_image_size.unwrap_or([224, 224])),
+        })
+    }
+}
+
+impl Policy for CheckpointPolicy {
+    fn describe(&self) -> serde_json::Value {
+        serde_json::json!({
+            "kind": "checkpoint",
+            "checkpoint": self.root.display().to_string(),
+            "step": self.step,
+            "framework": self.framework.name(),
+            "action_horizon": self.framework.action_horizon(),
+            "robot_tag": self.tag,
+            "include_state": self.config.datasets.vla_data.as_ref().is_some_and(|v| v.include_state),
+        })
+    }
+
+    fn predict(&mut self, obs: &Observation) -> Result<Vec<Vec<f32>>> {
+        let mut image = obs.image.clone();
+        if let Some([h, w]) = self.image_size
+            && (image.height() != h || image.width() != w)
+        {
+            image = resize(&image, w, h, Filter::Bicubic);
+        }
+        let mut ex = Example::new(vec![image], obs.instruction).with_robot_tag(self.tag.clone());
+        if self.config.datasets.vla_data.as_ref().is_some_and(|v| v.include_state) {
+            let mut s = Matrix::new(1, obs.state.len(), obs.state.to_vec()).map_err(perr)?;
+            if let Some(n) = &self.normalizer.state {
+                n.normalize(&mut s).map_err(perr)?;
+            }
+            ex = ex.with_state(s);
+        }
+        let out: Tensor<Cpu, 3> = self.framework.predict_action(&[ex]).map_err(perr)?;
+        let [_, t, d] = out.dims();
+        let values: Vec<f32> = out.into_data().convert::<f32>().to_vec().map_err(|e| perr(format!("{e:?}")))?;
+        let mut chunk = Matrix::new(t, d, values).map_err(perr)?;
+        self.normalizer.action.unnormalize(&mut chunk).map_err(perr)?;
+        Ok((0..t).map(|r| chunk.row(r).to_vec()).collect())
+    }
+}
