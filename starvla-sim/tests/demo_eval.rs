@@ -1,0 +1,129 @@
+//! Demonstrations and evaluation end to end (small images, the short `reach-v3` task):
+//! - the expert's episodes are written as a LeRobot v3.0 dataset that `starvla-data` reads back
+//!   (frames, instruction, state, actions), and replaying the stored actions from the stored
+//!   seeds succeeds again;
+//! - the evaluation runner, driven by a policy that predicts those stored actions as chunks,
+//!   counts every episode a success under chunked execution and under temporal ensembling, and
+//!   writes results.json with its protocol and an mp4 of the first episode.
+
+use std::collections::HashMap;
+
+use starvla_data::LeRobotDataset;
+use starvla_sim::demo::{DemoConfig, read_report, record};
+use starvla_sim::eval::{EvalConfig, evaluate};
+use starvla_sim::policy::{Observation, Policy};
+use starvla_sim::tasks::{self, Env};
+use starvla_sim::Result;
+
+const TASK: &str = "reach-v3";
+const SIZE: usize = 64;
+
+/// Predicts the recorded actions of the episode being evaluated, `horizon` at a time.
+struct ReplayPolicy {
+    episodes: HashMap<u64, Vec<Vec<f32>>>,
+    order: Vec<u64>,
+    current: usize,
+    step: usize,
+    horizon: usize,
+    ensemble: bool,
+}
+
+impl Policy for ReplayPolicy {
+    fn describe(&self) -> serde_json::Value {
+        serde_json::json!({"kind": "replay of recorded demonstrations"})
+    }
+    fn reset(&mut self) {
+        if self.step > 0 || self.current > 0 {
+            self.current += 1;
+        }
+        self.step = 0;
+    }
+    fn predict(&mut self, obs: &Observation) -> Result<Vec<Vec<f32>>> {
+        assert_eq!(obs.instruction, "Reach a goal position");
+        assert_eq!(obs.image.width(), SIZE);
+        assert_eq!(obs.state.len(), 4);
+        let actions = &self.episodes[&self.order[self.current]];
+        let from = self.step.min(actions.len() - 1);
+        let chunk: Vec<Vec<f32>> = (from..from + self.horizon).map(|t| actions[t.min(actions.len() - 1)].clone()).collect();
+        self.step += if self.ensemble { 1 } else { self.horizon };
+        Ok(chunk)
+    }
+}
+
+#[test]
+fn demonstrations_replay_and_evaluate_to_success() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("demos");
+    let report = record(&DemoConfig { task: TASK.into(), episodes: 2, first_seed: 5, size: SIZE, out: data.clone() }).unwrap();
+    assert_eq!(report.seeds, vec![5, 6]);
+    assert!(report.failed_seeds.is_empty());
+
+    // Read back through starvla-data.
+    let ds = LeRobotDataset::open(&data).unwrap();
+    assert_eq!(ds.episodes().len(), 2);
+    assert_eq!(ds.len(), report.frames);
+    assert_eq!(ds.fps(), 80.0);
+    let stored = read_report(&data).unwrap();
+    let seeds: Vec<u64> = stored["seeds"].as_array().unwrap().iter().map(|s| s.as_u64().unwrap()).collect();
+    assert_eq!(seeds, report.seeds);
+
+    let mut env = tasks::make(TASK).unwrap();
+    let mut episodes = HashMap::new();
+    for (ep, seed) in ds.episodes().iter().zip(&seeds) {
+        assert_eq!(ep.tasks, vec!["Reach a goal position".to_string()]);
+        let actions: Vec<Vec<f32>> =
+            (ep.from_index..ep.to_index).map(|i| ds.action_chunk(i, 1, true).unwrap().row(0).to_vec()).collect();
+        let first_state = ds.state(ep.from_index).unwrap().unwrap();
+        let image = &ds.images(ep.from_index).unwrap()[0];
+        assert_eq!((image.width(), image.height()), (SIZE, SIZE));
+        // Replay from the same seed: the same start state, success at the last frame.
+        env.reset(*seed).unwrap();
+        let s0 = env.state();
+        for (a, b) in s0.iter().zip(first_state.row(0)) {
+            assert!((a - b).abs() < 1e-6, "episode {}: state {s0:?} vs stored {:?}", ep.episode_index, first_state.row(0));
+        }
+        let mut succeeded_at = None;
+        for (k, a) in actions.iter().enumerate() {
+            if env.step(a).unwrap().success {
+                succeeded_at = Some(k + 1);
+                break;
+            }
+        }
+        assert_eq!(succeeded_at, Some(actions.len()), "episode {} (seed {seed}) does not replay to success", ep.episode_index);
+        episodes.insert(*seed, actions);
+    }
+
+    for (ensemble, episodes_n) in [(false, 2usize), (true, 1)] {
+        let out = dir.path().join(if ensemble { "eval-ensemble" } else { "eval-chunked" });
+        let mut policy = ReplayPolicy { episodes: episodes.clone(), order: seeds.clone(), current: 0, step: 0, horizon: 4, ensemble };
+        let cfg = EvalConfig {
+            task: TASK.into(),
+            episodes: episodes_n,
+            first_seed: 5,
+            size: SIZE,
+            videos: 1,
+            ensemble,
+            execute: None,
+            out: out.clone(),
+            checkpoint: None,
+        };
+        let r = evaluate(&cfg, &mut policy).unwrap();
+        assert_eq!(r.successes, episodes_n, "ensemble={ensemble}: {:?}", r.episodes);
+        assert_eq!(r.success_rate, 1.0);
+        assert!(r.ci95[0] > 0.15 && r.ci95[1] > 0.999, "{:?}", r.ci95);
+        let queries: usize = r.episodes.iter().map(|e| e.policy_queries).sum();
+        let steps: usize = r.episodes.iter().map(|e| e.steps).sum();
+        if ensemble {
+            assert_eq!(queries, steps);
+        } else {
+            assert_eq!(queries, r.episodes.iter().map(|e| e.steps.div_ceil(4)).sum::<usize>());
+        }
+        let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+        assert_eq!(json["protocol"]["task"], TASK);
+        assert_eq!(json["protocol"]["horizon"], 500);
+        assert_eq!(json["protocol"]["seeds"].as_array().unwrap().len(), episodes_n);
+        assert!(json["protocol"]["commit"].as_str().unwrap().len() >= 7);
+        let video = &r.videos[0];
+        assert!(std::fs::metadata(video).unwrap().len() > 1000, "{}", video.display());
+    }
+}
