@@ -78,3 +78,35 @@ pub fn pick_place(o: &Obs) -> [f32; 4] {
     let grab = if norm3(pos_curr, obj(o)) < 0.07 { 1.0 } else { 0.0 };
     action(pos_curr, desired, 10.0, grab)
 }
+
+/// `SawyerDrawerCloseV3Policy`.
+pub fn drawer_close(o: &Obs) -> [f32; 4] {
+    let pos_curr = hand(o);
+    let pos_drwr = add(obj(o), [0.0, 0.0, -0.02]);
+    let desired = if pos_curr[1] > pos_drwr[1] {
+        if pos_curr[2] < pos_drwr[2] + 0.23 {
+            // rise up quickly
+            [pos_curr[0], pos_curr[1], pos_drwr[2] + 0.5]
+        } else {
+            // front edge of the handle, staying high
+            add(pos_drwr, [0.0, -0.075, 0.23])
+        }
+    } else if (pos_curr[2] - pos_drwr[2]).abs() > 0.04 {
+        add(pos_drwr, [0.0, -0.075, 0.0])
+    } else {
+        pos_drwr
+    };
+    action(pos_curr, desired, 25.0, 1.0)
+}
+
+/// `SawyerButtonPressTopdownV3Policy`.
+pub fn button_press_topdown(o: &Obs) -> [f32; 4] {
+    let pos_curr = hand(o);
+    let pos_button = obj(o);
+    let desired = if norm2(pos_curr, pos_button) > 0.04 {
+        add(pos_button, [0.0, 0.0, 0.1])
+    } else {
+        pos_button
+    };
+    action(pos_curr, desired, 25.0, 1.0)
+}

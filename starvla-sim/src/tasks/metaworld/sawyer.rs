@@ -201,6 +201,18 @@ impl SawyerCore {
         Ok(())
     }
 
+    /// `self.model.body(name).pos = pos`.
+    pub fn set_model_body_pos(&mut self, name: &str, pos: [f64; 3]) -> Result<()> {
+        let id = self.physics.id(Kind::Body, name)?;
+        self.physics.model_mut().body_pos_mut()[id] = pos;
+        Ok(())
+    }
+
+    /// `data.body(name).xquat` (MuJoCo order w, x, y, z).
+    pub fn body_xquat(&self, name: &str) -> Result<[f64; 4]> {
+        Ok(self.physics.body_xquat(self.physics.id(Kind::Body, name)?))
+    }
+
     /// `touching_object(geom)`: both finger pads push on the geom (positive contact force).
     pub fn touching_object(&self, geom: usize) -> bool {
         let (mut left, mut right) = (0.0, 0.0);

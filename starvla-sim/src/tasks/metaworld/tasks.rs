@@ -3,6 +3,10 @@
 use super::sawyer::{SawyerTask, TaskDef};
 use crate::error::{Result, SimError};
 
+#[path = "button_press_topdown.rs"]
+mod button_press_topdown;
+#[path = "drawer_close.rs"]
+mod drawer_close;
 #[path = "pick_place.rs"]
 mod pick_place;
 #[path = "push.rs"]
@@ -11,7 +15,7 @@ mod push;
 mod reach;
 
 /// Every ported task's constants, in MT10 order first.
-pub static TASKS: &[TaskDef] = &[reach::DEF, push::DEF, pick_place::DEF];
+pub static TASKS: &[TaskDef] = &[reach::DEF, push::DEF, pick_place::DEF, drawer_close::DEF, button_press_topdown::DEF];
 
 /// A task by its MetaWorld name (`reach-v3`).
 pub fn build(name: &str) -> Result<Box<dyn SawyerTask>> {
@@ -19,6 +23,8 @@ pub fn build(name: &str) -> Result<Box<dyn SawyerTask>> {
         "reach-v3" => Box::new(reach::Reach::default()),
         "push-v3" => Box::new(push::Push::default()),
         "pick-place-v3" => Box::new(pick_place::PickPlace::default()),
+        "drawer-close-v3" => Box::new(drawer_close::DrawerClose::default()),
+        "button-press-topdown-v3" => Box::new(button_press_topdown::ButtonPressTopdown::default()),
         _ => {
             return Err(SimError::UnknownTask {
                 name: name.to_string(),
