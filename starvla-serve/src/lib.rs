@@ -1,5 +1,28 @@
 //! # starvla-serve
 //!
-//! Will hold the policy server that StarVLA and openpi benchmark clients talk to, its Rust
-//! client and the edge binary (issue "starvla-serve"). Nothing is implemented in this crate yet;
-//! the README's status table says so.
+//! The policy server benchmark and robot processes talk to (contracts §7): WebSocket binary
+//! frames of msgpack with msgpack-numpy arrays, a metadata message on connect, StarVLA's
+//! envelope (`type`, `request_id`, `payload`) and openpi's `infer(obs)`, actions un-normalised on
+//! the server with the checkpoint's statistics, `server_timing` in every reply and
+//! `GET /healthz` on the same port.
+//!
+//! ```no_run
+//! use starvla_serve::{client::PolicyClient, policy::StandInPolicy, server::{RunningServer, ServerConfig}};
+//! use starvla_core::example::{Example, RgbImage};
+//!
+//! let server = RunningServer::spawn(StandInPolicy::new(8, 7, &["franka"]), ServerConfig::default(), "127.0.0.1:0".parse().unwrap(), 2).unwrap();
+//! let mut client = PolicyClient::connect(&server.url(), None).unwrap();
+//! let ex = Example::new(vec![RgbImage::filled(224, 224, [10, 20, 30])], "pick up the block");
+//! let pred = client.predict(&[ex], None).unwrap();
+//! assert_eq!(pred.actions[0].shape(), [8, 7]);
+//! ```
+
+pub mod batching;
+pub mod client;
+pub mod error;
+pub mod numpy;
+pub mod policy;
+pub mod protocol;
+pub mod server;
+
+pub use error::{Error, Result};

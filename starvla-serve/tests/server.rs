@@ -1,0 +1,281 @@
+//! The server end to end with the Rust client and raw websocket frames: a real (tiny, random)
+//! checkpoint, un-normalisation per `unnorm_key`, every malformed input answered while other
+//! clients carry on, API keys, `/healthz`, 32 clients x 200 requests, micro-batching.
+
+mod common;
+
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::time::Duration;
+
+use common::*;
+use rmpv::Value;
+use starvla_core::Framework;
+use starvla_core::example::Matrix;
+use starvla_core::normalize::{KeyNormalizer, NormMode};
+use starvla_serve::batching::BatchConfig;
+use starvla_serve::client::PolicyClient;
+use starvla_serve::numpy::{NdArray, map_get};
+use starvla_serve::policy::{CheckpointFiles, FrameworkPolicy, StandInPolicy};
+use starvla_serve::protocol::{encode_value, encode_infer};
+use starvla_serve::server::{RunningServer, ServerConfig};
+use tokio_tungstenite::tungstenite::{self, Message};
+
+fn local() -> std::net::SocketAddr {
+    "127.0.0.1:0".parse().unwrap()
+}
+
+fn error_message(reply: &Value) -> String {
+    let Value::Map(m) = reply else { panic!("reply is not a map: {reply}") };
+    assert_eq!(map_get(m, "ok"), Some(&Value::Boolean(false)), "expected an error reply, got {reply}");
+    assert_eq!(map_get(m, "status").and_then(|v| v.as_str()), Some("error"));
+    match map_get(m, "error") {
+        Some(Value::Map(e)) => map_get(e, "message").and_then(|v| v.as_str()).unwrap().to_string(),
+        _ => panic!("no error map in {reply}"),
+    }
+}
+
+#[test]
+fn checkpoint_served_unnormalised_per_embodiment() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_cfg, model) = write_checkpoint(dir.path());
+    let files = CheckpointFiles::locate(dir.path(), None).unwrap();
+    assert_eq!(files.step, 5);
+    let policy = FrameworkPolicy::<B>::load(&files, &Default::default()).unwrap();
+    let server = RunningServer::spawn(policy, ServerConfig::default(), local(), 2).unwrap();
+    let mut client = PolicyClient::connect(&server.url(), None).unwrap();
+
+    let Value::Map(meta) = client.metadata().clone() else { panic!() };
+    assert_eq!(client.action_chunk_size(), Some(HORIZON));
+    let keys: Vec<&str> = match map_get(&meta, "available_unnorm_keys") {
+        Some(Value::Array(a)) => a.iter().map(|v| v.as_str().unwrap()).collect(),
+        other => panic!("available_unnorm_keys: {other:?}"),
+    };
+    assert_eq!(keys, ["franka", "widowx"]);
+    assert_eq!(map_get(&meta, "default_unnorm_key"), Some(&Value::Nil), "two embodiments: no default");
+    assert_eq!(map_get(&meta, "framework").and_then(|v| v.as_str()), Some("VitOFT"));
+    assert_eq!(map_get(&meta, "training_data_mix").and_then(|v| v.as_str()), Some("builtin_reach"));
+    for k in ["env", "ckpt_path", "eval_image_contract", "training_obs_image_size", "action_keys", "state_keys"] {
+        assert!(map_get(&meta, k).is_some(), "metadata lacks `{k}`");
+    }
+
+    let examples = vec![example(1), example(2), example(3)];
+    let normalized = model.predict_action(&examples).unwrap();
+    let flat = normalized.into_data().convert::<f32>().to_vec::<f32>().unwrap();
+    let stats = statistics();
+    for key in ["franka", "widowx"] {
+        let pred = client.predict(&examples, Some(key)).unwrap();
+        assert_eq!(pred.actions.len(), 3);
+        assert!(pred.timing.infer_ms > 0.0);
+        let norm = KeyNormalizer::new(NormMode::MinMax, &stats.tags[key].action).unwrap();
+        for (i, got) in pred.actions.iter().enumerate() {
+            let per = HORIZON * ACTION_DIM;
+            let mut want = Matrix::new(HORIZON, ACTION_DIM, flat[i * per..(i + 1) * per].to_vec()).unwrap();
+            norm.unnormalize(&mut want).unwrap();
+            assert_close(got, &want, 1e-5, &format!("{key} example {i}"));
+            // The masked gripper dimension passes through un-normalised.
+            assert_eq!(got.get(0, ACTION_DIM - 1), flat[i * per + ACTION_DIM - 1]);
+        }
+    }
+    // Embodiments differ, so the actions must too.
+    let a = client.predict(&examples[..1], Some("franka")).unwrap().actions;
+    let b = client.predict(&examples[..1], Some("widowx")).unwrap().actions;
+    assert!((a[0].get(0, 0) - b[0].get(0, 0)).abs() > 1e-3);
+
+    // Errors name the problem and the connection stays usable.
+    let err = client.predict(&examples, Some("ur5")).unwrap_err().to_string();
+    assert!(err.contains("unknown unnorm_key `ur5`") && err.contains("franka, widowx"), "{err}");
+    let err = client.predict(&examples, None).unwrap_err().to_string();
+    assert!(err.contains("no `unnorm_key`"), "{err}");
+    let one_camera = vec![starvla_core::Example::new(vec![image(1)], "x")];
+    let err = client.predict(&one_camera, Some("franka")).unwrap_err().to_string();
+    assert!(err.contains("model error"), "{err}");
+    client.ping().unwrap();
+    assert_eq!(client.predict(&examples[..1], Some("franka")).unwrap().actions, a);
+}
+
+/// A client that speaks raw frames.
+struct Raw {
+    ws: tungstenite::WebSocket<tungstenite::stream::MaybeTlsStream<TcpStream>>,
+}
+
+impl Raw {
+    fn connect(url: &str) -> Raw {
+        let (mut ws, _) = tungstenite::connect(url).unwrap();
+        let meta = ws.read().unwrap();
+        assert!(meta.is_binary());
+        Raw { ws }
+    }
+    fn send(&mut self, m: Message) -> Value {
+        self.ws.send(m).unwrap();
+        self.recv()
+    }
+    fn recv(&mut self) -> Value {
+        match self.ws.read().unwrap() {
+            Message::Binary(b) => starvla_serve::protocol::decode_value(&b).unwrap(),
+            other => panic!("expected a binary reply, got {other:?}"),
+        }
+    }
+}
+
+fn standin_server(cfg: ServerConfig) -> RunningServer {
+    RunningServer::spawn(StandInPolicy::new(HORIZON, ACTION_DIM, &["franka"]), cfg, local(), 2).unwrap()
+}
+
+fn good_request(id: u64) -> Vec<u8> {
+    encode_infer(&Value::from(id), &[example(id)], None)
+}
+
+fn image_value(dtype: &str, shape: &[usize], data: Vec<u8>) -> Value {
+    let mut v = NdArray::from_u8(shape.to_vec(), data).to_value();
+    if let Value::Map(m) = &mut v {
+        m[2].1 = Value::from(dtype);
+    }
+    v
+}
+
+fn request_with_image(img: Value) -> Vec<u8> {
+    let ex = Value::Map(vec![(Value::from("image"), Value::Array(vec![img])), (Value::from("lang"), Value::from("go"))]);
+    encode_value(&Value::Map(vec![
+        (Value::from("type"), Value::from("infer")),
+        (Value::from("request_id"), Value::from("r1")),
+        (Value::from("payload"), Value::Map(vec![(Value::from("examples"), Value::Array(vec![ex]))])),
+    ]))
+}
+
+#[test]
+fn malformed_inputs_get_error_replies_and_others_keep_working() {
+    let server = standin_server(ServerConfig { max_message_bytes: 8 << 20, ..ServerConfig::default() });
+    let mut bystander = PolicyClient::connect(&server.url(), None).unwrap();
+    let mut bad = Raw::connect(&server.url());
+    let mut rng = 0x1234_5678_u64;
+    let mut random = |n: usize| -> Vec<u8> {
+        (0..n).map(|_| {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            rng as u8
+        }).collect()
+    };
+    let good = good_request(1);
+    let cases: Vec<(&str, Message, &str)> = vec![
+        ("random bytes", Message::Binary(random(4096).into()), "malformed message"),
+        ("truncated msgpack", Message::Binary(good[..good.len() / 2].to_vec().into()), "truncated msgpack"),
+        ("trailing bytes", Message::Binary([good.clone(), vec![0xc0]].concat().into()), "trailing bytes"),
+        ("not a map", Message::Binary(encode_value(&Value::from(3)).into()), "must be a map"),
+        ("text frame", Message::Text("{\"examples\": []}".into()), "text frames"),
+        ("float image", Message::Binary(request_with_image(image_value("<f4", &[4, 4, 3], vec![0; 4 * 4 * 3 * 4])).into()), "images must be uint8"),
+        ("object dtype", Message::Binary(request_with_image(image_value("|O", &[4, 4, 3], vec![0; 48])).into()), "object, void or complex"),
+        ("wrong shape", Message::Binary(request_with_image(image_value("|u1", &[4, 4], vec![0; 16])).into()), "expected [H, W, 3]"),
+        ("short data", Message::Binary(request_with_image(image_value("|u1", &[4, 4, 3], vec![0; 40])).into()), "needs 48 bytes"),
+        ("missing lang", Message::Binary(encode_value(&Value::Map(vec![(Value::from("examples"), Value::Array(vec![Value::Map(vec![])]))])).into()), "examples[0].image: missing"),
+        ("unknown type", Message::Binary(encode_value(&Value::Map(vec![(Value::from("type"), Value::from("reset"))])).into()), "unsupported message type `reset`"),
+        ("unknown unnorm_key", Message::Binary(encode_infer(&Value::from(9), &[example(9)], Some("ur5")).into()), "unknown unnorm_key `ur5`"),
+        ("deep nesting", Message::Binary([vec![0x91; 100], vec![0xc0]].concat().into()), "nested deeper"),
+        ("huge declared array", Message::Binary(vec![0xdd, 0xff, 0xff, 0xff, 0xff].into()), "declares"),
+    ];
+    for (name, msg, want) in cases {
+        let reply = bad.send(msg);
+        let m = error_message(&reply);
+        assert!(m.contains(want), "{name}: `{m}` does not mention `{want}`");
+        // The bystander is unaffected, and so is the offender's connection.
+        let p = bystander.predict(&[example(3)], None).unwrap();
+        assert_eq!(p.actions[0].get(0, 0), StandInPolicy::expected(&example(3), 0, 0, ACTION_DIM), "{name}");
+        let Value::Map(ok) = bad.send(Message::Binary(good.clone().into())) else { panic!() };
+        assert_eq!(map_get(&ok, "ok"), Some(&Value::Boolean(true)), "{name}: connection unusable afterwards");
+    }
+    // The request id of a request that decoded but failed validation is echoed.
+    let Value::Map(m) = bad.send(Message::Binary(request_with_image(image_value("<f4", &[1, 1, 3], vec![0; 12])).into())) else { panic!() };
+    assert_eq!(map_get(&m, "request_id").and_then(|v| v.as_str()), Some("r1"));
+
+    // An oversize message (100 MB against an 8 MB limit) is answered, then the connection closes
+    // with 1009; everyone else carries on.
+    let mut big = Raw::connect(&server.url());
+    big.ws.send(Message::Binary(vec![0u8; 100 << 20].into())).unwrap();
+    let m = error_message(&big.recv());
+    assert!(m.contains("exceeds the limit of 8388608 bytes"), "{m}");
+    match big.ws.read() {
+        Ok(Message::Close(Some(f))) => assert_eq!(u16::from(f.code), 1009),
+        other => panic!("expected a close frame, got {other:?}"),
+    }
+    bystander.ping().unwrap();
+    assert!(bystander.predict(&[example(4)], None).is_ok());
+}
+
+fn http_get(addr: std::net::SocketAddr, path: &str) -> String {
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    write!(s, "GET {path} HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+    let mut out = String::new();
+    s.read_to_string(&mut out).unwrap();
+    out
+}
+
+#[test]
+fn healthz_and_api_key() {
+    let server = standin_server(ServerConfig { api_key: Some("s3cret".into()), ..ServerConfig::default() });
+    let health = http_get(server.addr, "/healthz");
+    assert!(health.starts_with("HTTP/1.1 200 OK") && health.ends_with("OK\n"), "{health}");
+    assert!(http_get(server.addr, "/").starts_with("HTTP/1.1 400"));
+    let err = PolicyClient::connect(&server.url(), None).err().unwrap().to_string();
+    assert!(err.contains("401"), "{err}");
+    let err = PolicyClient::connect(&server.url(), Some("wrong")).err().unwrap().to_string();
+    assert!(err.contains("401"), "{err}");
+    let mut c = PolicyClient::connect(&server.url(), Some("s3cret")).unwrap();
+    assert_eq!(c.predict(&[example(1)], None).unwrap().actions.len(), 1);
+}
+
+#[test]
+fn many_clients_every_reply_matched() {
+    // 32 clients x 200 requests, each request with its own image, so a reply given to the wrong
+    // request would show in its values; micro-batching on.
+    let cfg = ServerConfig { batch: BatchConfig { max_batch: 16, max_wait: Duration::from_millis(1), queue_capacity: 64 }, ..ServerConfig::default() };
+    let server = standin_server(cfg);
+    let url = server.url();
+    let small = |seed: u64| {
+        let px = [(seed % 251) as u8, (seed / 251 % 251) as u8, 7];
+        starvla_core::Example::new(vec![starvla_core::RgbImage::filled(8, 8, px)], "go")
+    };
+    let threads: Vec<_> = (0..32u64)
+        .map(|c| {
+            let url = url.clone();
+            std::thread::spawn(move || {
+                let mut client = PolicyClient::connect(&url, None).unwrap();
+                let mut batched = 0;
+                for r in 0..200u64 {
+                    let ex = small(c * 1000 + r);
+                    let p = client.predict(std::slice::from_ref(&ex), None).unwrap();
+                    let want = StandInPolicy::expected(&ex, 3, 2, ACTION_DIM);
+                    assert_eq!(p.actions[0].get(3, 2), want, "client {c} request {r}");
+                    batched += (p.timing.batch_size > 1) as usize;
+                }
+                batched
+            })
+        })
+        .collect();
+    let batched: usize = threads.into_iter().map(|t| t.join().unwrap()).sum();
+    // With 32 clients on one queue some requests must have shared a batch.
+    assert!(batched > 0, "micro-batching never combined requests");
+}
+
+#[test]
+fn model_panic_is_an_error_reply() {
+    struct Panics;
+    impl starvla_serve::policy::Policy for Panics {
+        fn info(&self) -> starvla_serve::policy::PolicyInfo {
+            StandInPolicy::new(2, 2, &["x"]).info
+        }
+        fn predict(&mut self, ex: &[starvla_core::Example], _: &[String]) -> starvla_serve::Result<Vec<Matrix>> {
+            if ex[0].instruction == "boom" {
+                panic!("kaboom");
+            }
+            Ok(vec![Matrix::zeros(2, 2); ex.len()])
+        }
+    }
+    let server = RunningServer::spawn(Panics, ServerConfig::default(), local(), 2).unwrap();
+    let mut c = PolicyClient::connect(&server.url(), None).unwrap();
+    let boom = starvla_core::Example::new(vec![image(1)], "boom");
+    let err = c.predict(&[boom], None).unwrap_err().to_string();
+    assert!(err.contains("panicked: kaboom"), "{err}");
+    assert!(c.predict(&[example(1)], None).is_ok());
+}
