@@ -18,7 +18,8 @@ use crate::policy::Policy;
 pub struct BatchConfig {
     /// Most examples per model call (`1` turns batching off).
     pub max_batch: usize,
-    /// Longest a request waits for others to join its batch.
+    /// Longest a request waits for others to join its batch. Zero (the default) batches only
+    /// requests that queued while the model was busy, so a lone client never waits.
     pub max_wait: Duration,
     /// Requests that may wait at once; a client beyond this waits for room (backpressure).
     pub queue_capacity: usize,
@@ -26,7 +27,7 @@ pub struct BatchConfig {
 
 impl Default for BatchConfig {
     fn default() -> Self {
-        Self { max_batch: 8, max_wait: Duration::from_millis(2), queue_capacity: 256 }
+        Self { max_batch: 8, max_wait: Duration::ZERO, queue_capacity: 256 }
     }
 }
 

@@ -1,1 +1,99 @@
-fn main() {}
+//! Round-trip overhead of the policy server (not a test): client encode -> server decode ->
+//! model stand-in -> encode -> client decode, for one example of two 224x224x3 uint8 images and
+//! an 8x7 action reply, with the Rust client against (a) this crate's server and (b) a Python
+//! websocket + msgpack-numpy server of openpi's design (`benches/python_server.py`), one after
+//! the other in the same run, on the same machine.
+//!
+//! `serve-roundtrip-bench [--python PATH] [--requests N] [--out FILE]`
+
+use std::io::Write;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use starvla_core::example::{Example, RgbImage};
+use starvla_serve::batching::BatchConfig;
+use starvla_serve::client::PolicyClient;
+use starvla_serve::policy::StandInPolicy;
+use starvla_serve::server::{RunningServer, ServerConfig};
+
+fn image(seed: u8) -> RgbImage {
+    RgbImage::new(224, 224, (0..224 * 224 * 3).map(|i: usize| (i as u8).wrapping_mul(31).wrapping_add(seed)).collect()).unwrap()
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[i]
+}
+
+/// Timed round trips on one connection; returns sorted milliseconds.
+fn measure(url: &str, n: usize) -> Vec<f64> {
+    let mut client = PolicyClient::connect(url, None).expect("connect");
+    let ex = Example::new(vec![image(1), image(2)], "put the red block in the bowl");
+    for _ in 0..(n / 10).max(20) {
+        client.predict(std::slice::from_ref(&ex), None).expect("warm-up");
+    }
+    let mut ms = Vec::with_capacity(n);
+    for _ in 0..n {
+        let t = Instant::now();
+        let p = client.predict(std::slice::from_ref(&ex), None).expect("request");
+        ms.push(t.elapsed().as_secs_f64() * 1e3);
+        assert_eq!(p.actions[0].shape(), [8, 7]);
+        assert_eq!(p.actions[0].get(1, 2), StandInPolicy::expected(&ex, 1, 2, 7));
+    }
+    ms.sort_by(f64::total_cmp);
+    ms
+}
+
+fn main() {
+    let mut python = std::env::var("STARVLA_PYTHON").unwrap_or_else(|_| ".venv/bin/python".into());
+    let mut n = 2000usize;
+    let mut out = "benches/results/serve_roundtrip.jsonl".to_string();
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        let v = args.next().unwrap_or_else(|| panic!("{a} needs a value"));
+        match a.as_str() {
+            "--python" => python = v,
+            "--requests" => n = v.parse().expect("--requests N"),
+            "--out" => out = v,
+            other => panic!("unknown flag {other}; usage: serve-roundtrip-bench [--python PATH] [--requests N] [--out FILE]"),
+        }
+    }
+    let cfg = ServerConfig { batch: BatchConfig { max_batch: 1, ..BatchConfig::default() }, ..ServerConfig::default() };
+    let server = RunningServer::spawn(StandInPolicy::new(8, 7, &["bench"]), cfg, "127.0.0.1:0".parse().unwrap(), 1).unwrap();
+    let rust = measure(&server.url(), n);
+    drop(server);
+
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/python_server.py");
+    let mut child = Command::new(&python).arg(script).arg(port.to_string()).stdout(Stdio::piped()).spawn().unwrap_or_else(|e| panic!("{python}: {e}"));
+    let url = format!("ws://127.0.0.1:{port}");
+    let t0 = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(t0.elapsed() < Duration::from_secs(30), "the Python server did not start");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let py = measure(&url, n);
+    let _ = child.kill();
+    let _ = child.wait();
+
+    let (r50, r99, p50, p99) = (percentile(&rust, 0.5), percentile(&rust, 0.99), percentile(&py, 0.5), percentile(&py, 0.99));
+    let host = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())).unwrap_or_default();
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0);
+    println!("round trip, 2 x 224x224x3 uint8 in, 8x7 f32 out, {n} requests, one connection ({host}, {cores} cores)");
+    println!("  starvla-serve (Rust):           p50 {r50:.3} ms  p99 {r99:.3} ms");
+    println!("  openpi-design Python server:    p50 {p50:.3} ms  p99 {p99:.3} ms");
+    println!("  ratio Rust/Python:              p50 {:.3}  p99 {:.3}", r50 / p50, r99 / p99);
+    let line = serde_json::json!({
+        "bench": "serve_roundtrip", "requests": n, "images": "2x224x224x3 uint8", "reply": "8x7 f32",
+        "cpu": host, "cores": cores,
+        "rust_p50_ms": r50, "rust_p99_ms": r99, "python_p50_ms": p50, "python_p99_ms": p99,
+        "ratio_p50": r50 / p50, "ratio_p99": r99 / p99,
+        "unix_time": std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0),
+    });
+    if let Some(dir) = std::path::Path::new(&out).parent() {
+        let _ = std::fs::create_dir_all(dir);
+    }
+    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(&out).unwrap_or_else(|e| panic!("{out}: {e}"));
+    writeln!(f, "{line}").unwrap();
+    println!("appended to {out}");
+}
