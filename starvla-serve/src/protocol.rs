@@ -384,7 +384,16 @@ fn parse_state(v: &Value, what: &str) -> Result<Option<Matrix>> {
             l => l,
         };
         flat.iter()
-            .map(|x| scalar_f64(x).map(|x| x as f32).ok_or_else(|| Error::Request(format!("{what}: state list holds a {}, not a number", type_name(x)))))
+            .map(|x| {
+                if let Some(v) = scalar_f64(x) {
+                    return Ok(v as f32);
+                }
+                // numpy scalars (`__npgeneric__`) inside a list.
+                match NdArray::from_value(x, what)? {
+                    Some(a) if a.shape.is_empty() && a.dtype != DType::Bool => Ok(a.to_f32()[0]),
+                    _ => Err(Error::Request(format!("{what}: state list holds a {}, not a number", type_name(x)))),
+                }
+            })
             .collect::<Result<_>>()?
     } else {
         return Err(Error::Request(format!("{what}: expected a numeric array [1, D], got a {}", type_name(v))));

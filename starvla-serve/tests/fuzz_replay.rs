@@ -1,0 +1,109 @@
+//! Stable stand-in for `cargo fuzz` (which needs nightly): the committed seed corpus of
+//! `fuzz/corpus/decode_request` and a bounded, seeded mutation loop go through the same decoder
+//! entry point as the libFuzzer target. Nothing may panic; valid seeds must decode.
+
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::time::{Duration, Instant};
+
+use starvla_serve::protocol::{Request, decode_request, encode_value, error_reply};
+
+fn corpus() -> Vec<(String, Vec<u8>)> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/decode_request");
+    let mut v: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| {
+            let p = e.unwrap().path();
+            (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap())
+        })
+        .collect();
+    v.sort();
+    assert!(v.len() >= 10, "corpus has {} files", v.len());
+    v
+}
+
+/// The fuzz target's body.
+fn target(data: &[u8]) -> bool {
+    match decode_request(data) {
+        Ok(_) => true,
+        Err(e) => {
+            assert!(!e.to_string().is_empty());
+            encode_value(&error_reply(None, &e));
+            false
+        }
+    }
+}
+
+#[test]
+fn corpus_decodes_as_expected() {
+    for (name, bytes) in corpus() {
+        let r = decode_request(&bytes);
+        match name.as_str() {
+            "envelope" | "flat_starvla" | "openpi_obs" | "npgeneric" | "stacked_images" | "big_endian" => {
+                let req = r.unwrap_or_else(|e| panic!("{name}: {e}"));
+                if let Request::Infer(inf) = req {
+                    assert!(!inf.examples.is_empty());
+                    if name == "stacked_images" {
+                        assert_eq!(inf.examples[0].images.len(), 2);
+                    }
+                    if name == "big_endian" {
+                        let s = inf.examples[0].state.as_ref().unwrap();
+                        assert_eq!(s.as_slice(), &[0.1f32, -0.2, 0.3]);
+                    }
+                    if name == "npgeneric" {
+                        assert_eq!(inf.examples[0].state.as_ref().unwrap().as_slice(), &[1.5f32]);
+                    }
+                } else {
+                    panic!("{name}: not an inference request");
+                }
+            }
+            "ping" => assert!(matches!(r, Ok(Request::Ping { .. }))),
+            "float_image" => assert!(r.unwrap_err().to_string().contains("uint8")),
+            "unknown_key" => assert!(r.unwrap_err().to_string().contains("unknown key `colour`")),
+            "truncated" => assert!(r.unwrap_err().to_string().contains("truncated")),
+            other => assert!(catch_unwind(|| target(&bytes)).is_ok(), "{other}"),
+        }
+    }
+}
+
+#[test]
+fn seeded_mutations_never_panic() {
+    let seeds = corpus();
+    let mut rng = 0x9E37_79B9_7F4A_7C15_u64;
+    let mut next = move || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        rng
+    };
+    let start = Instant::now();
+    let (mut runs, mut ok) = (0u64, 0u64);
+    while start.elapsed() < Duration::from_secs(3) && runs < 200_000 {
+        let (_, seed) = &seeds[(next() % seeds.len() as u64) as usize];
+        let mut data = seed.clone();
+        for _ in 0..=(next() % 4) {
+            if data.is_empty() {
+                data.push(next() as u8);
+            }
+            let i = (next() % data.len() as u64) as usize;
+            match next() % 6 {
+                0 => data[i] ^= 1 << (next() % 8),
+                1 => data[i] = next() as u8,
+                2 => data.truncate(i),
+                3 => data.insert(i, next() as u8),
+                // Length fields and markers: the interesting bytes of msgpack.
+                4 => data[i] = [0xc4, 0xc5, 0xc6, 0xdc, 0xdd, 0xde, 0xdf, 0xc1, 0xff, 0x00][(next() % 10) as usize],
+                _ => {
+                    let j = (next() % data.len() as u64) as usize;
+                    let chunk = data[i.min(j)..i.max(j)].to_vec();
+                    data.splice(i..i, chunk);
+                }
+            }
+        }
+        let r = catch_unwind(AssertUnwindSafe(|| target(&data)));
+        assert!(r.is_ok(), "decoder panicked on input {data:02x?}");
+        ok += r.unwrap() as u64;
+        runs += 1;
+    }
+    eprintln!("{runs} mutated inputs in {:.1} s, {ok} still valid requests", start.elapsed().as_secs_f64());
+    assert!(runs > 1000, "only {runs} inputs ran");
+}
