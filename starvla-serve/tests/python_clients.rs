@@ -163,3 +163,33 @@ fn binary_health_and_startup() {
     let out = Command::new(env!("CARGO_BIN_EXE_starvla-serve")).args(["--ckpt", "/nonexistent/run"]).output().unwrap();
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("/nonexistent/run"), "{}", String::from_utf8_lossy(&out.stderr));
 }
+
+#[test]
+fn example_adapters_and_every_example_on_a_fake_env() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
+    let py = python();
+    let out = Command::new(&py).arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/py/adapters_check.py")).output().unwrap();
+    assert!(out.status.success(), "adapters_check.py:\n{}", String::from_utf8_lossy(&out.stderr));
+    // The stand-in accepts any camera count, so every benchmark's camera layout runs.
+    let server = starvla_serve::server::RunningServer::spawn(
+        starvla_serve::policy::StandInPolicy::new(8, 7, &["any"]),
+        Default::default(),
+        "127.0.0.1:0".parse().unwrap(),
+        2,
+    )
+    .unwrap();
+    let port = server.addr.port().to_string();
+    for script in [
+        "libero/starvla_libero_client.py",
+        "simplerenv/starvla_simpler_client.py",
+        "robotwin/starvla_robotwin_client.py",
+        "robocasa_gr1/starvla_robocasa_client.py",
+        "behavior/starvla_behavior_client.py",
+    ] {
+        let path = root.join("examples").join(script);
+        let out = Command::new(&py).arg(&path).args(["--port", &port, "--fake-env", "--steps", "12"]).output().unwrap();
+        assert!(out.status.success(), "{script}:\n{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+        assert!(String::from_utf8_lossy(&out.stdout).contains("fake episode"), "{script}");
+    }
+}
+
