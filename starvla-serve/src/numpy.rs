@@ -123,52 +123,39 @@ impl NdArray {
     /// the field in errors.
     pub fn from_value(v: &Value, what: &str) -> Result<Option<NdArray>> {
         let Value::Map(map) = v else { return Ok(None) };
-        if is_marked(map, "__ndarray__") {
-            let dtype_s = match map_get(map, "dtype") {
-                Some(Value::String(s)) if s.as_str().is_some() => s.as_str().unwrap().to_string(),
-                Some(Value::Binary(b)) => String::from_utf8_lossy(b).into_owned(),
-                _ => return Err(Error::Request(format!("{what}: ndarray without a `dtype` string"))),
-            };
-            let (dtype, big) = DType::parse(&dtype_s).map_err(|e| Error::Request(format!("{what}: {}", strip(&e))))?;
-            let shape = match map_get(map, "shape") {
-                Some(Value::Array(dims)) => dims
-                    .iter()
-                    .map(|d| d.as_u64().map(|d| d as usize).ok_or_else(|| Error::Request(format!("{what}: ndarray shape {dims:?} is not a list of non-negative integers"))))
-                    .collect::<Result<Vec<_>>>()?,
-                _ => return Err(Error::Request(format!("{what}: ndarray without a `shape` list"))),
-            };
-            let data = match map_get(map, "data") {
-                Some(Value::Binary(b)) => b,
-                _ => return Err(Error::Request(format!("{what}: ndarray without `data` bytes"))),
-            };
-            let numel = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
-            let need = numel.and_then(|n| n.checked_mul(dtype.size()));
-            if need != Some(data.len()) {
-                return Err(Error::Request(format!(
-                    "{what}: ndarray of shape {shape:?} and dtype {dtype_s} needs {} bytes, `data` has {}",
-                    need.map_or("too many".to_string(), |n| n.to_string()),
-                    data.len()
-                )));
+        match header(map, what)? {
+            Header::Array { dtype, big, shape } => {
+                let Some(Value::Binary(b)) = map_get(map, "data") else { unreachable!("checked by header") };
+                Ok(Some(NdArray::finish(dtype, big, shape, b.clone())))
             }
-            let mut data = data.clone();
-            if big && dtype.size() > 1 {
-                data.chunks_exact_mut(dtype.size()).for_each(|c| c.reverse());
+            Header::Scalar(a) => Ok(Some(a)),
+            Header::None => Ok(None),
+        }
+    }
+
+    /// [`NdArray::from_value`], moving the bytes out of `v` instead of copying them (the
+    /// server's path for images: one copy fewer per request).
+    pub fn take_from_value(v: &mut Value, what: &str) -> Result<Option<NdArray>> {
+        let Value::Map(map) = v else { return Ok(None) };
+        match header(map, what)? {
+            Header::Array { dtype, big, shape } => {
+                let data = map
+                    .iter_mut()
+                    .find(|(k, _)| key_str(k) == Some("data"))
+                    .and_then(|(_, d)| if let Value::Binary(b) = d { Some(std::mem::take(b)) } else { None })
+                    .expect("checked by header");
+                Ok(Some(NdArray::finish(dtype, big, shape, data)))
             }
-            return Ok(Some(NdArray { dtype, shape, data }));
+            Header::Scalar(a) => Ok(Some(a)),
+            Header::None => Ok(None),
         }
-        if is_marked(map, "__npgeneric__") {
-            let dtype_s = match map_get(map, "dtype") {
-                Some(Value::String(s)) if s.as_str().is_some() => s.as_str().unwrap().to_string(),
-                _ => return Err(Error::Request(format!("{what}: numpy scalar without a `dtype` string"))),
-            };
-            let (dtype, _) = DType::parse(&dtype_s).map_err(|e| Error::Request(format!("{what}: {}", strip(&e))))?;
-            let x = match map_get(map, "data") {
-                Some(v) => scalar_f64(v).ok_or_else(|| Error::Request(format!("{what}: numpy scalar `data` is not a number")))?,
-                None => return Err(Error::Request(format!("{what}: numpy scalar without `data`"))),
-            };
-            return Ok(Some(NdArray::from_f64s(dtype, vec![], &[x])));
+    }
+
+    fn finish(dtype: DType, big: bool, shape: Vec<usize>, mut data: Vec<u8>) -> NdArray {
+        if big && dtype.size() > 1 {
+            data.chunks_exact_mut(dtype.size()).for_each(|c| c.reverse());
         }
-        Ok(None)
+        NdArray { dtype, shape, data }
     }
 
     fn from_f64s(dtype: DType, shape: Vec<usize>, xs: &[f64]) -> NdArray {
@@ -240,6 +227,58 @@ impl NdArray {
             (Value::Binary(b"shape".to_vec()), Value::Array(self.shape.iter().map(|&d| Value::from(d as u64)).collect())),
         ])
     }
+}
+
+enum Header {
+    Array { dtype: DType, big: bool, shape: Vec<usize> },
+    Scalar(NdArray),
+    None,
+}
+
+/// Validates a msgpack-numpy map (dtype, shape, data length) without touching the bytes.
+fn header(map: &[(Value, Value)], what: &str) -> Result<Header> {
+    if is_marked(map, "__ndarray__") {
+        let dtype_s = match map_get(map, "dtype") {
+            Some(Value::String(s)) if s.as_str().is_some() => s.as_str().unwrap().to_string(),
+            Some(Value::Binary(b)) => String::from_utf8_lossy(b).into_owned(),
+            _ => return Err(Error::Request(format!("{what}: ndarray without a `dtype` string"))),
+        };
+        let (dtype, big) = DType::parse(&dtype_s).map_err(|e| Error::Request(format!("{what}: {}", strip(&e))))?;
+        let shape = match map_get(map, "shape") {
+            Some(Value::Array(dims)) => dims
+                .iter()
+                .map(|d| d.as_u64().map(|d| d as usize).ok_or_else(|| Error::Request(format!("{what}: ndarray shape {dims:?} is not a list of non-negative integers"))))
+                .collect::<Result<Vec<_>>>()?,
+            _ => return Err(Error::Request(format!("{what}: ndarray without a `shape` list"))),
+        };
+        let data = match map_get(map, "data") {
+            Some(Value::Binary(b)) => b,
+            _ => return Err(Error::Request(format!("{what}: ndarray without `data` bytes"))),
+        };
+        let numel = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+        let need = numel.and_then(|n| n.checked_mul(dtype.size()));
+        if need != Some(data.len()) {
+            return Err(Error::Request(format!(
+                "{what}: ndarray of shape {shape:?} and dtype {dtype_s} needs {} bytes, `data` has {}",
+                need.map_or("too many".to_string(), |n| n.to_string()),
+                data.len()
+            )));
+        }
+        return Ok(Header::Array { dtype, big, shape });
+    }
+    if is_marked(map, "__npgeneric__") {
+        let dtype_s = match map_get(map, "dtype") {
+            Some(Value::String(s)) if s.as_str().is_some() => s.as_str().unwrap().to_string(),
+            _ => return Err(Error::Request(format!("{what}: numpy scalar without a `dtype` string"))),
+        };
+        let (dtype, _) = DType::parse(&dtype_s).map_err(|e| Error::Request(format!("{what}: {}", strip(&e))))?;
+        let x = match map_get(map, "data") {
+            Some(v) => scalar_f64(v).ok_or_else(|| Error::Request(format!("{what}: numpy scalar `data` is not a number")))?,
+            None => return Err(Error::Request(format!("{what}: numpy scalar without `data`"))),
+        };
+        return Ok(Header::Scalar(NdArray::from_f64s(dtype, vec![], &[x])));
+    }
+    Ok(Header::None)
 }
 
 /// A msgpack number as f64.

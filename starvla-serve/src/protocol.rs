@@ -185,8 +185,8 @@ pub fn encode_value(v: &Value) -> Vec<u8> {
 
 /// Bytes -> a typed request: the decoder entry point the server and the fuzz target use.
 pub fn decode_request(bytes: &[u8]) -> Result<Request> {
-    let v = decode_value(bytes)?;
-    parse_request(&v)
+    let mut v = decode_value(bytes)?;
+    parse_request(&mut v)
 }
 
 fn text(v: &Value) -> Option<&str> {
@@ -211,30 +211,38 @@ fn type_name(v: &Value) -> &'static str {
 }
 
 /// A decoded msgpack value -> a typed request (the envelope, flat and openpi forms).
-pub fn parse_request(v: &Value) -> Result<Request> {
+pub fn parse_request(v: &mut Value) -> Result<Request> {
+    let what = type_name(v);
     let Value::Map(map) = v else {
-        return Err(Error::Request(format!("a request must be a map, got a {}", type_name(v))));
+        return Err(Error::Request(format!("a request must be a map, got a {what}")));
     };
-    for (k, _) in map {
+    for (k, _) in map.iter() {
         if key_str(k).is_none() {
             return Err(Error::Request(format!("map keys must be strings, got a {} key", type_name(k))));
         }
     }
     let request_id = map_get(map, "request_id").cloned().unwrap_or_else(|| Value::from("default"));
     let mtype = match map_get(map, "type") {
-        None => "infer",
-        Some(t) => text(t).ok_or_else(|| Error::Request(format!("`type` must be a string, got a {}", type_name(t))))?,
+        None => "infer".to_string(),
+        Some(t) => text(t).ok_or_else(|| Error::Request(format!("`type` must be a string, got a {}", type_name(t))))?.to_string(),
     };
-    match mtype {
+    match mtype.as_str() {
         "ping" => return Ok(Request::Ping { request_id }),
         "infer" | "predict_action" => {}
         other => return Err(Error::Request(format!("unsupported message type `{other}`; supported: infer, predict_action, ping"))),
     }
     // The payload: `payload` when present, else the top-level map minus the envelope keys.
-    let (payload, envelope_flat): (&[(Value, Value)], bool) = match map_get(map, "payload") {
-        Some(Value::Map(p)) => (p, false),
-        Some(other) => return Err(Error::Request(format!("`payload` must be a map, got a {}", type_name(other)))),
-        None => (map, true),
+    if let Some(other) = map_get(map, "payload").filter(|p| !matches!(p, Value::Map(_))) {
+        return Err(Error::Request(format!("`payload` must be a map, got a {}", type_name(other))));
+    }
+    let envelope_flat = map_get(map, "payload").is_none();
+    let payload: &mut Vec<(Value, Value)> = if envelope_flat {
+        map
+    } else {
+        match map.iter_mut().find(|(k, _)| key_str(k) == Some("payload")) {
+            Some((_, Value::Map(p))) => p,
+            _ => unreachable!("checked above"),
+        }
     };
     let skip = |k: &str| envelope_flat && matches!(k, "type" | "request_id");
     let unnorm_key = match map_get(payload, "unnorm_key") {
@@ -242,8 +250,8 @@ pub fn parse_request(v: &Value) -> Result<Request> {
         Some(Value::String(s)) if s.as_str().is_some() => Some(s.as_str().unwrap().to_string()),
         Some(other) => return Err(Error::Request(format!("`unnorm_key` must be a string or nil, got a {}", type_name(other)))),
     };
-    if let Some(exs) = map_get(payload, "examples") {
-        for (k, _) in payload {
+    if map_get(payload, "examples").is_some() {
+        for (k, _) in payload.iter() {
             let k = key_str(k).unwrap_or("");
             if !(skip(k) || matches!(k, "examples" | "unnorm_key") || STARVLA_NO_EFFECT_KEYS.contains(&k)) {
                 return Err(Error::Request(format!(
@@ -252,13 +260,14 @@ pub fn parse_request(v: &Value) -> Result<Request> {
                 )));
             }
         }
+        let exs = payload.iter_mut().find(|(k, _)| key_str(k) == Some("examples")).map(|(_, v)| v).expect("present");
         let Value::Array(list) = exs else {
             return Err(Error::Request(format!("`examples` must be a list of maps, got a {}", type_name(exs))));
         };
         if list.is_empty() {
             return Err(Error::Request("`examples` is empty".into()));
         }
-        let examples = list.iter().enumerate().map(|(i, e)| parse_example(e, i)).collect::<Result<Vec<_>>>()?;
+        let examples = list.iter_mut().enumerate().map(|(i, e)| parse_example(e, i)).collect::<Result<Vec<_>>>()?;
         return Ok(Request::Infer(InferRequest { request_id, style: Style::StarVla, examples, unnorm_key }));
     }
     let example = parse_observation(payload, &skip)?;
@@ -266,9 +275,10 @@ pub fn parse_request(v: &Value) -> Result<Request> {
 }
 
 /// One StarVLA example map: `image` (list of uint8 HxWx3), `lang`, optional `state`, `robot_tag`.
-fn parse_example(v: &Value, i: usize) -> Result<Example> {
+fn parse_example(v: &mut Value, i: usize) -> Result<Example> {
+    let what = type_name(v);
     let Value::Map(map) = v else {
-        return Err(Error::Request(format!("examples[{i}] must be a map, got a {}", type_name(v))));
+        return Err(Error::Request(format!("examples[{i}] must be a map, got a {what}")));
     };
     let at = |k: &str| format!("examples[{i}].{k}");
     let mut images = None;
@@ -294,7 +304,7 @@ fn parse_example(v: &Value, i: usize) -> Result<Example> {
 
 /// An openpi observation: image keys (primary first, keys containing `wrist` last), an
 /// instruction under `prompt` | `lang` | `instruction`, an optional `state` | `observation/state`.
-fn parse_observation(map: &[(Value, Value)], skip: &dyn Fn(&str) -> bool) -> Result<Example> {
+fn parse_observation(map: &mut [(Value, Value)], skip: &dyn Fn(&str) -> bool) -> Result<Example> {
     let mut primary = Vec::new();
     let mut wrist = Vec::new();
     let mut lang = None;
@@ -331,12 +341,12 @@ fn parse_observation(map: &[(Value, Value)], skip: &dyn Fn(&str) -> bool) -> Res
 }
 
 /// A list of images, one image, or a stacked `[N, H, W, 3]` array, all uint8.
-fn parse_images(v: &Value, what: &str) -> Result<Vec<RgbImage>> {
+fn parse_images(v: &mut Value, what: &str) -> Result<Vec<RgbImage>> {
     if let Value::Array(list) = v {
         if list.is_empty() {
             return Err(Error::Request(format!("{what}: the image list is empty")));
         }
-        return list.iter().enumerate().map(|(j, x)| parse_image(x, &format!("{what}[{j}]"))).flat_map(|r| match r {
+        return list.iter_mut().enumerate().map(|(j, x)| parse_image(x, &format!("{what}[{j}]"))).flat_map(|r| match r {
             Ok(v) => v.into_iter().map(Ok).collect::<Vec<_>>(),
             Err(e) => vec![Err(e)],
         }).collect();
@@ -344,9 +354,10 @@ fn parse_images(v: &Value, what: &str) -> Result<Vec<RgbImage>> {
     parse_image(v, what)
 }
 
-fn parse_image(v: &Value, what: &str) -> Result<Vec<RgbImage>> {
-    let arr = NdArray::from_value(v, what)?.ok_or_else(|| {
-        Error::Request(format!("{what}: expected a uint8 HxWx3 numpy array (msgpack-numpy), got a {}", type_name(v)))
+fn parse_image(v: &mut Value, what: &str) -> Result<Vec<RgbImage>> {
+    let kind = type_name(v);
+    let arr = NdArray::take_from_value(v, what)?.ok_or_else(|| {
+        Error::Request(format!("{what}: expected a uint8 HxWx3 numpy array (msgpack-numpy), got a {kind}"))
     })?;
     if arr.dtype != DType::U8 {
         return Err(Error::Request(format!("{what}: images must be uint8 (`|u1`), got dtype `{}`", arr.dtype.as_str())));
@@ -506,26 +517,59 @@ pub fn json_to_value(j: &serde_json::Value) -> Value {
     }
 }
 
-/// An inference request as the Rust client sends it (StarVLA envelope).
+/// An inference request as the Rust client sends it (StarVLA envelope), written straight into
+/// one buffer of the right size (the image bytes are copied once).
 pub fn encode_infer(request_id: &Value, examples: &[Example], unnorm_key: Option<&str>) -> Vec<u8> {
-    let exs = examples
-        .iter()
-        .map(|ex| {
-            let imgs = ex
-                .images
-                .iter()
-                .map(|im| NdArray::from_u8(vec![im.height(), im.width(), 3], im.as_bytes().to_vec()).to_value())
-                .collect();
-            let mut m = vec![(s("image"), Value::Array(imgs)), (s("lang"), Value::from(ex.instruction.as_str()))];
-            if let Some(st) = &ex.state {
-                m.push((s("state"), NdArray::from_f32(vec![1, st.cols()], st.as_slice()).to_value()));
+    use rmp::encode as w;
+    let bytes: usize = examples.iter().flat_map(|e| e.images.iter().map(|i| i.as_bytes().len() + 96)).sum();
+    let mut out = Vec::with_capacity(bytes + 256);
+    let o = &mut out;
+    // Writing into a Vec cannot fail.
+    let nd_header = |o: &mut Vec<u8>, dtype: &str, shape: &[usize], len: usize| {
+        w::write_map_len(o, 4).unwrap();
+        w::write_bin(o, b"__ndarray__").unwrap();
+        w::write_bool(o, true).unwrap();
+        w::write_bin(o, b"dtype").unwrap();
+        w::write_str(o, dtype).unwrap();
+        w::write_bin(o, b"shape").unwrap();
+        w::write_array_len(o, shape.len() as u32).unwrap();
+        for &d in shape {
+            w::write_uint(o, d as u64).unwrap();
+        }
+        w::write_bin(o, b"data").unwrap();
+        w::write_bin_len(o, len as u32).unwrap();
+    };
+    w::write_map_len(o, 3).unwrap();
+    w::write_str(o, "type").unwrap();
+    w::write_str(o, "infer").unwrap();
+    w::write_str(o, "request_id").unwrap();
+    rmpv::encode::write_value(o, request_id).unwrap();
+    w::write_str(o, "payload").unwrap();
+    w::write_map_len(o, 2).unwrap();
+    w::write_str(o, "examples").unwrap();
+    w::write_array_len(o, examples.len() as u32).unwrap();
+    for ex in examples {
+        w::write_map_len(o, 2 + ex.state.is_some() as u32).unwrap();
+        w::write_str(o, "image").unwrap();
+        w::write_array_len(o, ex.images.len() as u32).unwrap();
+        for im in &ex.images {
+            nd_header(o, "|u1", &[im.height(), im.width(), 3], im.as_bytes().len());
+            o.extend_from_slice(im.as_bytes());
+        }
+        w::write_str(o, "lang").unwrap();
+        w::write_str(o, &ex.instruction).unwrap();
+        if let Some(st) = &ex.state {
+            w::write_str(o, "state").unwrap();
+            nd_header(o, "<f4", &[1, st.cols()], st.cols() * 4);
+            for x in st.as_slice() {
+                o.extend_from_slice(&x.to_le_bytes());
             }
-            Value::Map(m)
-        })
-        .collect();
-    let payload = Value::Map(vec![
-        (s("examples"), Value::Array(exs)),
-        (s("unnorm_key"), unnorm_key.map_or(Value::Nil, Value::from)),
-    ]);
-    encode_value(&Value::Map(vec![(s("type"), s("infer")), (s("request_id"), request_id.clone()), (s("payload"), payload)]))
+        }
+    }
+    w::write_str(o, "unnorm_key").unwrap();
+    match unnorm_key {
+        Some(k) => w::write_str(o, k).unwrap(),
+        None => w::write_nil(o).unwrap(),
+    }
+    out
 }

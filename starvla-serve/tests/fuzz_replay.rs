@@ -107,3 +107,18 @@ fn seeded_mutations_never_panic() {
     eprintln!("{runs} mutated inputs in {:.1} s, {ok} still valid requests", start.elapsed().as_secs_f64());
     assert!(runs > 1000, "only {runs} inputs ran");
 }
+
+#[test]
+fn client_encoding_decodes_to_the_same_examples() {
+    use starvla_core::example::{Example, Matrix, RgbImage};
+    let img = |s: u8| RgbImage::new(5, 3, (0..45u8).map(|i| i.wrapping_mul(s)).collect()).unwrap();
+    let exs = vec![
+        Example::new(vec![img(3), img(7)], "pick up the block").with_state(Matrix::new(1, 3, vec![0.5, -1.0, 2.0]).unwrap()),
+        Example::new(vec![img(11), img(13)], "touch the left side"),
+    ];
+    let bytes = starvla_serve::protocol::encode_infer(&rmpv::Value::from(42), &exs, Some("franka"));
+    let Request::Infer(r) = decode_request(&bytes).unwrap() else { panic!("not an inference request") };
+    assert_eq!(r.request_id, rmpv::Value::from(42));
+    assert_eq!(r.unnorm_key.as_deref(), Some("franka"));
+    assert_eq!(r.examples, exs);
+}
