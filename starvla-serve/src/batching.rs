@@ -64,10 +64,13 @@ fn signature(ex: &Example) -> Sig {
 }
 
 impl ModelQueue {
-    /// Starts the worker on the current tokio runtime; the policy runs on blocking threads.
+    /// Starts the worker on its own OS thread (the model blocks; connections stay on tokio).
     pub fn start<P: Policy>(policy: P, cfg: BatchConfig) -> Self {
         let (tx, rx) = mpsc::channel(cfg.queue_capacity.max(1));
-        tokio::spawn(worker(policy, rx, cfg));
+        std::thread::Builder::new()
+            .name("starvla-model".into())
+            .spawn(move || worker(policy, rx, cfg))
+            .expect("spawning the model thread");
         Self { tx }
     }
 
@@ -83,20 +86,31 @@ impl ModelQueue {
     }
 }
 
-async fn worker<P: Policy>(mut policy: P, mut rx: mpsc::Receiver<Job>, cfg: BatchConfig) {
+/// The next queued job, waiting at most until `deadline` (`None`: only what is queued now).
+fn gather(rx: &mut mpsc::Receiver<Job>, deadline: Option<Instant>) -> Option<Job> {
+    loop {
+        match rx.try_recv() {
+            Ok(j) => return Some(j),
+            Err(mpsc::error::TryRecvError::Disconnected) => return None,
+            Err(mpsc::error::TryRecvError::Empty) => {
+                let now = Instant::now();
+                match deadline {
+                    Some(d) if now < d => std::thread::sleep((d - now).min(Duration::from_micros(50))),
+                    _ => return None,
+                }
+            }
+        }
+    }
+}
+
+fn worker<P: Policy>(mut policy: P, mut rx: mpsc::Receiver<Job>, cfg: BatchConfig) {
     let max_batch = cfg.max_batch.max(1);
-    while let Some(first) = rx.recv().await {
+    while let Some(first) = rx.blocking_recv() {
         let mut jobs = vec![first];
         let mut n = jobs[0].examples.len();
-        let deadline = tokio::time::Instant::now() + cfg.max_wait;
+        let deadline = (!cfg.max_wait.is_zero()).then(|| Instant::now() + cfg.max_wait);
         while n < max_batch {
-            // Take what is already queued without waiting, then wait until the deadline.
-            let next = match rx.try_recv() {
-                Ok(j) => Some(j),
-                Err(_) if cfg.max_wait.is_zero() => None,
-                Err(_) => tokio::time::timeout_at(deadline, rx.recv()).await.ok().flatten(),
-            };
-            match next {
+            match gather(&mut rx, deadline) {
                 Some(j) => {
                     n += j.examples.len();
                     jobs.push(j);
@@ -119,21 +133,14 @@ async fn worker<P: Policy>(mut policy: P, mut rx: mpsc::Receiver<Job>, cfg: Batc
             let started = Instant::now();
             let examples: Vec<Example> = group.iter().flat_map(|j| j.examples.iter().cloned()).collect();
             let keys: Vec<String> = group.iter().flat_map(|j| j.keys.iter().cloned()).collect();
-            let (p, result) = tokio::task::spawn_blocking(move || {
-                let r = std::panic::catch_unwind(AssertUnwindSafe(|| policy.predict(&examples, &keys)));
-                let r = r.unwrap_or_else(|panic| {
-                    let msg = panic
-                        .downcast_ref::<String>()
-                        .cloned()
-                        .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-                        .unwrap_or_else(|| "unknown panic".into());
-                    Err(Error::Model(format!("the model panicked: {msg}")))
-                });
-                (policy, r)
-            })
-            .await
-            .expect("the blocking task catches panics itself");
-            policy = p;
+            let result = std::panic::catch_unwind(AssertUnwindSafe(|| policy.predict(&examples, &keys))).unwrap_or_else(|panic| {
+                let msg = panic
+                    .downcast_ref::<String>()
+                    .cloned()
+                    .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                    .unwrap_or_else(|| "unknown panic".into());
+                Err(Error::Model(format!("the model panicked: {msg}")))
+            });
             let infer_ms = started.elapsed().as_secs_f64() * 1e3;
             let total: usize = group.iter().map(|j| j.examples.len()).sum();
             let mut result = result.and_then(|all| {
