@@ -4,6 +4,7 @@
 
 pub mod activation;
 pub mod attention;
+pub mod dit;
 pub mod layer_norm;
 pub mod mlp;
 pub mod rms_norm;

@@ -1,0 +1,82 @@
+//! diffusers' `Attention` (with `AttnProcessor2_0`) as the DiT uses it: multi-head attention whose
+//! keys and values come from the VLM states (cross-attention, with the VLM padding mask) or from
+//! the action tokens themselves (self-attention).
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::nn::{Dropout, DropoutConfig, Linear, LinearConfig};
+use burn::tensor::{Bool, Tensor, backend::Backend};
+
+use crate::nn::attention;
+
+/// Config of [`DitAttention`].
+#[derive(Config, Debug)]
+pub struct DitAttentionConfig {
+    /// Width of the queries (and of the output).
+    pub query_dim: usize,
+    pub heads: usize,
+    pub dim_head: usize,
+    /// Width of the encoder states (`to_k`/`to_v` input); `None` = `query_dim`.
+    pub cross_attention_dim: Option<usize>,
+    /// Bias of `to_q`, `to_k`, `to_v` (the DiT's `attention_bias`).
+    #[config(default = false)]
+    pub bias: bool,
+    /// Bias of `to_out.0`.
+    #[config(default = true)]
+    pub out_bias: bool,
+    #[config(default = 0.0)]
+    pub dropout: f64,
+}
+
+impl DitAttentionConfig {
+    pub fn init<B: Backend>(&self, device: &B::Device) -> DitAttention<B> {
+        let inner = self.heads * self.dim_head;
+        let kv_in = self.cross_attention_dim.unwrap_or(self.query_dim);
+        let lin = |i, o, bias| LinearConfig::new(i, o).with_bias(bias).init(device);
+        DitAttention {
+            to_q: lin(self.query_dim, inner, self.bias),
+            to_k: lin(kv_in, inner, self.bias),
+            to_v: lin(kv_in, inner, self.bias),
+            to_out: vec![lin(inner, self.query_dim, self.out_bias)],
+            dropout: DropoutConfig::new(self.dropout).init(),
+            heads: self.heads,
+        }
+    }
+}
+
+/// `to_out(softmax(q k^T / sqrt(d)) v)`; `to_out` is a list (`to_out.0` is the projection, the
+/// dropout that diffusers keeps at `to_out.1` has no parameters).
+#[derive(Module, Debug)]
+pub struct DitAttention<B: Backend> {
+    pub to_q: Linear<B>,
+    pub to_k: Linear<B>,
+    pub to_v: Linear<B>,
+    pub to_out: Vec<Linear<B>>,
+    pub dropout: Dropout,
+    pub heads: usize,
+}
+
+impl<B: Backend> DitAttention<B> {
+    /// `x`: `[B, T, Dq]`; `encoder`: `[B, S, Dc]` (cross) or `None` (self);
+    /// `encoder_mask`: `[B, S]`, `true` at real tokens -> `[B, T, Dq]`.
+    pub fn forward(
+        &self,
+        x: Tensor<B, 3>,
+        encoder: Option<&Tensor<B, 3>>,
+        encoder_mask: Option<&Tensor<B, 2, Bool>>,
+    ) -> Tensor<B, 3> {
+        let [b, t, _] = x.dims();
+        let kv = encoder.cloned().unwrap_or_else(|| x.clone());
+        let s = kv.dims()[1];
+        let q = self.to_q.forward(x);
+        let inner = q.dims()[2];
+        let dh = inner / self.heads;
+        let split = |y: Tensor<B, 3>, l: usize| y.reshape([b, l, self.heads, dh]).swap_dims(1, 2);
+        let k = split(self.to_k.forward(kv.clone()), s);
+        let v = split(self.to_v.forward(kv), s);
+        let ctx = attention(split(q, t), k, v, encoder_mask, false, None)
+            .swap_dims(1, 2)
+            .reshape([b, t, inner]);
+        self.dropout.forward(self.to_out[0].forward(ctx))
+    }
+}

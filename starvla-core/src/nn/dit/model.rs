@@ -1,0 +1,171 @@
+//! GR00T's `DiT`: a timestep encoder, a stack of [`DitBlock`]s that cross-attend to the VLM
+//! (one shared sequence for GR00T, one VLM layer per block for StarVLA's layer-wise PI) or
+//! self-attend, chosen per block by [`AttentionMode`], and an AdaLN-modulated output projection.
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::nn::{Linear, LinearConfig};
+use burn::tensor::{Bool, Tensor, activation::silu, backend::Backend};
+
+use super::block::{DitBlock, DitBlockConfig};
+use crate::config::AttentionMode;
+use crate::error::{Error, Result};
+use crate::nn::{LayerNorm, LayerNormConfig, TimestepEmbedding, TimestepEmbeddingConfig, Timesteps};
+
+/// Config of [`Dit`] (the constructor arguments of GR00T's `DiT`).
+#[derive(Config, Debug)]
+pub struct DitConfig {
+    #[config(default = 8)]
+    pub num_attention_heads: usize,
+    #[config(default = 64)]
+    pub attention_head_dim: usize,
+    #[config(default = 26)]
+    pub output_dim: usize,
+    #[config(default = 12)]
+    pub num_layers: usize,
+    #[config(default = 0.1)]
+    pub dropout: f64,
+    #[config(default = true)]
+    pub attention_bias: bool,
+    #[config(default = false)]
+    pub norm_elementwise_affine: bool,
+    #[config(default = 1e-5)]
+    pub norm_eps: f64,
+    #[config(default = true)]
+    pub final_dropout: bool,
+    /// Which blocks cross-attend (StarVLA's `interleave_self_attention`, explicit here).
+    #[config(default = "AttentionMode::AllCross")]
+    pub attention_mode: AttentionMode,
+    /// Width of the VLM states the cross-attention blocks read (`None` = the DiT's own width).
+    pub cross_attention_dim: Option<usize>,
+}
+
+impl DitConfig {
+    /// `num_attention_heads * attention_head_dim`.
+    pub fn inner_dim(&self) -> usize {
+        self.num_attention_heads * self.attention_head_dim
+    }
+
+    /// Whether block `idx` is a self-attention block.
+    pub fn is_self_attention(&self, idx: usize) -> bool {
+        idx % 2 == 1 && self.attention_mode == AttentionMode::Interleaved
+    }
+
+    pub fn init<B: Backend>(&self, device: &B::Device) -> Dit<B> {
+        let inner = self.inner_dim();
+        let blocks = (0..self.num_layers)
+            .map(|idx| {
+                DitBlockConfig::new(inner, self.num_attention_heads, self.attention_head_dim)
+                    .with_cross_attention_dim(if self.is_self_attention(idx) { None } else { self.cross_attention_dim })
+                    .with_cross_attention(!self.is_self_attention(idx))
+                    .with_dropout(self.dropout)
+                    .with_attention_bias(self.attention_bias)
+                    .with_norm_elementwise_affine(self.norm_elementwise_affine)
+                    .with_norm_eps(self.norm_eps)
+                    .with_final_dropout(self.final_dropout)
+                    .init(device)
+            })
+            .collect();
+        Dit {
+            timestep_encoder: TimestepEncoder {
+                timestep_embedder: TimestepEmbeddingConfig::new(TimestepEncoder::<B>::CHANNELS, inner).init(device),
+            },
+            transformer_blocks: blocks,
+            norm_out: LayerNormConfig::new(inner).with_eps(1e-6).with_affine(false).init(device),
+            proj_out_1: LinearConfig::new(inner, 2 * inner).init(device),
+            proj_out_2: LinearConfig::new(inner, self.output_dim).init(device),
+            attention_mode: self.attention_mode,
+        }
+    }
+}
+
+/// GR00T's `TimestepEncoder`: `Timesteps(256, flip_sin_to_cos, shift 1)` then `TimestepEmbedding`.
+#[derive(Module, Debug)]
+pub struct TimestepEncoder<B: Backend> {
+    pub timestep_embedder: TimestepEmbedding<B>,
+}
+
+impl<B: Backend> TimestepEncoder<B> {
+    /// Sinusoid channels fed to the MLP.
+    pub const CHANNELS: usize = 256;
+
+    /// `[N]` timestep buckets (as floats) -> `[N, D]`.
+    pub fn forward(&self, timesteps: Tensor<B, 1>) -> Tensor<B, 2> {
+        let proj = Timesteps::new(Self::CHANNELS).forward(timesteps);
+        self.timestep_embedder.forward(proj)
+    }
+}
+
+/// What the cross-attention blocks read.
+#[derive(Debug, Clone, Copy)]
+pub enum DitEncoder<'a, B: Backend> {
+    /// One sequence `[B, S, Dc]` for every block (GR00T).
+    Shared(&'a Tensor<B, 3>),
+    /// One sequence per block, `layers[i]` for block `i` (StarVLA's layer-wise PI).
+    Layerwise(&'a [Tensor<B, 3>]),
+}
+
+/// The DiT.
+#[derive(Module, Debug)]
+pub struct Dit<B: Backend> {
+    pub timestep_encoder: TimestepEncoder<B>,
+    pub transformer_blocks: Vec<DitBlock<B>>,
+    pub norm_out: LayerNorm<B>,
+    pub proj_out_1: Linear<B>,
+    pub proj_out_2: Linear<B>,
+    pub attention_mode: AttentionMode,
+}
+
+impl<B: Backend> Dit<B> {
+    /// Width of the token sequence.
+    pub fn inner_dim(&self) -> usize {
+        self.proj_out_2.weight.dims()[0]
+    }
+
+    /// `hidden`: `[B, T, D]` tokens; `encoder`: the VLM states; `timestep`: `[B]` buckets;
+    /// `encoder_mask`: `[B, S]` (true = real token), passed to every cross-attention block.
+    ///
+    /// Returns `proj_out_2(AdaLN(norm_out(h)))` `[B, T, output_dim]`, or with `pre_output` the last
+    /// block's output `[B, T, D]` (what the layer-wise PI head decodes).
+    pub fn forward(
+        &self,
+        hidden: Tensor<B, 3>,
+        encoder: DitEncoder<'_, B>,
+        timestep: Tensor<B, 1>,
+        encoder_mask: Option<&Tensor<B, 2, Bool>>,
+        pre_output: bool,
+    ) -> Result<Tensor<B, 3>> {
+        if let DitEncoder::Layerwise(layers) = encoder
+            && layers.len() != self.transformer_blocks.len()
+        {
+            return Err(Error::Input(format!(
+                "layer-wise DiT has {} blocks but was given {} encoder layers",
+                self.transformer_blocks.len(),
+                layers.len()
+            )));
+        }
+        let temb = self.timestep_encoder.forward(timestep);
+        let mut h = hidden;
+        for (idx, block) in self.transformer_blocks.iter().enumerate() {
+            h = if block.is_cross() {
+                let enc = match encoder {
+                    DitEncoder::Shared(e) => e,
+                    DitEncoder::Layerwise(layers) => &layers[idx],
+                };
+                block.forward(h, temb.clone(), Some(enc), encoder_mask)
+            } else {
+                block.forward(h, temb.clone(), None, None)
+            };
+        }
+        if pre_output {
+            return Ok(h);
+        }
+        let d = h.dims()[2];
+        let emb = self.proj_out_1.forward(silu(temb));
+        // Here the chunk order is shift, then scale (unlike AdaLayerNorm).
+        let shift = emb.clone().narrow(1, 0, d).unsqueeze_dim::<3>(1);
+        let scale = emb.narrow(1, d, d).unsqueeze_dim::<3>(1);
+        let h = self.norm_out.forward(h) * (scale + 1.0) + shift;
+        Ok(self.proj_out_2.forward(h))
+    }
+}
