@@ -13,7 +13,8 @@ use starvla_core::head::ActionBatch;
 use starvla_core::registry::Registry;
 use starvla_core::{ActionHead, Backbone, BackboneRequest, Example, Framework, Losses, Result};
 
-use crate::heads::{OftHead, OftHeadConfig};
+use crate::heads::flow::RtcOptions;
+use crate::heads::{FlowMatchingHead, OftHead, OftHeadConfig, PiVariant, gr00t_head_config, pi_head_config};
 use crate::vit::{VitBackbone, VitBackboneConfig};
 
 /// A backbone (`qwen_vl_interface`, StarVLA's attribute name, so its `learning_rate` and
@@ -87,12 +88,19 @@ impl<B: Backend, V: Backbone<B> + Module<B> + ModuleDisplay, H: ActionHead<B> + 
 pub enum AnyFramework<B: Backend> {
     /// `VitOFT`: the small ViT backbone with the OFT head.
     VitOft(Vla<B, VitBackbone<B>, OftHead<B>>),
+    /// `VitGR00T`: the small ViT backbone with the GR00T flow-matching DiT head (GR00T N1.5).
+    VitGr00t(Vla<B, VitBackbone<B>, FlowMatchingHead<B>>),
+    /// `VitPI` (alias `VitFM`) and `VitPI_v3`: the small ViT backbone with StarVLA's layer-wise
+    /// cross-DiT flow-matching head (pi0-style flow matching).
+    VitPi(Vla<B, VitBackbone<B>, FlowMatchingHead<B>>),
 }
 
 macro_rules! delegate {
     ($self:ident, $f:ident => $body:expr) => {
         match $self {
             AnyFramework::VitOft($f) => $body,
+            AnyFramework::VitGr00t($f) => $body,
+            AnyFramework::VitPi($f) => $body,
         }
     };
 }
@@ -120,7 +128,12 @@ pub type Builder<B> = fn(&TrainConfig, &Device<B>) -> Result<AnyFramework<B>>;
 
 /// The registry of frameworks by `framework.name`.
 pub fn registry<B: Backend>() -> Registry<Builder<B>> {
-    Registry::new("framework").register("VitOFT", build_vit_oft::<B> as Builder<B>)
+    Registry::new("framework")
+        .register("VitOFT", build_vit_oft::<B> as Builder<B>)
+        .register("VitGR00T", build_vit_gr00t::<B> as Builder<B>)
+        .register("VitPI", build_vit_pi::<B> as Builder<B>)
+        .register("VitPI_v3", build_vit_pi_v3::<B> as Builder<B>)
+        .alias("VitFM", "VitPI")
 }
 
 /// Builds the framework `cfg.framework.name` names.
@@ -161,4 +174,65 @@ fn build_vit_oft<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<An
         name: "VitOFT".into(),
         phantom: PhantomData,
     }))
+}
+
+/// A backbone + flow head framework from the head's config.
+fn flow_vla<B: Backend, V>(backbone: V, head: FlowMatchingHead<B>, name: &str) -> Vla<B, V, FlowMatchingHead<B>> {
+    let s = head.settings.clone();
+    let state_dim = head.state_encoder.as_ref().map(|m| m.layer1.weight.dims()[0]);
+    Vla {
+        qwen_vl_interface: backbone,
+        action_model: head,
+        action_horizon: s.action_horizon,
+        action_dim: s.action_dim,
+        state_dim,
+        name: name.into(),
+        phantom: PhantomData,
+    }
+}
+
+/// **VitGR00T**: GR00T N1.5's flow-matching DiT expert (StarVLA's `QwenGR00T` head) on the small
+/// ViT backbone: the DiT cross-attends the backbone's last layer; see [`crate::heads::gr00t`].
+fn build_vit_gr00t<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
+    let backbone = vit_config(cfg, Vec::new()).init::<B>(device)?;
+    let head = gr00t_head_config(cfg, backbone.hidden_size())?.init(device)?;
+    Ok(AnyFramework::VitGr00t(flow_vla(backbone, head, "VitGR00T")))
+}
+
+fn build_vit_pi_variant<B: Backend>(cfg: &TrainConfig, device: &B::Device, variant: PiVariant, name: &str) -> Result<AnyFramework<B>> {
+    let backbone = vit_config(cfg, Vec::new()).init::<B>(device)?;
+    let head = pi_head_config(cfg, backbone.hidden_size(), backbone.num_layers(), variant)?.init(device)?;
+    Ok(AnyFramework::VitPi(flow_vla(backbone, head, name)))
+}
+
+/// **VitPI**: StarVLA's layer-wise cross-DiT (`QwenPI`/`QwenFM`; pi0-style flow matching) on the
+/// small ViT backbone: DiT block `i` attends backbone layer `i`; see [`crate::heads::pi`].
+fn build_vit_pi<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
+    build_vit_pi_variant(cfg, device, PiVariant::Layerwise, "VitPI")
+}
+
+/// **VitPI_v3**: `QwenPI_v3`'s head (per-layer projectors, all-cross-attention DiT) on the small
+/// ViT backbone.
+fn build_vit_pi_v3<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
+    build_vit_pi_variant(cfg, device, PiVariant::V3, "VitPI_v3")
+}
+
+impl<B: Backend, V: Backbone<B> + Module<B> + ModuleDisplay> Vla<B, V, FlowMatchingHead<B>> {
+    /// Real-time chunking (StarVLA's `predict_action_realtime`): samples the next chunk
+    /// conditioned on `prev` `[B, T' <= T, D]`, the previous chunk in normalised units, whose first
+    /// `opts.inference_delay` actions are being executed. Any backend runs
+    /// `RtcMode::SimulatedDelay`; `RtcMode::Guided` (ΠGDM) needs
+    /// [`Self::predict_action_realtime_guided`] on an autodiff backend.
+    pub fn predict_action_realtime(&self, examples: &[Example], prev: &Tensor<B, 3>, opts: &RtcOptions) -> Result<Tensor<B, 3>> {
+        let (out, batch) = self.run(examples, false)?;
+        self.action_model.sample_realtime(&out, &batch, prev, opts)
+    }
+}
+
+impl<B: burn::tensor::backend::AutodiffBackend, V: Backbone<B> + Module<B> + ModuleDisplay> Vla<B, V, FlowMatchingHead<B>> {
+    /// [`Self::predict_action_realtime`] with ΠGDM guidance available.
+    pub fn predict_action_realtime_guided(&self, examples: &[Example], prev: &Tensor<B, 3>, opts: &RtcOptions) -> Result<Tensor<B, 3>> {
+        let (out, batch) = self.run(examples, false)?;
+        self.action_model.sample_realtime_guided(&out, &batch, prev, opts)
+    }
 }

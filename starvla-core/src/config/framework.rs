@@ -109,6 +109,10 @@ pub struct ActionModelConfig {
     pub num_target_vision_tokens: Option<usize>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub diffusion_model_cfg: Option<DiffusionModelConfig>,
+    /// Real-time chunking defaults for the flow heads' `predict_action_realtime` (not a StarVLA
+    /// key: StarVLA takes these as call arguments).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rtc: Option<RtcOptions>,
 }
 
 fn default_action_dim() -> usize {
@@ -161,6 +165,13 @@ pub struct DiffusionModelConfig {
     pub attention_mode: Option<AttentionMode>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub interleave_self_attention: Option<bool>,
+    /// StarVLA's deprecated alias of `interleave_self_attention` (wins when both are given, as there).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub use_canonical_forward: Option<bool>,
+    /// diffusers' `upcast_attention` (softmax in f32): accepted; attention scores here are
+    /// computed in the input dtype by burn's fused attention, f32 in the CPU tests.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub upcast_attention: Option<bool>,
     #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "opt_f64_lenient")]
     pub dropout: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -202,7 +213,7 @@ impl DiffusionModelConfig {
     /// The attention layout: `attention_mode`, else from `interleave_self_attention`, else `default`.
     pub fn attention_mode_or(&self, default: AttentionMode) -> AttentionMode {
         self.attention_mode
-            .or(self.interleave_self_attention.map(|i| {
+            .or(self.use_canonical_forward.or(self.interleave_self_attention).map(|i| {
                 if i {
                     AttentionMode::Interleaved
                 } else {
@@ -210,5 +221,70 @@ impl DiffusionModelConfig {
                 }
             }))
             .unwrap_or(default)
+    }
+}
+
+/// How real-time chunking conditions sampling on the previous chunk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RtcMode {
+    /// ΠGDM guidance (StarVLA's `pigdm`, its default).
+    Guided,
+    /// Replace-and-denoise with per-position timesteps (StarVLA's `simulated_delay`).
+    SimulatedDelay,
+}
+
+/// ΠGDM weight schedule over the positions of the previous chunk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PrefixSchedule {
+    Ones,
+    Zeros,
+    Linear,
+    Exp,
+}
+
+/// `framework.action_model.rtc:` — options of real-time chunking (StarVLA's
+/// `predict_action_realtime` arguments, same names and defaults).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RtcOptions {
+    /// Leading actions of the previous chunk executed while this one is computed.
+    #[serde(default = "default_delay")]
+    pub inference_delay: usize,
+    #[serde(default = "default_rtc_mode")]
+    pub mode: RtcMode,
+    /// ΠGDM: trailing positions with weight 0 (default: `inference_delay`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub suffix_length: Option<usize>,
+    #[serde(default = "default_schedule")]
+    pub prefix_attention_schedule: PrefixSchedule,
+    #[serde(default = "default_max_guidance", deserialize_with = "super::lenient::f64_lenient")]
+    pub max_guidance_weight: f64,
+}
+
+fn default_delay() -> usize {
+    1
+}
+fn default_rtc_mode() -> RtcMode {
+    RtcMode::Guided
+}
+fn default_schedule() -> PrefixSchedule {
+    PrefixSchedule::Exp
+}
+fn default_max_guidance() -> f64 {
+    10.0
+}
+
+impl RtcOptions {
+    /// StarVLA's defaults with the given delay and mode.
+    pub fn new(inference_delay: usize, mode: RtcMode) -> Self {
+        Self {
+            inference_delay,
+            mode,
+            suffix_length: None,
+            prefix_attention_schedule: default_schedule(),
+            max_guidance_weight: default_max_guidance(),
+        }
     }
 }

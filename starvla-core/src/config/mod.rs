@@ -17,7 +17,10 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 pub use datasets::{DatasetsConfig, VlaDataConfig, VlmDataConfig};
-pub use framework::{ActionModelConfig, AttentionMode, DiffusionModelConfig, FrameworkConfig, QwenVlConfig, VitConfig};
+pub use framework::{
+    ActionModelConfig, AttentionMode, DiffusionModelConfig, FrameworkConfig, PrefixSchedule, QwenVlConfig, RtcMode, RtcOptions,
+    VitConfig,
+};
 pub use overrides::{Override, apply_override, parse_override_args};
 pub use trainer::{LossScale, OptimizerConfig, Schedule, SchedulerKwargs, SchedulerType, TrainerConfig};
 

@@ -1,6 +1,12 @@
 //! Action heads behind starvla-core's `ActionHead` trait.
 
+pub mod flow;
 pub mod gather;
+pub mod gr00t;
 pub mod oft;
+pub mod pi;
 
+pub use flow::{FlowMatchingHead, FlowMatchingHeadConfig};
+pub use gr00t::gr00t_head_config;
 pub use oft::{OftHead, OftHeadConfig};
+pub use pi::{PiVariant, pi_head_config};
