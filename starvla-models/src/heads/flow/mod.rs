@@ -22,7 +22,7 @@ use starvla_core::nn::{LayerNorm, LayerNormConfig};
 use starvla_core::{BackboneOutput, Error, Losses, Result};
 
 pub use encoders::{ActionEncoder, ActionEncoderConfig, Mlp, MlpConfig, sinusoidal_encoding};
-pub use rtc::{PrefixSchedule, RtcMode, RtcOptions};
+pub use rtc::{PrefixSchedule, RtcMode, RtcOptions, prefix_weights, rtc_options};
 pub use time::{SplitMix64, sample_flow_times};
 
 /// Which VLM states the DiT reads.

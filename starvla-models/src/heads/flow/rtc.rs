@@ -179,3 +179,28 @@ impl<B: AutodiffBackend> FlowMatchingHead<B> {
         Ok(x)
     }
 }
+
+/// The real-time chunking options a config asks for: `framework.action_model.rtc`, else
+/// StarVLA's defaults (`inference_delay` 1, ΠGDM, exp schedule, max guidance 10).
+pub fn rtc_options(cfg: &starvla_core::config::TrainConfig) -> RtcOptions {
+    cfg.framework.action_model.rtc.clone().unwrap_or_else(|| RtcOptions::new(1, RtcMode::Guided))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn prefix_weights_follow_starvla() {
+        // start 2, end 6 of 8: ones before start, decaying to 0 at end, zero after.
+        let w = prefix_weights(2, 6, 8, PrefixSchedule::Linear);
+        let expect = [1.0, 1.0, 0.8, 0.6, 0.4, 0.2, 0.0, 0.0];
+        for (a, b) in w.iter().zip(expect) {
+            assert!((a - b).abs() < 1e-6, "{w:?}");
+        }
+        let e = prefix_weights(2, 6, 8, PrefixSchedule::Exp);
+        assert!((e[0] - 1.0).abs() < 1e-6 && e[3] < 0.6 && e[6] == 0.0, "{e:?}");
+        assert_eq!(prefix_weights(2, 6, 8, PrefixSchedule::Zeros), vec![1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(prefix_weights(2, 6, 8, PrefixSchedule::Ones)[5..], [1.0, 0.0, 0.0]);
+    }
+}
