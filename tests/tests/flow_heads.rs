@@ -202,7 +202,7 @@ fn vit_pi_learns_and_real_time_chunking_keeps_the_prefix() {
 #[test]
 fn vit_pi_v3_projects_every_layer_and_learns() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let cfg = config("VitPI_v3", PI_V3_HEAD, steps(150));
+    let cfg = config("VitPI_v3", PI_V3_HEAD, steps(250));
     let t = check_learns("VitPI_v3", &cfg);
     let AnyFramework::VitPi(vla) = &t.model else { panic!() };
     assert_eq!(vla.action_model.project_layers.len(), 2);

@@ -1,0 +1,97 @@
+//! The whole GR00T and PI heads against StarVLA's PyTorch heads on the same weights, noise and
+//! times (`fixtures/dit/make_fixtures.py`): predicted velocities and the flow-matching loss.
+
+use burn::backend::NdArray;
+use burn::tensor::{Bool, Tensor, TensorData};
+use starvla_core::config::AttentionMode;
+use starvla_core::nn::dit::DitConfig;
+use starvla_core::tensor_io::{LoadOptions, TensorSource, load_module};
+use starvla_models::heads::flow::{Condition, Conditioning, FlowMatchingHead, FlowMatchingHeadConfig};
+
+type B = NdArray<f32>;
+
+fn fixture() -> TensorSource {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/dit/dit.safetensors");
+    TensorSource::from_file(std::path::Path::new(path)).expect("run fixtures/dit/make_fixtures.py")
+}
+
+fn get<const N: usize>(src: &TensorSource, name: &str) -> Tensor<B, N> {
+    let t = src.get(name).unwrap_or_else(|| panic!("fixture has no `{name}`"));
+    Tensor::from_data(t.data.clone().convert::<f32>(), &Default::default())
+}
+
+fn assert_close<const N: usize>(ours: Tensor<B, N>, reference: Tensor<B, N>, tol: f32, what: &str) {
+    assert_eq!(ours.dims(), reference.dims(), "{what}: shape");
+    let a = ours.into_data().to_vec::<f32>().unwrap();
+    let b = reference.into_data().to_vec::<f32>().unwrap();
+    let scale = b.iter().fold(1.0f32, |m, v| m.max(v.abs()));
+    let err = a.iter().zip(&b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+    assert!(err / scale <= tol, "{what}: max error {err} (scale {scale}) > {tol}");
+}
+
+fn head(src: &TensorSource, prefix: &str, cfg: FlowMatchingHeadConfig) -> FlowMatchingHead<B> {
+    let prefix = format!("{prefix}.module.");
+    let opts = LoadOptions { source_prefix: prefix.clone(), ..Default::default() };
+    let (m, report) = load_module(cfg.init::<B>(&Default::default()).unwrap(), src, &opts).unwrap();
+    assert!(report.missing.is_empty(), "missing {:?}", report.missing);
+    assert_eq!(report.loaded.len(), src.names().filter(|n| n.starts_with(&prefix)).count(), "{:?}", report.unexpected);
+    m
+}
+
+fn check(src: &TensorSource, prefix: &str, h: &FlowMatchingHead<B>, layers: Vec<Tensor<B, 3>>) {
+    let p = |k: &str| format!("{prefix}.{k}");
+    let mask: Tensor<B, 2, Bool> = get::<2>(src, &p("mask")).greater_elem(0.5);
+    let actions = get::<3>(src, &p("actions"));
+    let noise = get::<3>(src, &p("noise"));
+    let t: Vec<f32> = get::<1>(src, &p("t")).into_data().to_vec().unwrap();
+    let [b, horizon, d] = actions.dims();
+    let cond = Condition {
+        layers,
+        mask,
+        state: Some(get(src, &p("state"))),
+        action_mask: Tensor::ones([b, 1, d], &Default::default()),
+    };
+    let loss = h.loss_at(actions.clone(), noise.clone(), &t, &cond).unwrap();
+    // Timesteps near 937 put the sinusoid arguments at ~1e3 rad (see dit_parity): 1e-4 relative.
+    assert_close(loss, get(src, &p("loss")), 1e-4, &p("loss"));
+    let tt = Tensor::<B, 1>::from_data(TensorData::new(t.clone(), [b]), &Default::default()).reshape([b, 1, 1]);
+    let x_t = noise * (tt.clone().neg() + 1.0) + actions * tt;
+    let buckets: Vec<f32> = t.iter().map(|v| (v * 1000.0).floor()).collect();
+    let dit_t = Tensor::<B, 1>::from_data(TensorData::new(buckets, [b]), &Default::default());
+    let pred = h.velocity(x_t, dit_t.clone().reshape([b, 1]).expand([b, horizon]), dit_t, &cond).unwrap();
+    assert_close(pred, get(src, &p("pred")), 1e-4, &p("pred"));
+}
+
+fn dit(layers: usize, out: usize, cross: usize) -> DitConfig {
+    DitConfig::new()
+        .with_num_attention_heads(2)
+        .with_attention_head_dim(8)
+        .with_output_dim(out)
+        .with_num_layers(layers)
+        .with_dropout(0.2)
+        .with_attention_mode(AttentionMode::Interleaved)
+        .with_cross_attention_dim(Some(cross))
+}
+
+fn cfg(dit: DitConfig, conditioning: Conditioning, backbone: usize) -> FlowMatchingHeadConfig {
+    FlowMatchingHeadConfig::new(dit, conditioning, conditioning == Conditioning::Layerwise, 3, 4, backbone)
+        .with_state_dim(Some(5))
+        .with_hidden_size(24)
+        .with_num_target_vision_tokens(6)
+        .with_max_seq_len(32)
+}
+
+#[test]
+fn gr00t_head_matches_starvla_flowmatching_action_head() {
+    let src = fixture();
+    let h = head(&src, "gr00t_head", cfg(dit(4, 10, 12), Conditioning::LastLayer, 12));
+    check(&src, "gr00t_head", &h, vec![get(&src, "gr00t_head.enc")]);
+}
+
+#[test]
+fn pi_head_matches_starvla_layerwise_flowmatching_action_head() {
+    let src = fixture();
+    let h = head(&src, "pi_head", cfg(dit(3, 26, 16), Conditioning::Layerwise, 16));
+    let layers = (0..3).map(|i| get(&src, &format!("pi_head.enc{i}"))).collect();
+    check(&src, "pi_head", &h, layers);
+}
