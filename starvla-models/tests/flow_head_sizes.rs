@@ -29,7 +29,7 @@ impl<Bk: Backend> ModuleVisitor<Bk> for Count {
         self.path.pop();
     }
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<Bk, D>>) {
-        let n: usize = param.lazy_shape().dims.iter().product();
+        let n = param.lazy_shape().num_elements();
         self.total += n;
         let top = self.path.iter().find(|p| !p.is_empty() && p.as_str() != "FlowMatchingHead").cloned().unwrap_or_default();
         *self.by_module.entry(top).or_default() += n;
