@@ -16,6 +16,8 @@ use starvla_core::{ActionHead, Backbone, BackboneRequest, Example, Framework, Lo
 use crate::heads::fast::{FastTokenizer, QwenFast};
 use crate::heads::{OftHead, OftHeadConfig};
 use crate::qwen3_vl::{Precision, QwenBackbone};
+use crate::heads::flow::RtcOptions;
+use crate::heads::{FlowMatchingHead, OftHead, OftHeadConfig, PiVariant, gr00t_head_config, pi_head_config};
 use crate::vit::{VitBackbone, VitBackboneConfig};
 
 /// A backbone (`qwen_vl_interface`, StarVLA's attribute name, so its `learning_rate` and
@@ -103,6 +105,17 @@ pub enum AnyFramework<B: Backend> {
     /// `QwenFast`: Qwen3-VL answering with FAST action tokens (Pertsch et al. 2025, pi0-FAST);
     /// see [`crate::heads::fast::qwen_fast`].
     QwenFast(QwenFast<B>),
+    /// `VitGR00T`: the small ViT backbone with the GR00T flow-matching DiT head (GR00T N1.5).
+    VitGr00t(Vla<B, VitBackbone<B>, FlowMatchingHead<B>>),
+    /// `VitPI` (alias `VitFM`) and `VitPI_v3`: the small ViT backbone with StarVLA's layer-wise
+    /// cross-DiT flow-matching head (pi0-style flow matching).
+    VitPi(Vla<B, VitBackbone<B>, FlowMatchingHead<B>>),
+    /// `QwenGR00T`: Qwen3-VL with the GR00T flow-matching DiT head (GR00T N1.5's dual system:
+    /// the VLM is System 2, the DiT action expert System 1 cross-attending its last layer).
+    QwenGr00t(Vla<B, QwenBackbone<B>, FlowMatchingHead<B>>),
+    /// `QwenPI` (alias `QwenFM`) and `QwenPI_v3`: Qwen3-VL with StarVLA's layer-wise cross-DiT
+    /// (pi0-style flow matching; DiT block `i` attends LLM layer `i`).
+    QwenPi(Vla<B, QwenBackbone<B>, FlowMatchingHead<B>>),
 }
 
 macro_rules! delegate {
@@ -111,6 +124,10 @@ macro_rules! delegate {
             AnyFramework::VitOft($f) => $body,
             AnyFramework::QwenOft($f) => $body,
             AnyFramework::QwenFast($f) => $body,
+            AnyFramework::VitGr00t($f) => $body,
+            AnyFramework::VitPi($f) => $body,
+            AnyFramework::QwenGr00t($f) => $body,
+            AnyFramework::QwenPi($f) => $body,
         }
     };
 }
@@ -145,6 +162,14 @@ pub fn registry<B: Backend>() -> Registry<Builder<B>> {
         .register("VitOFT", build_vit_oft::<B> as Builder<B>)
         .register("QwenOFT", build_qwen_oft::<B> as Builder<B>)
         .register("QwenFast", build_qwen_fast::<B> as Builder<B>)
+        .register("VitGR00T", build_vit_gr00t::<B> as Builder<B>)
+        .register("VitPI", build_vit_pi::<B> as Builder<B>)
+        .register("VitPI_v3", build_vit_pi_v3::<B> as Builder<B>)
+        .alias("VitFM", "VitPI")
+        .register("QwenGR00T", build_qwen_gr00t::<B> as Builder<B>)
+        .register("QwenPI", build_qwen_pi::<B> as Builder<B>)
+        .register("QwenPI_v3", build_qwen_pi_v3::<B> as Builder<B>)
+        .alias("QwenFM", "QwenPI")
 }
 
 /// Builds the framework `cfg.framework.name` names.
@@ -269,5 +294,90 @@ impl<B: Backend> AnyFramework<B> {
             }
             other => Ok(other),
         }
+    }
+}
+
+/// A backbone + flow head framework from the head's config.
+fn flow_vla<B: Backend, V>(backbone: V, head: FlowMatchingHead<B>, name: &str) -> Vla<B, V, FlowMatchingHead<B>> {
+    let s = head.settings.clone();
+    let state_dim = head.state_encoder.as_ref().map(|m| m.layer1.weight.dims()[0]);
+    Vla {
+        qwen_vl_interface: backbone,
+        action_model: head,
+        action_horizon: s.action_horizon,
+        action_dim: s.action_dim,
+        state_dim,
+        name: name.into(),
+        phantom: PhantomData,
+    }
+}
+
+/// **VitGR00T**: GR00T N1.5's flow-matching DiT expert (StarVLA's `QwenGR00T` head) on the small
+/// ViT backbone: the DiT cross-attends the backbone's last layer; see [`crate::heads::gr00t`].
+fn build_vit_gr00t<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
+    let backbone = vit_config(cfg, Vec::new()).init::<B>(device)?;
+    let head = gr00t_head_config(cfg, backbone.hidden_size())?.init(device)?;
+    Ok(AnyFramework::VitGr00t(flow_vla(backbone, head, "VitGR00T")))
+}
+
+fn build_vit_pi_variant<B: Backend>(cfg: &TrainConfig, device: &B::Device, variant: PiVariant, name: &str) -> Result<AnyFramework<B>> {
+    let backbone = vit_config(cfg, Vec::new()).init::<B>(device)?;
+    let head = pi_head_config(cfg, backbone.hidden_size(), backbone.num_layers(), variant)?.init(device)?;
+    Ok(AnyFramework::VitPi(flow_vla(backbone, head, name)))
+}
+
+/// **VitPI**: StarVLA's layer-wise cross-DiT (`QwenPI`/`QwenFM`; pi0-style flow matching) on the
+/// small ViT backbone: DiT block `i` attends backbone layer `i`; see [`crate::heads::pi`].
+fn build_vit_pi<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
+    build_vit_pi_variant(cfg, device, PiVariant::Layerwise, "VitPI")
+}
+
+/// **VitPI_v3**: `QwenPI_v3`'s head (per-layer projectors, all-cross-attention DiT) on the small
+/// ViT backbone.
+fn build_vit_pi_v3<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
+    build_vit_pi_variant(cfg, device, PiVariant::V3, "VitPI_v3")
+}
+
+/// **QwenGR00T**: GR00T N1.5's flow-matching DiT expert on Qwen3-VL's last layer.
+fn build_qwen_gr00t<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
+    let backbone = qwen_backbone::<B>(cfg, device)?;
+    let head = gr00t_head_config(cfg, backbone.hidden_size())?.init(device)?;
+    Ok(AnyFramework::QwenGr00t(flow_vla(backbone, head, "QwenGR00T")))
+}
+
+fn build_qwen_pi_variant<B: Backend>(cfg: &TrainConfig, device: &B::Device, variant: PiVariant, name: &str) -> Result<AnyFramework<B>> {
+    let backbone = qwen_backbone::<B>(cfg, device)?;
+    let head = pi_head_config(cfg, backbone.hidden_size(), backbone.num_layers(), variant)?.init(device)?;
+    Ok(AnyFramework::QwenPi(flow_vla(backbone, head, name)))
+}
+
+/// **QwenPI** / **QwenFM**: StarVLA's layer-wise cross-DiT on Qwen3-VL (block `i` attends LLM
+/// layer `i` of the last `L`).
+fn build_qwen_pi<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
+    build_qwen_pi_variant(cfg, device, PiVariant::Layerwise, "QwenPI")
+}
+
+/// **QwenPI_v3**: per-layer LayerNorm+Linear projectors to 1024, all-cross-attention DiT.
+fn build_qwen_pi_v3<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
+    build_qwen_pi_variant(cfg, device, PiVariant::V3, "QwenPI_v3")
+}
+
+impl<B: Backend, V: Backbone<B> + Module<B> + ModuleDisplay> Vla<B, V, FlowMatchingHead<B>> {
+    /// Real-time chunking (StarVLA's `predict_action_realtime`): samples the next chunk
+    /// conditioned on `prev` `[B, T' <= T, D]`, the previous chunk in normalised units, whose first
+    /// `opts.inference_delay` actions are being executed. Any backend runs
+    /// `RtcMode::SimulatedDelay`; `RtcMode::Guided` (ΠGDM) needs
+    /// [`Self::predict_action_realtime_guided`] on an autodiff backend.
+    pub fn predict_action_realtime(&self, examples: &[Example], prev: &Tensor<B, 3>, opts: &RtcOptions) -> Result<Tensor<B, 3>> {
+        let (out, batch) = self.run(examples, false)?;
+        self.action_model.sample_realtime(&out, &batch, prev, opts)
+    }
+}
+
+impl<B: burn::tensor::backend::AutodiffBackend, V: Backbone<B> + Module<B> + ModuleDisplay> Vla<B, V, FlowMatchingHead<B>> {
+    /// [`Self::predict_action_realtime`] with ΠGDM guidance available.
+    pub fn predict_action_realtime_guided(&self, examples: &[Example], prev: &Tensor<B, 3>, opts: &RtcOptions) -> Result<Tensor<B, 3>> {
+        let (out, batch) = self.run(examples, false)?;
+        self.action_model.sample_realtime_guided(&out, &batch, prev, opts)
     }
 }

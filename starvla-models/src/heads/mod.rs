@@ -2,7 +2,13 @@
 //! head is the VLM's language-model head).
 
 pub mod fast;
+pub mod flow;
 pub mod gather;
+pub mod gr00t;
 pub mod oft;
+pub mod pi;
 
+pub use flow::{FlowMatchingHead, FlowMatchingHeadConfig};
+pub use gr00t::gr00t_head_config;
 pub use oft::{OftHead, OftHeadConfig};
+pub use pi::{PiVariant, pi_head_config};

@@ -168,7 +168,7 @@ impl<B: Backend> Backbone<B> for QwenBackbone<B> {
         self.model.num_layers()
     }
 
-    fn lm_loss(&self, conversations: &[starvla_core::Conversation]) -> Result<Tensor<B, 1>> {
+    fn lm_loss(&self, conversations: &[starvla_core::Conversation]) -> Result<burn::tensor::Tensor<B, 1>> {
         let samples: Vec<ChatSample> = conversations.iter().map(ChatSample::from).collect();
         QwenBackbone::lm_loss(self, &samples)
     }
