@@ -14,7 +14,6 @@ use starvla_core::registry::Registry;
 use starvla_core::{ActionHead, Backbone, BackboneRequest, Example, Framework, Losses, Result};
 
 use crate::heads::fast::{FastTokenizer, QwenFast};
-use crate::heads::{OftHead, OftHeadConfig};
 use crate::qwen3_vl::{Precision, QwenBackbone};
 use crate::heads::flow::RtcOptions;
 use crate::heads::{FlowMatchingHead, OftHead, OftHeadConfig, PiVariant, gr00t_head_config, pi_head_config};

@@ -351,3 +351,37 @@ fn qwen_frameworks_build_from_snapshots_or_random_weights() {
     let err = build::<B>(&none, &device).unwrap_err().to_string();
     assert!(err.contains("framework.qwenvl"), "{err}");
 }
+
+/// The flow heads compose with Qwen3-VL as they do with the ViT backbone: QwenGR00T reads the
+/// last layer, QwenPI one layer per DiT block (as many blocks as the LLM has layers), QwenPI_v3
+/// through its projectors; each gives a finite loss and an action chunk of the configured shape.
+#[test]
+fn flow_frameworks_run_on_the_qwen_backbone() {
+    use starvla_core::Framework;
+    let device = Default::default();
+    let dir = root().join("qwen3_vl/model_a");
+    let img = RgbImage::new(32, 32, vec![128; 32 * 32 * 3]).unwrap();
+    let ex = |i: usize| {
+        let mut e = Example::new(vec![img.clone()], format!("move the block {i}"));
+        e.action = Some(starvla_core::Matrix::new(4, 2, vec![0.1 * i as f32; 8]).unwrap());
+        e
+    };
+    let batch = vec![ex(1), ex(2)];
+    for (name, dit) in [
+        ("QwenGR00T", "num_layers: 2, num_attention_heads: 2, attention_head_dim: 8, output_dim: 16"),
+        ("QwenPI", "attention_head_dim: 16, output_dim: 16"),
+        ("QwenFM", "attention_head_dim: 16, output_dim: 16"),
+        ("QwenPI_v3", "action_dit_hidden_dim: 32, attention_head_dim: 16, output_dim: 16"),
+    ] {
+        let text = format!(
+            "framework:\n  name: {name}\n  qwenvl: {{base_vlm: '{}', random_init: true}}\n  action_model: {{action_dim: 2, action_horizon: 4, num_inference_timesteps: 2, repeated_diffusion_steps: 1, diffusion_model_cfg: {{{dit}}}}}\ntrainer: {{repeated_diffusion_steps: 1}}\n",
+            dir.display()
+        );
+        let cfg = TrainConfig::from_yaml_str(&text, "flow.yaml").unwrap_or_else(|e| panic!("{name}: {e}"));
+        let f: AnyFramework<B> = build(&cfg, &device).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let loss = f.forward(&batch).unwrap().action_loss().unwrap().clone().into_scalar_f64();
+        assert!(loss.is_finite() && loss > 0.0, "{name}: loss {loss}");
+        let a = f.predict_action(&batch).unwrap();
+        assert_eq!(a.dims(), [2, 4, 2], "{name}");
+    }
+}
