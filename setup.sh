@@ -25,10 +25,12 @@ fi
 # A Python >= 3.10 for the test clients: $PYTHON, else python3.12, else pyenv's, else python3.
 py="${PYTHON:-}"
 if [ -z "$py" ]; then
-  for c in python3.12 "$HOME"/.pyenv/versions/3.12*/bin/python3 python3; do
-    if command -v "$c" >/dev/null 2>&1; then py="$c"; break; fi
+  for c in "$HOME"/.pyenv/versions/3.12*/bin/python3 python3.12 python3.11 python3.10 python3; do
+    # A candidate must really run (a pyenv shim for a version that is not active does not).
+    if "$c" -c 'import sys, venv; assert sys.version_info >= (3, 10)' >/dev/null 2>&1; then py="$c"; break; fi
   done
 fi
+[ -n "$py" ] || { echo "setup.sh: no Python >= 3.10 with venv found (set PYTHON=...)" >&2; exit 1; }
 reqs=$(ls */PYTHON_REQUIREMENTS.txt 2>/dev/null || true)
 if [ -n "$reqs" ]; then
   if [ ! -x .venv/bin/python ]; then
