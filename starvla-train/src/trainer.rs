@@ -149,12 +149,15 @@ where
     let max_steps = options.max_steps.unwrap_or(t.max_train_steps);
     let accum = t.gradient_accumulation_steps;
     let mut start = 0;
-    let mut resumed: Option<(TrainState, u64)> = None;
+    // The resumed step, its train state and the names its model file holds.
+    let mut resumed: Option<(TrainState, u64, BTreeSet<String>)> = None;
     if t.is_resume
         && let Some(step) = run.latest_step()?
     {
         let file = run.model_path(step).display().to_string();
-        let (m, report) = load_module(model, &run.load_model(step)?, &LoadOptions::default())?;
+        let source = run.load_model(step)?;
+        let saved: BTreeSet<String> = source.names().map(str::to_string).collect();
+        let (m, report) = load_module(model, &source, &LoadOptions::default())?;
         let state = run.load_train_state(step)?;
         model = match cfg.lora.as_ref().map(|l| l.save) {
             None => {
@@ -186,14 +189,13 @@ where
             }
         };
         start = step;
-        resumed = Some((state, step));
+        resumed = Some((state, step, saved));
     }
     let groups = ParamGroups::with_lora::<AB, M>(&model, t, cfg.lora.as_ref())?;
     if cfg.lora.as_ref().is_some_and(|l| l.save == LoraSave::Adapters)
-        && let Some((_, step)) = &resumed
+        && let Some((_, step, saved)) = &resumed
     {
-        let names: BTreeSet<String> = run.load_model(*step)?.names().map(str::to_string).collect();
-        let absent: Vec<&String> = groups.assignment.iter().filter(|(p, g)| g.is_some() && !names.contains(*p)).map(|(p, _)| p).collect();
+        let absent: Vec<&String> = groups.assignment.iter().filter(|(p, g)| g.is_some() && !saved.contains(*p)).map(|(p, _)| p).collect();
         if !absent.is_empty() {
             return Err(Error::Checkpoint {
                 file: run.model_path(*step).display().to_string(),
@@ -219,7 +221,7 @@ where
     }
     let mut opt = GroupedAdamW::<AB>::new(groups, t)?;
     let schedule = t.schedule()?;
-    if let Some((state, step)) = resumed {
+    if let Some((state, step, _)) = resumed {
         let adam_steps: BTreeMap<String, u64> = serde_json::from_value(state.meta["adam_steps"].clone())
             .map_err(|e| Error::Checkpoint { file: run.state_meta_path(step).display().to_string(), message: e.to_string() })?;
         let device = model.devices().into_iter().next().unwrap_or_default();
