@@ -216,8 +216,8 @@ pub const QWEN_OFT_PLACEHOLDER: &str = "🔍";
 
 /// The Qwen3-VL backbone `framework.qwenvl` describes: `base_vlm` is a local HF snapshot
 /// directory, loaded with its weights, or with random weights when `random_init` is set;
-/// `use_bf16` picks bf16 parameters; `vl_hidden_dim` / `num_vl_layers`, when given, must agree
-/// with the snapshot; `datasets.vla_data.CoT_prompt` is the prompt template.
+/// `use_bf16` picks bf16 parameters; `vl_hidden_dim` / `num_vl_layers` are taken from the snapshot (a
+/// disagreeing value is warned about, as StarVLA overwrites it); `datasets.vla_data.CoT_prompt` is the prompt template.
 pub fn qwen_backbone<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<QwenBackbone<B>> {
     let file = "config";
     let q = cfg.framework.qwenvl.as_ref().ok_or_else(|| {
@@ -233,6 +233,8 @@ pub fn qwen_backbone<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Resul
     } else {
         QwenBackbone::from_dir(dir, precision, device)?
     };
+    // StarVLA overwrites these keys with the loaded model's sizes (its own LIBERO config says
+    // 2048 for the 4B model's 2560), so a disagreeing value is reported, not fatal.
     for (key, given, actual) in [
         ("framework.qwenvl.vl_hidden_dim", q.vl_hidden_dim, backbone.hidden_size()),
         ("framework.qwenvl.num_vl_layers", q.num_vl_layers, backbone.num_layers()),
@@ -240,7 +242,7 @@ pub fn qwen_backbone<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Resul
         if let Some(g) = given
             && g != actual
         {
-            return Err(starvla_core::Error::config(file, key, format!("is {g}, the snapshot `{}` has {actual}", dir.display())));
+            eprintln!("starvla: warning: {key} is {g}, the snapshot `{}` has {actual}; using {actual} as StarVLA does", dir.display());
         }
     }
     let cot = cfg.datasets.vla_data.as_ref().and_then(|v| v.cot_prompt.clone());

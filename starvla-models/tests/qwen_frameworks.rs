@@ -322,14 +322,11 @@ fn qwen_frameworks_build_from_snapshots_or_random_weights() {
         }
         _ => panic!("QwenOFT builds a QwenOft"),
     }
-    // Disagreeing sizes, a missing directory and unknown keys are named.
-    let err = qwen_backbone::<B>(&cfg(", vl_hidden_dim: 32"), &device)
-        .unwrap_err()
-        .to_string();
-    assert!(
-        err.contains("framework.qwenvl.vl_hidden_dim") && err.contains("has 64"),
-        "{err}"
-    );
+    // A disagreeing `vl_hidden_dim` is overwritten by the snapshot's size, as StarVLA does
+    // (its own LIBERO config says 2048 for the 4B model); a missing directory and unknown keys
+    // are named.
+    let b = qwen_backbone::<B>(&cfg(", vl_hidden_dim: 32"), &device).unwrap();
+    assert_eq!(b.hidden_size(), 64);
     let missing = TrainConfig::from_yaml_str(
         "framework: {name: QwenFast, qwenvl: {base_vlm: /no/such/Qwen3-VL-4B}}",
         "t.yaml",
