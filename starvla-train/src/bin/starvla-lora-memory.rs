@@ -25,9 +25,9 @@ use starvla_models::qwen3_vl::weights::cast_module;
 use starvla_models::qwen3_vl::{MultimodalBatch, Qwen3VlForConditionalGeneration};
 use starvla_train::optim::{GroupedAdamW, ParamGroups};
 
-#[cfg(feature = "cuda")]
+#[cfg(any(feature = "cuda", feature = "cuda-unfused"))]
 type AB = burn::backend::Autodiff<burn::backend::Cuda>;
-#[cfg(not(feature = "cuda"))]
+#[cfg(not(any(feature = "cuda", feature = "cuda-unfused")))]
 type AB = burn::backend::Autodiff<burn::backend::NdArray<f32>>;
 
 fn arg(args: &[String], flag: &str) -> Option<String> {
@@ -92,7 +92,7 @@ fn run(args: &[String]) -> Result<()> {
     }
     let rank: usize = arg(args, "--rank").and_then(|v| v.parse().ok()).unwrap_or(16);
     let steps: usize = arg(args, "--steps").and_then(|v| v.parse().ok()).unwrap_or(3);
-    let dtype = match arg(args, "--dtype").as_deref().unwrap_or(if cfg!(feature = "cuda") { "bf16" } else { "f32" }) {
+    let dtype = match arg(args, "--dtype").as_deref().unwrap_or(if cfg!(any(feature = "cuda", feature = "cuda-unfused")) { "bf16" } else { "f32" }) {
         "bf16" => DType::BF16,
         "f32" => DType::F32,
         other => return Err(Error::Input(format!("--dtype must be bf16 or f32, got {other}"))),
@@ -104,7 +104,7 @@ fn run(args: &[String]) -> Result<()> {
     let cfg = Qwen3VlConfig::from_json_str(&json, &origin)?;
     let device = Default::default();
     let (on, stop, peak) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicBool::new(false)), Arc::new(AtomicU64::new(0)));
-    let sampler = cfg!(feature = "cuda").then(|| memory_sampler(on.clone(), stop.clone(), peak.clone()));
+    let sampler = cfg!(any(feature = "cuda", feature = "cuda-unfused")).then(|| memory_sampler(on.clone(), stop.clone(), peak.clone()));
 
     let t0 = Instant::now();
     let mut model = cast_module(Qwen3VlForConditionalGeneration::<AB>::init(&cfg, &device), dtype);
@@ -128,6 +128,8 @@ fn run(args: &[String]) -> Result<()> {
     let labels = Tensor::<AB, 1, Int>::from_data(TensorData::new(ids[1..].to_vec(), [l - 1]), &device);
     AB::sync(&device).map_err(|e| Error::Input(format!("{e:?}")))?;
     let init_s = t0.elapsed().as_secs_f64();
+    // Progress on stderr: the first step compiles every kernel and can take minutes.
+    eprintln!("[{mode}] init {init_s:.1} s, {trainable} trainable / {frozen} frozen parameters, {l} tokens");
     AB::memory_cleanup(&device);
     on.store(true, Ordering::Relaxed);
 
@@ -147,6 +149,13 @@ fn run(args: &[String]) -> Result<()> {
         AB::sync(&device).map_err(|e| Error::Input(format!("{e:?}")))?;
         times.push(t.elapsed().as_secs_f64() * 1000.0);
         losses.push(value);
+        eprintln!(
+            "[{mode}] step {} {:.0} ms loss {value:.4} peak so far {} MiB (t = {:.1} s)",
+            times.len(),
+            times[times.len() - 1],
+            peak.load(Ordering::Relaxed),
+            t0.elapsed().as_secs_f64()
+        );
     }
     on.store(false, Ordering::Relaxed);
     stop.store(true, Ordering::Relaxed);
@@ -160,7 +169,7 @@ fn run(args: &[String]) -> Result<()> {
             "rank": if mode == "lora" { Some(rank) } else { None },
             "trainable_params": trainable, "frozen_params": frozen, "seq_len": l,
             "init_s": init_s, "step_ms": times, "loss": losses,
-            "peak_gpu_mib_nvidia_smi": if cfg!(feature = "cuda") { Some(peak.load(Ordering::Relaxed)) } else { None },
+            "peak_gpu_mib_nvidia_smi": if cfg!(any(feature = "cuda", feature = "cuda-unfused")) { Some(peak.load(Ordering::Relaxed)) } else { None },
         })
     );
     Ok(())
