@@ -4,17 +4,22 @@
 //! websocket + msgpack-numpy server of openpi's design (`benches/python_server.py`), one after
 //! the other in the same run, on the same machine.
 //!
-//! `serve-roundtrip-bench [--python PATH] [--requests N] [--out FILE]`
+//! Also measured: the transport floor (the same client against a server that answers a canned
+//! reply without decoding) and the in-process cost of each stage, so that the share of the
+//! round trip that any server can influence is visible.
+//!
+//! `serve-roundtrip-bench [--python PATH] [--requests N] [--out FILE] [--rust-only]`
 
 use std::io::Write;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use starvla_core::example::{Example, RgbImage};
+use starvla_core::example::{Example, Matrix, RgbImage};
 use starvla_serve::batching::BatchConfig;
 use starvla_serve::client::PolicyClient;
-use starvla_serve::policy::StandInPolicy;
-use starvla_serve::server::{RunningServer, ServerConfig};
+use starvla_serve::policy::{Policy, StandInPolicy};
+use starvla_serve::protocol::{InferRequest, Request, Style, Timing, decode_request, decode_value, encode_infer, encode_value, ok_reply};
+use starvla_serve::server::{RunningServer, ServerConfig, metadata};
 
 fn image(seed: u8) -> RgbImage {
     RgbImage::new(224, 224, (0..224 * 224 * 3).map(|i: usize| (i as u8).wrapping_mul(31).wrapping_add(seed)).collect()).unwrap()
@@ -44,24 +49,121 @@ fn measure(url: &str, n: usize) -> Vec<f64> {
     ms
 }
 
+/// The transport floor: a one-thread blocking websocket server that reads each frame and
+/// answers a pre-encoded reply without decoding anything, driven by the same client code path
+/// (encode, send, read, decode the reply). No server can answer faster than this on the machine.
+fn floor(n: usize) -> Vec<f64> {
+    use tokio_tungstenite::tungstenite::{Message, accept};
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let url = format!("ws://{}", listener.local_addr().unwrap());
+    let meta = encode_value(&metadata(&StandInPolicy::new(8, 7, &["bench"]).info));
+    let th = std::thread::spawn(move || {
+        let (s, _) = listener.accept().unwrap();
+        s.set_nodelay(true).unwrap();
+        let mut ws = accept(s).unwrap();
+        ws.send(Message::Binary(meta.into())).unwrap();
+        let mut id = 0u64;
+        while let Ok(m) = ws.read() {
+            if !m.is_binary() {
+                break;
+            }
+            // The reply the client expects (its request ids count up from 1).
+            id += 1;
+            let req = InferRequest { request_id: id.into(), style: Style::StarVla, examples: vec![], unnorm_key: None };
+            let acts = vec![Matrix::zeros(8, 7)];
+            let reply = encode_value(&ok_reply(&req, &acts, Timing::default()));
+            if ws.send(Message::Binary(reply.into())).is_err() {
+                break;
+            }
+        }
+    });
+    let mut client = PolicyClient::connect(&url, None).expect("connect");
+    let ex = Example::new(vec![image(1), image(2)], "put the red block in the bowl");
+    let mut ms = Vec::with_capacity(n);
+    for i in 0..n + (n / 10).max(20) {
+        let t = Instant::now();
+        let p = client.predict(std::slice::from_ref(&ex), None).expect("request");
+        if i >= (n / 10).max(20) {
+            ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        assert_eq!(p.actions[0].shape(), [8, 7]);
+    }
+    client.close();
+    let _ = th.join();
+    ms.sort_by(f64::total_cmp);
+    ms
+}
+
+/// Median microseconds of `f` over `n` runs.
+fn median_us(n: usize, mut f: impl FnMut()) -> f64 {
+    let mut v: Vec<f64> = (0..n)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e6
+        })
+        .collect();
+    v.sort_by(f64::total_cmp);
+    v[n / 2]
+}
+
+/// In-process cost of each stage of our round trip, without the network (microseconds, median).
+fn stages(n: usize) {
+    let ex = Example::new(vec![image(1), image(2)], "put the red block in the bowl");
+    let id = rmpv::Value::from(1u64);
+    let bytes = encode_infer(&id, std::slice::from_ref(&ex), None);
+    let enc = median_us(n, || drop(std::hint::black_box(encode_infer(&id, std::slice::from_ref(&ex), None))));
+    let dec = median_us(n, || drop(std::hint::black_box(decode_request(&bytes).unwrap())));
+    let Request::Infer(req) = decode_request(&bytes).unwrap() else { unreachable!() };
+    let mut pol = StandInPolicy::new(8, 7, &["bench"]);
+    let keys = vec!["bench".to_string()];
+    let model = median_us(n, || drop(std::hint::black_box(pol.predict(&req.examples, &keys).unwrap())));
+    let acts = pol.predict(&req.examples, &keys).unwrap();
+    let reply_enc = median_us(n, || drop(std::hint::black_box(encode_value(&ok_reply(&req, &acts, Timing::default())))));
+    let reply = encode_value(&ok_reply(&req, &acts, Timing::default()));
+    let reply_dec = median_us(n, || drop(std::hint::black_box(decode_value(&reply).unwrap())));
+    let mut buf = bytes.clone();
+    let mask = median_us(n, || {
+        for w in buf.chunks_exact_mut(8) {
+            let x = u64::from_ne_bytes((&*w).try_into().unwrap()) ^ 0x5aa5_3cc3_5aa5_3cc3;
+            w.copy_from_slice(&x.to_ne_bytes());
+        }
+        std::hint::black_box(&buf);
+    });
+    let copy = median_us(n, || drop(std::hint::black_box(bytes.clone())));
+    println!("stages in process ({} byte request, median of {n}):", bytes.len());
+    println!("  client encode {enc:.1} us | server decode+validate {dec:.1} us | stand-in {model:.1} us | reply encode {reply_enc:.1} us | client reply decode {reply_dec:.1} us");
+    println!("  for scale: one copy of the request {copy:.1} us, one masking pass (8 bytes a step) {mask:.1} us");
+}
+
 fn main() {
     let mut python = std::env::var("STARVLA_PYTHON").unwrap_or_else(|_| ".venv/bin/python".into());
     let mut n = 2000usize;
     let mut out = "benches/results/serve_roundtrip.jsonl".to_string();
+    let mut rust_only = false;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
+        if a == "--rust-only" {
+            // For profiling our server alone (perf record/stat); writes no result line.
+            rust_only = true;
+            continue;
+        }
         let v = args.next().unwrap_or_else(|| panic!("{a} needs a value"));
         match a.as_str() {
             "--python" => python = v,
             "--requests" => n = v.parse().expect("--requests N"),
             "--out" => out = v,
-            other => panic!("unknown flag {other}; usage: serve-roundtrip-bench [--python PATH] [--requests N] [--out FILE]"),
+            other => panic!("unknown flag {other}; usage: serve-roundtrip-bench [--python PATH] [--requests N] [--out FILE] [--rust-only]"),
         }
     }
     let cfg = ServerConfig { batch: BatchConfig { max_batch: 1, ..BatchConfig::default() }, ..ServerConfig::default() };
     let server = RunningServer::spawn(StandInPolicy::new(8, 7, &["bench"]), cfg, "127.0.0.1:0".parse().unwrap(), 1).unwrap();
     let rust = measure(&server.url(), n);
     drop(server);
+    if rust_only {
+        println!("starvla-serve (Rust): p50 {:.3} ms  p99 {:.3} ms", percentile(&rust, 0.5), percentile(&rust, 0.99));
+        return;
+    }
 
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/python_server.py");
@@ -75,6 +177,8 @@ fn main() {
     let py = measure(&url, n);
     let _ = child.kill();
     let _ = child.wait();
+    let fl = floor(n);
+    let (f50, f99) = (percentile(&fl, 0.5), percentile(&fl, 0.99));
 
     let (r50, r99, p50, p99) = (percentile(&rust, 0.5), percentile(&rust, 0.99), percentile(&py, 0.5), percentile(&py, 0.99));
     let host = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())).unwrap_or_default();
@@ -83,11 +187,15 @@ fn main() {
     println!("  starvla-serve (Rust):           p50 {r50:.3} ms  p99 {r99:.3} ms");
     println!("  openpi-design Python server:    p50 {p50:.3} ms  p99 {p99:.3} ms");
     println!("  ratio Rust/Python:              p50 {:.3}  p99 {:.3}", r50 / p50, r99 / p99);
+    println!("  transport floor (no decode):    p50 {f50:.3} ms  p99 {f99:.3} ms  (same client; a server that answers a canned reply)");
+    println!("  above the floor, Rust/Python:   p50 {:.3}", (r50 - f50) / (p50 - f50));
+    stages(200);
     let line = serde_json::json!({
         "bench": "serve_roundtrip", "requests": n, "images": "2x224x224x3 uint8", "reply": "8x7 f32",
         "cpu": host, "cores": cores,
         "rust_p50_ms": r50, "rust_p99_ms": r99, "python_p50_ms": p50, "python_p99_ms": p99,
         "ratio_p50": r50 / p50, "ratio_p99": r99 / p99,
+        "floor_p50_ms": f50, "floor_p99_ms": f99,
         "unix_time": std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0),
     });
     if let Some(dir) = std::path::Path::new(&out).parent() {
