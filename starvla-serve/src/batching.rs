@@ -1,14 +1,21 @@
-//! The queue in front of the model: requests of all connections wait in one bounded queue; one
-//! worker takes the first, gathers more for up to `max_wait` (micro-batching) while they fit
-//! `max_batch` examples, groups them by input signature (camera count, image sizes, state width)
-//! and runs each group as one batch. A panic inside the model is caught and answered as an error:
-//! the worker and every other client carry on.
+//! The queue in front of the model: requests of all connections wait in one bounded queue. The
+//! model has no thread of its own: a request that finds the model free runs it itself, on its
+//! connection's task ("leader"), taking the first queued requests, gathering more for up to
+//! `max_wait` (micro-batching) while they fit `max_batch` examples, grouping them by input
+//! signature (camera count, image sizes, state width) and running each group as one batch.
+//! Requests that find the model busy wait for their answer, and take over as leader when the
+//! previous one leaves work behind. A lone client thus pays no thread hop between its
+//! connection and the model (two hops, each a futex wake-up and a scheduling delay, were most
+//! of the server's share of a round trip). A panic inside the model is caught and answered as an
+//! error: every other client carries on.
 
+use std::collections::VecDeque;
 use std::panic::AssertUnwindSafe;
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
 use starvla_core::example::{Example, Matrix};
-use tokio::sync::{mpsc, oneshot};
+use tokio::sync::{Notify, OwnedSemaphorePermit, Semaphore, oneshot};
 
 use crate::error::{Error, Result};
 use crate::policy::Policy;
@@ -31,7 +38,12 @@ impl Default for BatchConfig {
     }
 }
 
-/// What the worker answers for one request.
+/// Model calls whose previous call took less than this run straight on the leader's tokio
+/// worker; slower (or not yet timed) ones first hand the worker's other tasks to another thread
+/// (`block_in_place`), which itself costs a thread wake-up.
+const INLINE_BELOW: Duration = Duration::from_micros(200);
+
+/// What the model answers for one request.
 #[derive(Debug)]
 pub struct Answer {
     pub actions: Result<Vec<Matrix>>,
@@ -48,12 +60,29 @@ struct Job {
     keys: Vec<String>,
     enqueued: Instant,
     reply: oneshot::Sender<Answer>,
+    /// A place in the bounded queue, given back when the job leaves it.
+    _room: OwnedSemaphorePermit,
+}
+
+struct Inner {
+    model: Mutex<Model>,
+    queue: Mutex<VecDeque<Job>>,
+    room: Arc<Semaphore>,
+    /// Signalled when a leader leaves with jobs still queued.
+    lead: Notify,
+    cfg: BatchConfig,
+}
+
+struct Model {
+    policy: Box<dyn Policy>,
+    /// Duration of the last call (`None` before the first).
+    last: Option<Duration>,
 }
 
 /// A handle to the model queue; cheap to clone, one per connection.
 #[derive(Clone)]
 pub struct ModelQueue {
-    tx: mpsc::Sender<Job>,
+    inner: Arc<Inner>,
 }
 
 /// The shape signature examples must share to run in one batch.
@@ -63,97 +92,157 @@ fn signature(ex: &Example) -> Sig {
     (ex.images.iter().map(|im| (im.width(), im.height())).collect(), ex.state.as_ref().map(|s| s.cols()))
 }
 
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    // Model panics are caught inside the lock, so poisoning only follows a bug of ours; the
+    // data (a queue, the model) stays usable either way.
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
 impl ModelQueue {
-    /// Starts the worker on its own OS thread (the model blocks; connections stay on tokio).
+    /// Wraps `policy`; calls run on the tasks that submit requests (meant for a multi-thread
+    /// tokio runtime, where slow calls leave the worker's other tasks to another thread).
     pub fn start<P: Policy>(policy: P, cfg: BatchConfig) -> Self {
-        let (tx, rx) = mpsc::channel(cfg.queue_capacity.max(1));
-        std::thread::Builder::new()
-            .name("starvla-model".into())
-            .spawn(move || worker(policy, rx, cfg))
-            .expect("spawning the model thread");
-        Self { tx }
+        let cap = cfg.queue_capacity.max(1);
+        Self {
+            inner: Arc::new(Inner {
+                model: Mutex::new(Model { policy: Box::new(policy), last: None }),
+                queue: Mutex::new(VecDeque::with_capacity(cap)),
+                room: Arc::new(Semaphore::new(cap)),
+                lead: Notify::new(),
+                cfg,
+            }),
+        }
     }
 
     /// Queues examples (with their resolved embodiment keys) and waits for the answer.
     pub async fn submit(&self, examples: Vec<Example>, keys: Vec<String>) -> Answer {
-        let (reply, rx) = oneshot::channel();
-        let job = Job { examples, keys, enqueued: Instant::now(), reply };
         let failed = |m: &str| Answer { actions: Err(Error::Model(m.to_string())), infer_ms: 0.0, queue_ms: 0.0, batch_size: 0 };
-        if self.tx.send(job).await.is_err() {
-            return failed("the model worker has stopped");
+        let Ok(room) = self.inner.room.clone().acquire_owned().await else { return failed("the model queue is closed") };
+        let (reply, mut rx) = oneshot::channel();
+        lock(&self.inner.queue).push_back(Job { examples, keys, enqueued: Instant::now(), reply, _room: room });
+        loop {
+            if let Some(ans) = self.try_lead(&mut rx) {
+                return ans;
+            }
+            // Leadership first: a task whose answer is already in may still be the one notified.
+            tokio::select! {
+                biased;
+                _ = self.inner.lead.notified() => {}
+                ans = &mut rx => return ans.unwrap_or_else(|_| failed("the model dropped the request")),
+            }
         }
-        rx.await.unwrap_or_else(|_| failed("the model worker dropped the request"))
+    }
+
+    /// Runs batches while this task holds the model, until its own job is answered; `None` when
+    /// another task holds the model (that one, or a later leader, will answer the job).
+    fn try_lead(&self, rx: &mut oneshot::Receiver<Answer>) -> Option<Answer> {
+        let inner = &self.inner;
+        let mut model = inner.model.try_lock().ok()?;
+        let mut own = None;
+        loop {
+            // Gathering for `max_wait` sleeps: that, too, happens off the worker.
+            let slow = !inner.cfg.max_wait.is_zero() || model.last.is_none_or(|d| d >= INLINE_BELOW);
+            // block_in_place needs the multi-thread runtime (the server's); on a current-thread
+            // runtime the model runs inline, blocking the loop as openpi's asyncio server does.
+            if slow && multi_thread() {
+                let ran = tokio::task::block_in_place(|| take_batch(inner).map(|jobs| run_jobs(&mut model, jobs)));
+                if ran.is_none() {
+                    break;
+                }
+            } else {
+                let Some(jobs) = take_batch(inner) else { break };
+                run_jobs(&mut model, jobs);
+            }
+            own = rx.try_recv().ok();
+            if own.is_some() {
+                break;
+            }
+        }
+        drop(model);
+        // A job queued while this task held the model found it busy: make sure someone leads.
+        // (Its push came before its failed try_lock, which came before the unlock above, so this
+        // check sees it.)
+        if !lock(&inner.queue).is_empty() {
+            inner.lead.notify_one();
+        }
+        own.or_else(|| rx.try_recv().ok())
     }
 }
 
-/// The next queued job, waiting at most until `deadline` (`None`: only what is queued now).
-fn gather(rx: &mut mpsc::Receiver<Job>, deadline: Option<Instant>) -> Option<Job> {
-    loop {
-        match rx.try_recv() {
-            Ok(j) => return Some(j),
-            Err(mpsc::error::TryRecvError::Disconnected) => return None,
-            Err(mpsc::error::TryRecvError::Empty) => {
+fn multi_thread() -> bool {
+    matches!(tokio::runtime::Handle::try_current().map(|h| h.runtime_flavor()), Ok(tokio::runtime::RuntimeFlavor::MultiThread))
+}
+
+/// The jobs of the next model call: the first queued one, plus those that fit `max_batch`
+/// examples and arrive within `max_wait` (zero: only those already queued).
+fn take_batch(inner: &Inner) -> Option<Vec<Job>> {
+    let max_batch = inner.cfg.max_batch.max(1);
+    let first = lock(&inner.queue).pop_front()?;
+    let mut n = first.examples.len();
+    let mut jobs = vec![first];
+    let deadline = (!inner.cfg.max_wait.is_zero()).then(|| Instant::now() + inner.cfg.max_wait);
+    while n < max_batch {
+        let next = lock(&inner.queue).pop_front();
+        match next {
+            Some(j) => {
+                n += j.examples.len();
+                jobs.push(j);
+            }
+            None => {
                 let now = Instant::now();
                 match deadline {
                     Some(d) if now < d => std::thread::sleep((d - now).min(Duration::from_micros(50))),
-                    _ => return None,
+                    _ => break,
                 }
             }
         }
     }
+    Some(jobs)
 }
 
-fn worker<P: Policy>(mut policy: P, mut rx: mpsc::Receiver<Job>, cfg: BatchConfig) {
-    let max_batch = cfg.max_batch.max(1);
-    while let Some(first) = rx.blocking_recv() {
-        let mut jobs = vec![first];
-        let mut n = jobs[0].examples.len();
-        let deadline = (!cfg.max_wait.is_zero()).then(|| Instant::now() + cfg.max_wait);
-        while n < max_batch {
-            match gather(&mut rx, deadline) {
-                Some(j) => {
-                    n += j.examples.len();
-                    jobs.push(j);
-                }
-                None => break,
-            }
+/// Runs `jobs` on the model, grouped by input signature, and answers each.
+fn run_jobs(model: &mut Model, jobs: Vec<Job>) {
+    // Group by signature, keeping arrival order; a request whose own examples differ in
+    // shape runs alone (the model then reports the mismatch to that client only).
+    let mut groups: Vec<(Option<Sig>, Vec<Job>)> = Vec::new();
+    for j in jobs {
+        let sig = signature(&j.examples[0]);
+        let sig = j.examples.iter().all(|e| signature(e) == sig).then_some(sig);
+        match groups.iter_mut().find(|(s, _)| sig.is_some() && *s == sig) {
+            Some((_, g)) => g.push(j),
+            None => groups.push((sig, vec![j])),
         }
-        // Group by signature, keeping arrival order; a request whose own examples differ in
-        // shape runs alone (the model then reports the mismatch to that client only).
-        let mut groups: Vec<(Option<Sig>, Vec<Job>)> = Vec::new();
-        for j in jobs {
-            let sig = signature(&j.examples[0]);
-            let sig = j.examples.iter().all(|e| signature(e) == sig).then_some(sig);
-            match groups.iter_mut().find(|(s, _)| sig.is_some() && *s == sig) {
-                Some((_, g)) => g.push(j),
-                None => groups.push((sig, vec![j])),
-            }
-        }
-        for (_, group) in groups {
-            let started = Instant::now();
-            let examples: Vec<Example> = group.iter().flat_map(|j| j.examples.iter().cloned()).collect();
-            let keys: Vec<String> = group.iter().flat_map(|j| j.keys.iter().cloned()).collect();
-            let result = std::panic::catch_unwind(AssertUnwindSafe(|| policy.predict(&examples, &keys))).unwrap_or_else(|panic| {
-                let msg = panic
-                    .downcast_ref::<String>()
-                    .cloned()
-                    .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-                    .unwrap_or_else(|| "unknown panic".into());
-                Err(Error::Model(format!("the model panicked: {msg}")))
-            });
-            let infer_ms = started.elapsed().as_secs_f64() * 1e3;
-            let total: usize = group.iter().map(|j| j.examples.len()).sum();
-            let mut result = result.and_then(|all| {
-                if all.len() == total { Ok(all) } else { Err(Error::Model(format!("the model returned {} action chunks for {total} examples", all.len()))) }
-            });
-            for j in group {
-                let queue_ms = started.duration_since(j.enqueued).as_secs_f64() * 1e3;
-                let actions = match &mut result {
-                    Ok(all) => Ok(all.drain(..j.examples.len()).collect()),
-                    Err(e) => Err(Error::Model(strip_model(e))),
-                };
-                let _ = j.reply.send(Answer { actions, infer_ms, queue_ms, batch_size: total });
-            }
+    }
+    for (_, mut group) in groups {
+        let started = Instant::now();
+        let counts: Vec<usize> = group.iter().map(|j| j.examples.len()).collect();
+        // The examples move into the batch (no copy of the image bytes).
+        let examples: Vec<Example> = group.iter_mut().flat_map(|j| std::mem::take(&mut j.examples)).collect();
+        let keys: Vec<String> = group.iter_mut().flat_map(|j| std::mem::take(&mut j.keys)).collect();
+        let policy = &mut model.policy;
+        let result = std::panic::catch_unwind(AssertUnwindSafe(|| policy.predict(&examples, &keys))).unwrap_or_else(|panic| {
+            let msg = panic
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_else(|| "unknown panic".into());
+            Err(Error::Model(format!("the model panicked: {msg}")))
+        });
+        let took = started.elapsed();
+        model.last = Some(took);
+        let infer_ms = took.as_secs_f64() * 1e3;
+        let total = examples.len();
+        drop(examples);
+        let mut result = result.and_then(|all| {
+            if all.len() == total { Ok(all) } else { Err(Error::Model(format!("the model returned {} action chunks for {total} examples", all.len()))) }
+        });
+        for (j, count) in group.into_iter().zip(counts) {
+            let queue_ms = started.duration_since(j.enqueued).as_secs_f64() * 1e3;
+            let actions = match &mut result {
+                Ok(all) => Ok(all.drain(..count).collect()),
+                Err(e) => Err(Error::Model(strip_model(e))),
+            };
+            let _ = j.reply.send(Answer { actions, infer_ms, queue_ms, batch_size: total });
         }
     }
 }

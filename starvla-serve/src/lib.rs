@@ -17,6 +17,7 @@
 //! assert_eq!(pred.actions[0].shape(), [8, 7]);
 //! ```
 
+pub mod alloc;
 pub mod batching;
 pub mod client;
 pub mod error;

@@ -78,6 +78,7 @@ struct Shared {
 
 /// Serves `policy` on `listener` until the future is dropped. Must run inside a tokio runtime.
 pub async fn serve<P: Policy>(listener: TcpListener, policy: P, cfg: ServerConfig) -> Result<()> {
+    crate::alloc::keep_freed_memory();
     let info = policy.info();
     let shared = Arc::new(Shared {
         queue: ModelQueue::start(policy, cfg.batch),
