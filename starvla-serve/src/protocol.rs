@@ -169,11 +169,100 @@ pub fn scan(bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
-/// Bytes -> one msgpack value, after [`scan`].
+/// Bytes -> one msgpack value, after [`scan`]. Equal to rmpv's `read_value` (see
+/// [`decode_value_rmpv`]), but each `bin`/`str` is copied once into a buffer of its exact size
+/// (rmpv grows it from 64 KiB, copying the 150 KB images several times).
 pub fn decode_value(bytes: &[u8]) -> Result<Value> {
+    scan(bytes)?;
+    let mut pos = 0;
+    let v = build(bytes, &mut pos);
+    debug_assert_eq!(pos, bytes.len());
+    Ok(v)
+}
+
+/// [`decode_value`] through rmpv's reader (the reference the fast path is checked against).
+pub fn decode_value_rmpv(bytes: &[u8]) -> Result<Value> {
     scan(bytes)?;
     let mut rd = bytes;
     rmpv::decode::read_value_with_max_depth(&mut rd, MAX_DEPTH + 2).map_err(|e| Error::Decode(e.to_string()))
+}
+
+/// One value at `*pos` of a document [`scan`] accepted: every length is in bounds and nesting is
+/// at most [`MAX_DEPTH`] deep, so indexing cannot fail and recursion is bounded.
+fn build(b: &[u8], pos: &mut usize) -> Value {
+    let take = |pos: &mut usize, n: usize| -> &[u8] {
+        let s = &b[*pos..*pos + n];
+        *pos += n;
+        s
+    };
+    let be = |pos: &mut usize, n: usize| -> usize { take(pos, n).iter().fold(0usize, |a, &x| (a << 8) | x as usize) };
+    let start = *pos;
+    let m = take(pos, 1)[0];
+    let str_at = |pos: &mut usize, len: usize| -> Value {
+        let raw = take(pos, len);
+        match std::str::from_utf8(raw) {
+            Ok(t) => Value::from(t),
+            // Invalid UTF-8 keeps its bytes, as rmpv keeps them; let rmpv build that value.
+            Err(_) => rmpv::decode::read_value(&mut &b[start..*pos]).expect("scanned"),
+        }
+    };
+    let array = |pos: &mut usize, n: usize| Value::Array((0..n).map(|_| build(b, pos)).collect());
+    let map = |pos: &mut usize, n: usize| {
+        Value::Map((0..n).map(|_| {
+            let k = build(b, pos);
+            (k, build(b, pos))
+        }).collect())
+    };
+    let ext = |pos: &mut usize, len: usize| {
+        let ty = take(pos, 1)[0] as i8;
+        Value::Ext(ty, take(pos, len).to_vec())
+    };
+    match m {
+        0x00..=0x7f => Value::from(m as u64),
+        0xe0..=0xff => Value::from(m as i8 as i64),
+        0x80..=0x8f => map(pos, (m & 0x0f) as usize),
+        0x90..=0x9f => array(pos, (m & 0x0f) as usize),
+        0xa0..=0xbf => str_at(pos, (m & 0x1f) as usize),
+        0xc0 => Value::Nil,
+        0xc2 => Value::Boolean(false),
+        0xc3 => Value::Boolean(true),
+        0xc4 | 0xc5 | 0xc6 => {
+            let n = be(pos, 1 << (m - 0xc4));
+            Value::Binary(take(pos, n).to_vec())
+        }
+        0xc7 | 0xc8 | 0xc9 => {
+            let n = be(pos, 1 << (m - 0xc7));
+            ext(pos, n)
+        }
+        0xca => Value::F32(f32::from_bits(be(pos, 4) as u32)),
+        0xcb => Value::F64(f64::from_bits(u64::from_be_bytes(take(pos, 8).try_into().unwrap()))),
+        0xcc => Value::from(be(pos, 1) as u64),
+        0xcd => Value::from(be(pos, 2) as u64),
+        0xce => Value::from(be(pos, 4) as u64),
+        0xcf => Value::from(u64::from_be_bytes(take(pos, 8).try_into().unwrap())),
+        0xd0 => Value::from(take(pos, 1)[0] as i8 as i64),
+        0xd1 => Value::from(i16::from_be_bytes(take(pos, 2).try_into().unwrap()) as i64),
+        0xd2 => Value::from(i32::from_be_bytes(take(pos, 4).try_into().unwrap()) as i64),
+        0xd3 => Value::from(i64::from_be_bytes(take(pos, 8).try_into().unwrap())),
+        0xd4 => ext(pos, 1),
+        0xd5 => ext(pos, 2),
+        0xd6 => ext(pos, 4),
+        0xd7 => ext(pos, 8),
+        0xd8 => ext(pos, 16),
+        0xd9 | 0xda | 0xdb => {
+            let n = be(pos, 1 << (m - 0xd9));
+            str_at(pos, n)
+        }
+        0xdc | 0xdd => {
+            let n = be(pos, 2 << (m - 0xdc));
+            array(pos, n)
+        }
+        0xde | 0xdf => {
+            let n = be(pos, 2 << (m - 0xde));
+            map(pos, n)
+        }
+        0xc1 => unreachable!("scan rejects 0xc1"),
+    }
 }
 
 /// Value -> msgpack bytes.
@@ -520,10 +609,18 @@ pub fn json_to_value(j: &serde_json::Value) -> Value {
 /// An inference request as the Rust client sends it (StarVLA envelope), written straight into
 /// one buffer of the right size (the image bytes are copied once).
 pub fn encode_infer(request_id: &Value, examples: &[Example], unnorm_key: Option<&str>) -> Vec<u8> {
+    let mut out = Vec::new();
+    encode_infer_into(&mut out, request_id, examples, unnorm_key);
+    out
+}
+
+/// [`encode_infer`], appended to `out` (the client reuses one buffer, with room in front for
+/// the websocket header).
+pub fn encode_infer_into(out: &mut Vec<u8>, request_id: &Value, examples: &[Example], unnorm_key: Option<&str>) {
     use rmp::encode as w;
     let bytes: usize = examples.iter().flat_map(|e| e.images.iter().map(|i| i.as_bytes().len() + 96)).sum();
-    let mut out = Vec::with_capacity(bytes + 256);
-    let o = &mut out;
+    out.reserve(bytes + 256 + examples.iter().map(|e| e.instruction.len() + e.state.as_ref().map_or(0, |s| s.cols() * 4 + 64)).sum::<usize>());
+    let o = out;
     // Writing into a Vec cannot fail.
     let nd_header = |o: &mut Vec<u8>, dtype: &str, shape: &[usize], len: usize| {
         w::write_map_len(o, 4).unwrap();
@@ -571,5 +668,4 @@ pub fn encode_infer(request_id: &Value, examples: &[Example], unnorm_key: Option
         Some(k) => w::write_str(o, k).unwrap(),
         None => w::write_nil(o).unwrap(),
     }
-    out
 }

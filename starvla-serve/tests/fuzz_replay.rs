@@ -5,7 +5,7 @@
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::time::{Duration, Instant};
 
-use starvla_serve::protocol::{Request, decode_request, encode_value, error_reply};
+use starvla_serve::protocol::{Request, decode_request, decode_value, decode_value_rmpv, encode_value, error_reply};
 
 fn corpus() -> Vec<(String, Vec<u8>)> {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/decode_request");
@@ -21,8 +21,19 @@ fn corpus() -> Vec<(String, Vec<u8>)> {
     v
 }
 
+/// The fast msgpack reader and rmpv's agree on `data` (both fail, or build the same value;
+/// compared by re-encoding, so that NaNs and invalid UTF-8 compare too).
+fn same_as_rmpv(data: &[u8]) {
+    match (decode_value(data), decode_value_rmpv(data)) {
+        (Ok(a), Ok(b)) => assert_eq!(encode_value(&a), encode_value(&b), "readers disagree on {data:02x?}"),
+        (Err(_), Err(_)) => {}
+        (a, b) => panic!("readers disagree on {data:02x?}: {a:?} vs {b:?}"),
+    }
+}
+
 /// The fuzz target's body.
 fn target(data: &[u8]) -> bool {
+    same_as_rmpv(data);
     match decode_request(data) {
         Ok(_) => true,
         Err(e) => {
@@ -106,6 +117,35 @@ fn seeded_mutations_never_panic() {
     }
     eprintln!("{runs} mutated inputs in {:.1} s, {ok} still valid requests", start.elapsed().as_secs_f64());
     assert!(runs > 1000, "only {runs} inputs ran");
+}
+
+/// Every msgpack marker family, through both readers.
+#[test]
+fn fast_reader_matches_rmpv_on_every_marker() {
+    use rmpv::Value;
+    let v = Value::Map(vec![
+        (Value::from("ints"), Value::Array([0i64, 1, 127, 128, 255, 256, 65535, 65536, 1 << 32, -1, -32, -33, -128, -129, -32768, -32769, i64::MIN].map(Value::from).to_vec())),
+        (Value::from("u64"), Value::from(u64::MAX)),
+        (Value::from("floats"), Value::Array(vec![Value::F32(1.5), Value::F32(f32::NAN), Value::F64(-2.25), Value::F64(f64::INFINITY)])),
+        (Value::from("misc"), Value::Array(vec![Value::Nil, Value::Boolean(true), Value::Boolean(false)])),
+        (Value::from("str"), Value::Array(vec![Value::from(""), Value::from("x".repeat(31)), Value::from("y".repeat(32)), Value::from("z".repeat(300)), Value::from("w".repeat(70_000))])),
+        (Value::Binary(b"bin".to_vec()), Value::Array(vec![Value::Binary(vec![]), Value::Binary(vec![7; 300]), Value::Binary(vec![9; 70_000])])),
+        (Value::from("ext"), Value::Array([1usize, 2, 4, 8, 16, 3, 300, 70_000].iter().map(|&n| Value::Ext(-5, vec![1; n])).collect())),
+        (Value::from("nest"), Value::Array(vec![Value::Array((0..20).map(Value::from).collect()), Value::Map((0..20).map(|i| (Value::from(i), Value::Nil)).collect())])),
+    ]);
+    let bytes = encode_value(&v);
+    same_as_rmpv(&bytes);
+    assert_eq!(encode_value(&decode_value(&bytes).unwrap()), bytes);
+    // A str that is not UTF-8 keeps its bytes in both readers.
+    let bad = [0x91, 0xa2, 0xff, 0xfe];
+    same_as_rmpv(&bad);
+    match decode_value(&bad).unwrap() {
+        Value::Array(a) => match &a[0] {
+            Value::String(s) => assert!(s.as_str().is_none() && s.as_bytes() == [0xff, 0xfe], "{s:?}"),
+            other => panic!("expected a str, got {other:?}"),
+        },
+        other => panic!("expected a list, got {other:?}"),
+    }
 }
 
 #[test]
