@@ -229,7 +229,23 @@ fn healthz_and_api_key() {
 fn many_clients_every_reply_matched() {
     // 32 clients x 200 requests, each request with its own image, so a reply given to the wrong
     // request would show in its values; micro-batching on.
-    let cfg = ServerConfig { batch: BatchConfig { max_batch: 16, max_wait: Duration::from_millis(1), queue_capacity: 64 }, ..ServerConfig::default() };
+    let batched = many_clients(BatchConfig { max_batch: 16, max_wait: Duration::from_millis(1), queue_capacity: 64 });
+    // With 32 clients on one queue some requests must have shared a batch.
+    assert!(batched > 0, "micro-batching never combined requests");
+}
+
+/// The default settings (no waiting: batches form only from requests queued while the model was
+/// busy) and a queue smaller than the number of clients (backpressure): no request is lost
+/// between leaders. (With a model this fast, batches rarely form, so none are required.)
+#[test]
+fn many_clients_default_batching_and_a_short_queue() {
+    many_clients(BatchConfig { queue_capacity: 4, ..BatchConfig::default() });
+}
+
+/// 32 clients x 200 requests, every reply checked; returns how many replies came from batches
+/// of more than one example.
+fn many_clients(batch: BatchConfig) -> usize {
+    let cfg = ServerConfig { batch, ..ServerConfig::default() };
     let server = standin_server(cfg);
     let url = server.url();
     let small = |seed: u64| {
@@ -253,9 +269,7 @@ fn many_clients_every_reply_matched() {
             })
         })
         .collect();
-    let batched: usize = threads.into_iter().map(|t| t.join().unwrap()).sum();
-    // With 32 clients on one queue some requests must have shared a batch.
-    assert!(batched > 0, "micro-batching never combined requests");
+    threads.into_iter().map(|t| t.join().unwrap()).sum()
 }
 
 #[test]
@@ -278,4 +292,22 @@ fn model_panic_is_an_error_reply() {
     let err = c.predict(&[boom], None).unwrap_err().to_string();
     assert!(err.contains("panicked: kaboom"), "{err}");
     assert!(c.predict(&[example(1)], None).is_ok());
+}
+
+/// The client writes its request frames itself (header in front of the document, masked in
+/// place): frames with a 16-bit and a 64-bit length, and a ping through tungstenite's own
+/// path in between, all read correctly by the server on one connection.
+#[test]
+fn client_frames_of_every_length_form() {
+    use starvla_core::example::{Example, RgbImage};
+    let server = standin_server(ServerConfig::default());
+    let mut client = PolicyClient::connect(&server.url(), None).unwrap();
+    for (i, side) in [1usize, 7, 60, 224, 3, 150].into_iter().enumerate() {
+        // Odd byte counts leave a tail after the 8-byte mask steps.
+        let img = RgbImage::new(side, side, (0..side * side * 3).map(|k| (k * 13 + i) as u8).collect()).unwrap();
+        let ex = Example::new(vec![img.clone(), img], "a");
+        let p = client.predict(std::slice::from_ref(&ex), None).unwrap();
+        assert_eq!(p.actions[0].get(2, 3), StandInPolicy::expected(&ex, 2, 3, ACTION_DIM), "side {side}");
+        client.ping().unwrap();
+    }
 }
