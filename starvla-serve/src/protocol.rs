@@ -181,10 +181,12 @@ pub fn decode_value(bytes: &[u8]) -> Result<Value> {
 }
 
 /// [`decode_value`] through rmpv's reader (the reference the fast path is checked against).
+/// [`scan`] bounds the nesting; rmpv's own depth count also counts the `str`/`bin` leaves, so
+/// it gets twice the room, lest it refuse documents `scan` accepted (found by the fuzzer).
 pub fn decode_value_rmpv(bytes: &[u8]) -> Result<Value> {
     scan(bytes)?;
     let mut rd = bytes;
-    rmpv::decode::read_value_with_max_depth(&mut rd, MAX_DEPTH + 2).map_err(|e| Error::Decode(e.to_string()))
+    rmpv::decode::read_value_with_max_depth(&mut rd, 2 * MAX_DEPTH + 4).map_err(|e| Error::Decode(e.to_string()))
 }
 
 /// One value at `*pos` of a document [`scan`] accepted: every length is in bounds and nesting is
