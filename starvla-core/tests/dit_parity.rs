@@ -37,6 +37,7 @@ fn assert_close<const N: usize>(ours: Tensor<B, N>, reference: Tensor<B, N>, tol
     let b = reference.into_data().to_vec::<f32>().unwrap();
     let scale = b.iter().fold(1.0f32, |m, v| m.max(v.abs()));
     let err = a.iter().zip(&b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+    eprintln!("{what}: max abs error {err:.3e}, relative {:.3e} (tolerance {tol:.0e})", err / scale);
     assert!(err / scale <= tol, "{what}: max error {err} (scale {scale}) > {tol}");
 }
 

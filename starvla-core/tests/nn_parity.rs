@@ -29,6 +29,7 @@ fn assert_close<const D: usize>(ours: Tensor<B, D>, reference: Tensor<B, D>, tol
     let b = reference.into_data().to_vec::<f32>().unwrap();
     let scale = b.iter().fold(1.0f32, |m, v| m.max(v.abs()));
     let err = a.iter().zip(&b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+    eprintln!("{what}: max abs error {err:.3e}, relative {:.3e} (tolerance {tol:.0e})", err / scale);
     assert!(err / scale <= tol, "{what}: max error {err} (scale {scale}) > {tol}");
 }
 

@@ -95,25 +95,37 @@ impl<B: Backend, V: Backbone<B> + Module<B> + ModuleDisplay, H: ActionHead<B> + 
 /// Every composition, as one module type the trainer and the server can hold.
 #[derive(Module, Debug)]
 pub enum AnyFramework<B: Backend> {
-    /// `VitOFT`: the small ViT backbone with the OFT head.
+    /// `VitOFT`: the small ViT backbone with the OFT head (OpenVLA-OFT, Kim et al. 2025: parallel
+    /// decoding of the chunk from placeholder tokens, L1 regression); the same head code as
+    /// `QwenOFT`, proving it runs on any backbone.
     VitOft(Vla<B, VitBackbone<B>, OftHead<B>>),
     /// `QwenOFT`: Qwen3-VL with the OFT head (OpenVLA-OFT, Kim et al. 2025): the prompt ends in
     /// `T` copies of StarVLA's placeholder "🔍"; the last layer's hidden states there go through
-    /// the per-token MLPResNet to the `T` actions, trained with L1. The same head code as `VitOFT`.
+    /// the per-token MLPResNet to the `T` actions, trained with L1. With
+    /// `datasets.vla_data.include_state` the state is written into the prompt as 256-bin text
+    /// (pi0.5 style, [`crate::heads::oft::state_text`]). The same head code as `VitOFT`.
     QwenOft(Vla<B, QwenBackbone<B>, OftHead<B>>),
     /// `QwenFast`: Qwen3-VL answering with FAST action tokens (Pertsch et al. 2025, pi0-FAST);
     /// see [`crate::heads::fast::qwen_fast`].
     QwenFast(QwenFast<B>),
-    /// `VitGR00T`: the small ViT backbone with the GR00T flow-matching DiT head (GR00T N1.5).
+    /// `VitGR00T`: the small ViT backbone with the GR00T flow-matching DiT head (NVIDIA GR00T N1 /
+    /// N1.5, 2025: a DiT action expert denoising the chunk by flow matching while cross-attending
+    /// the backbone's last layer); the same head code as `QwenGR00T`.
     VitGr00t(Vla<B, VitBackbone<B>, FlowMatchingHead<B>>),
     /// `VitPI` (alias `VitFM`) and `VitPI_v3`: the small ViT backbone with StarVLA's layer-wise
-    /// cross-DiT flow-matching head (pi0-style flow matching).
+    /// cross-DiT flow-matching head (pi0-style flow matching, Black et al. 2024: DiT block `i`
+    /// attends backbone layer `i`); the same head code as `QwenPI`.
     VitPi(Vla<B, VitBackbone<B>, FlowMatchingHead<B>>),
     /// `QwenGR00T`: Qwen3-VL with the GR00T flow-matching DiT head (GR00T N1.5's dual system:
-    /// the VLM is System 2, the DiT action expert System 1 cross-attending its last layer).
+    /// the VLM is System 2, the DiT action expert System 1 cross-attending its last layer). Tokens
+    /// `[state? | 32 future tokens | T action tokens]`, Beta(1.5, 1) flow times, Euler inference
+    /// (NVIDIA, "GR00T N1: An Open Foundation Model for Generalist Humanoid Robots", 2025).
     QwenGr00t(Vla<B, QwenBackbone<B>, FlowMatchingHead<B>>),
     /// `QwenPI` (alias `QwenFM`) and `QwenPI_v3`: Qwen3-VL with StarVLA's layer-wise cross-DiT
-    /// (pi0-style flow matching; DiT block `i` attends LLM layer `i`).
+    /// (pi0-style flow matching, Black et al. 2024, "pi0: A Vision-Language-Action Flow Model
+    /// for General Robot Control"; DiT block `i` attends LLM layer `i`, width = the LLM's). The v3
+    /// variant adds per-layer LayerNorm+Linear projectors and all-cross attention. Real-time
+    /// chunking (Black et al. 2025) is an inference option.
     QwenPi(Vla<B, QwenBackbone<B>, FlowMatchingHead<B>>),
 }
 
@@ -192,6 +204,12 @@ fn vit_config(cfg: &TrainConfig, special_tokens: Vec<String>) -> VitBackboneConf
         .with_special_tokens(special_tokens)
 }
 
+/// OFT writes the state into the prompt as text whenever the data carries one (StarVLA's
+/// `"state" in examples[0]`), i.e. when `datasets.vla_data.include_state` is on.
+fn oft_state_as_text(cfg: &TrainConfig) -> bool {
+    cfg.datasets.vla_data.as_ref().is_some_and(|v| v.include_state)
+}
+
 fn build_vit_oft<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
     let am = &cfg.framework.action_model;
     let horizon = am.horizon_or(8);
@@ -199,7 +217,9 @@ fn build_vit_oft<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<An
     let head_cfg = OftHeadConfig::new(0, 0, action_dim, horizon);
     let backbone = vit_config(cfg, vec![head_cfg.placeholder.clone()]).init::<B>(device)?;
     let h = backbone.hidden_size();
-    let head = OftHeadConfig::new(h, am.action_hidden_dim.unwrap_or(2 * h), action_dim, horizon).init(device);
+    let head = OftHeadConfig::new(h, am.action_hidden_dim.unwrap_or(2 * h), action_dim, horizon)
+        .with_state_as_text(oft_state_as_text(cfg))
+        .init(device);
     Ok(AnyFramework::VitOft(Vla {
         qwen_vl_interface: backbone,
         action_model: head,
@@ -255,6 +275,7 @@ fn build_qwen_oft<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<A
     let h = backbone.hidden_size();
     let head = OftHeadConfig::new(h, am.action_hidden_dim.unwrap_or(2 * h), action_dim, horizon)
         .with_placeholder(QWEN_OFT_PLACEHOLDER.to_string())
+        .with_state_as_text(oft_state_as_text(cfg))
         .init(device);
     Ok(AnyFramework::QwenOft(Vla {
         qwen_vl_interface: backbone,

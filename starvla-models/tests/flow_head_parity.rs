@@ -26,6 +26,7 @@ fn assert_close<const N: usize>(ours: Tensor<B, N>, reference: Tensor<B, N>, tol
     let b = reference.into_data().to_vec::<f32>().unwrap();
     let scale = b.iter().fold(1.0f32, |m, v| m.max(v.abs()));
     let err = a.iter().zip(&b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+    eprintln!("{what}: max abs error {err:.3e}, relative {:.3e} (tolerance {tol:.0e})", err / scale);
     assert!(err / scale <= tol, "{what}: max error {err} (scale {scale}) > {tol}");
 }
 
@@ -58,8 +59,15 @@ fn check(src: &TensorSource, prefix: &str, h: &FlowMatchingHead<B>, layers: Vec<
     let x_t = noise * (tt.clone().neg() + 1.0) + actions * tt;
     let buckets: Vec<f32> = t.iter().map(|v| (v * 1000.0).floor()).collect();
     let dit_t = Tensor::<B, 1>::from_data(TensorData::new(buckets, [b]), &Default::default());
-    let pred = h.velocity(x_t, dit_t.clone().reshape([b, 1]).expand([b, horizon]), dit_t, &cond).unwrap();
-    assert_close(pred, get(src, &p("pred")), 1e-4, &p("pred"));
+    let pred = h.velocity(x_t.clone(), dit_t.clone().reshape([b, 1]).expand([b, horizon]), dit_t.clone(), &cond).unwrap();
+    assert_close(pred.clone(), get(src, &p("pred")), 1e-4, &p("pred"));
+    // The state token conditions the prediction: another state moves the velocity.
+    let state: Tensor<B, 3> = get(src, &p("state"));
+    let moved = Condition { state: Some(state.neg() + 0.5), ..cond };
+    let other = h.velocity(x_t, dit_t.clone().reshape([b, 1]).expand([b, horizon]), dit_t, &moved).unwrap();
+    let change = (other - pred).abs().max().into_scalar();
+    eprintln!("{prefix}: max velocity change from another state {change:.3e}");
+    assert!(change > 1e-3, "{prefix}: the state does not reach the output ({change})");
 }
 
 fn dit(layers: usize, out: usize, cross: usize) -> DitConfig {

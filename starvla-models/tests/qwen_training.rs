@@ -3,6 +3,9 @@
 //! the image colour (red / blue) sets the y of the chunk, the instruction (left / right) the
 //! direction of x, so neither input alone decides the action. A plain burn AdamW loop trains the
 //! whole model; the loss must fall at least 5x and `predict_action` must recover every chunk.
+//! QwenGR00T, QwenPI and QwenPI_v3 learn the same task with their flow-matching heads (scaled
+//! down): the mean flow loss falls at least 5x and the mean of repeated `predict_action` samples
+//! recovers every held-out chunk.
 //! Also prints the heads' parameter counts at StarVLA's default size (Qwen3-VL-4B).
 
 use std::path::{Path, PathBuf};
@@ -215,6 +218,150 @@ fn qwen_fast_learns_the_task_and_decodes_its_answers() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("token 3 is not an action token"), "{err}");
+}
+
+/// QwenOFT with `include_state`: the image is the same grey for all, the state's first value
+/// (+-0.5, written into the prompt as bins 64 / 192) sets y and the instruction the x direction,
+/// so only a model that reads the state text can fit it.
+#[test]
+fn qwen_oft_reads_the_state_written_as_text() {
+    let _rng = rng_lock();
+    let text = format!(
+        "framework:\n  name: QwenOFT\n  qwenvl: {{base_vlm: '{}', random_init: true}}\n  action_model: {{action_dim: {D}, action_horizon: {T}, state_dim: 2}}\n\
+         datasets: {{vla_data: {{include_state: true}}}}\n",
+        model_dir().display()
+    );
+    let cfg = TrainConfig::from_yaml_str(&text, "test.yaml").unwrap();
+    let model = seeded_build(&cfg, 11);
+    let scene = |s: usize, dir: usize, variant: u32| {
+        let mut ex = example(0, dir, variant);
+        let mut data = Vec::with_capacity(32 * 32 * 3);
+        for i in 0..32 * 32u32 {
+            let n = (i.wrapping_mul(2654435761).wrapping_add(variant * 97) >> 27) as u8;
+            data.extend([120u8 + n; 3]);
+        }
+        ex.images = vec![RgbImage::new(32, 32, data).unwrap()];
+        let st = if s == 0 { 0.5f32 } else { -0.5 };
+        ex.action = Some(target(s, dir));
+        ex.with_state(Matrix::from_rows(&[vec![st, 0.1]]).unwrap())
+    };
+    let set = |v: u32| (0..4).map(|k| scene(k / 2, k % 2, v + k as u32)).collect::<Vec<_>>();
+    let examples: Vec<Example> = set(0).into_iter().chain(set(10)).collect();
+    let err = model.forward(&[example(0, 0, 0)]).unwrap_err().to_string();
+    assert!(err.contains("no `state`"), "{err}");
+    let (model, first, last) = train(model, &examples, 2e-3, 300, 40.0);
+    println!("QwenOFT + state text L1: {first:.4} -> {last:.4} ({:.1}x)", first / last);
+    assert!(last * 5.0 <= first, "loss fell only {first} -> {last}");
+    let held_out = set(100);
+    let err = max_error(model.valid().predict_action(&held_out).unwrap(), &held_out);
+    println!("QwenOFT + state text held-out max abs action error {err:.4} (tolerance 0.1)");
+    assert!(err < 0.1, "max abs error {err}");
+}
+
+/// A flow framework's config: StarVLA's keys, the DiT scaled down to the 64-wide backbone.
+fn flow_cfg(name: &str, head: &str) -> TrainConfig {
+    let text = format!(
+        "framework:\n  name: {name}\n  qwenvl: {{base_vlm: '{}', random_init: true}}\n  action_model:\n    \
+         action_dim: {D}\n    action_horizon: {T}\n    hidden_size: 64\n    num_target_vision_tokens: 4\n    \
+         num_inference_timesteps: 4\n    repeated_diffusion_steps: 4\n{head}\ntrainer: {{repeated_diffusion_steps: 4}}\n",
+        model_dir().display()
+    );
+    TrainConfig::from_yaml_str(&text, "test.yaml").unwrap()
+}
+
+fn mean(xs: &[f64]) -> f64 {
+    xs.iter().sum::<f64>() / xs.len() as f64
+}
+
+/// Full-batch AdamW on the (noisy) flow-matching loss: runs until the mean of the last 10 losses
+/// is `factor` times below the mean of the first 10 (or `max_steps`); returns the model and both
+/// means.
+fn train_flow(
+    mut model: AnyFramework<AB>,
+    examples: &[Example],
+    lr: f64,
+    max_steps: usize,
+    factor: f64,
+) -> (AnyFramework<AB>, f64, f64, usize) {
+    let mut optim = AdamWConfig::new()
+        .with_weight_decay(0.0)
+        .init::<AB, AnyFramework<AB>>();
+    let mut losses = Vec::new();
+    for step in 0..max_steps {
+        let loss = model.forward(examples).unwrap().action_loss().unwrap().clone();
+        losses.push(loss.clone().into_scalar_f64());
+        if step % 20 == 0 {
+            println!("step {step}: loss {:.5}", losses[step]);
+        }
+        if losses.len() >= 20 && mean(&losses[losses.len() - 10..]) * factor < mean(&losses[..10]) {
+            break;
+        }
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        model = optim.step(lr, model, grads);
+    }
+    let n = losses.len();
+    (model, mean(&losses[..10]), mean(&losses[n.saturating_sub(10)..]), n)
+}
+
+/// Trains a flow framework on the task and checks the loss and the sample means on held-out
+/// variants: each of the 4 held-out scenes sampled `SAMPLES` times (fresh noise each).
+fn check_flow_learns(label: &str, cfg: &TrainConfig, seed: u64, lr: f64, max_steps: usize) {
+    const SAMPLES: usize = 16;
+    const TOL: f32 = 0.1;
+    let started = std::time::Instant::now();
+    let _rng = rng_lock();
+    let model = seeded_build(cfg, seed);
+    assert_eq!(model.name(), label);
+    let examples: Vec<Example> = task(0).into_iter().chain(task(10)).collect();
+    // To 20x below the start (means of 10): the sample tolerance below needs the margin.
+    let (model, first, last, steps) = train_flow(model, &examples, lr, max_steps, 20.0);
+    println!("{label} flow MSE (mean of 10): {first:.4} -> {last:.4} ({:.1}x) in {steps} steps", first / last);
+    assert!(last * 5.0 <= first, "{label}: loss fell only {first} -> {last}");
+    let held_out = task(100);
+    let batch: Vec<Example> = held_out
+        .iter()
+        .flat_map(|e| std::iter::repeat_n(e.clone(), SAMPLES))
+        .collect();
+    let valid = model.valid();
+    let p: Vec<f32> = valid.predict_action(&batch).unwrap().into_data().iter::<f32>().collect();
+    let n = T * D;
+    let (mut mean_err, mut sample_err) = (0.0f32, 0.0f32);
+    for (k, ex) in held_out.iter().enumerate() {
+        let want = ex.action.as_ref().unwrap().as_slice();
+        for j in 0..n {
+            let draws: Vec<f32> = (0..SAMPLES).map(|s| p[(k * SAMPLES + s) * n + j]).collect();
+            let m = draws.iter().sum::<f32>() / SAMPLES as f32;
+            mean_err = mean_err.max((m - want[j]).abs());
+            sample_err = draws.iter().fold(sample_err, |e, d| e.max((d - want[j]).abs()));
+        }
+    }
+    println!(
+        "{label} held-out: max abs error of the {SAMPLES}-sample mean {mean_err:.4} (tolerance {TOL}); \
+         of any single sample {sample_err:.4}; {:.0} s",
+        started.elapsed().as_secs_f64()
+    );
+    assert!(mean_err <= TOL, "{label}: sample mean {mean_err} from the target");
+}
+
+#[test]
+fn qwen_gr00t_learns_the_image_and_instruction_task() {
+    let head = "    action_model_type: DiT-B\n    diffusion_model_cfg: {num_layers: 4, attention_mode: interleaved, \
+                num_attention_heads: 2, attention_head_dim: 16, output_dim: 32, dropout: 0.0}";
+    check_flow_learns("QwenGR00T", &flow_cfg("QwenGR00T", head), 7, 2e-3, 400);
+}
+
+#[test]
+fn qwen_pi_learns_the_image_and_instruction_task() {
+    // Width = the LLM's 64, one DiT block per LLM layer (3).
+    let head = "    action_model_type: LayerwiseFM\n    diffusion_model_cfg: {attention_head_dim: 16, output_dim: 32, dropout: 0.0}";
+    check_flow_learns("QwenPI", &flow_cfg("QwenFM", head), 8, 2e-3, 400);
+}
+
+#[test]
+fn qwen_pi_v3_learns_the_image_and_instruction_task() {
+    // Projectors 64 -> 32 per LLM layer, all-cross-attention DiT.
+    let head = "    action_model_type: LayerwiseFM\n    diffusion_model_cfg: {action_dit_hidden_dim: 32, attention_head_dim: 16, output_dim: 32, dropout: 0.0}";
+    check_flow_learns("QwenPI_v3", &flow_cfg("QwenPI_v3", head), 9, 2e-3, 400);
 }
 
 #[test]

@@ -21,7 +21,11 @@ pub fn timestep_embedding<B: Backend>(
     let n = timesteps.dims()[0];
     let device = timesteps.device();
     let half = dim / 2;
-    // f32 like diffusers: arange(float32) * -ln(max_period) / (half - shift), then exp.
+    // f32 in diffusers' order: arange(float32) * -ln(max_period) (f32), / (half - shift), exp;
+    // then t * freq, * scale, sin/cos. Every op is correctly rounded except exp: ours (libm) is
+    // correctly rounded, torch's CPU exp is MKL's vmsExp(VML_HA), which rounds a few
+    // near-halfway frequencies the other way (2 of 128 at 256 channels, shift 1: i = 10 and 52).
+    // One ulp of a frequency moves the argument t * f by t * ulp(f), up to 3e-5 at t = 999.
     let freqs: Vec<f32> = (0..half)
         .map(|i| {
             let exponent = -(max_period.ln() as f32) * i as f32;
