@@ -99,8 +99,9 @@ fn timestep_encoder_matches_diffusers_timesteps_and_embedding() {
         timestep_embedder: starvla_core::nn::TimestepEmbeddingConfig::new(256, D).init::<B>(&Default::default()),
     };
     let m = load(m, &src, "timestep_encoder");
-    // Bucket 750 puts sinusoid arguments at ~750 rad: a 1-ulp frequency difference moves them ~5e-5.
-    assert_close(m.forward(get(&src, "timestep_encoder.t")), get(&src, "timestep_encoder.y"), 1e-4, "TimestepEncoder");
+    // Bucket 750: torch's MKL exp misrounds two frequencies (see nn_parity's timesteps test), which
+    // moves the sinusoid by < 2e-6 here; the MLP output agrees to ~5e-8.
+    assert_close(m.forward(get(&src, "timestep_encoder.t")), get(&src, "timestep_encoder.y"), 1e-5, "TimestepEncoder");
 }
 
 #[test]
@@ -136,9 +137,8 @@ fn interleaved_dit_matches_gr00t_dit() {
         m.forward(get(&src, "dit.x"), DitEncoder::Shared(&enc), get(&src, "dit.t"), Some(&mask), pre)
             .unwrap()
     };
-    // Timestep 750 goes through the sinusoid (see the timestep test): 1e-4 relative.
-    assert_close(run(false), get(&src, "dit.y"), 1e-4, "DiT output");
-    assert_close(run(true), get(&src, "dit.y_pre"), 1e-4, "DiT pre-output");
+    assert_close(run(false), get(&src, "dit.y"), 1e-5, "DiT output");
+    assert_close(run(true), get(&src, "dit.y_pre"), 1e-5, "DiT pre-output");
 }
 
 #[test]
@@ -150,7 +150,7 @@ fn layerwise_all_cross_dit_matches_gr00t_dit_given_a_list() {
     let y = m
         .forward(get(&src, "dit_layerwise.x"), DitEncoder::Layerwise(&layers), get(&src, "dit_layerwise.t"), Some(&mask), true)
         .unwrap();
-    assert_close(y, get(&src, "dit_layerwise.y_pre"), 1e-4, "layer-wise DiT");
+    assert_close(y, get(&src, "dit_layerwise.y_pre"), 1e-5, "layer-wise DiT");
     let err = m
         .forward(get(&src, "dit_layerwise.x"), DitEncoder::Layerwise(&layers[..2]), get(&src, "dit_layerwise.t"), None, true)
         .unwrap_err()

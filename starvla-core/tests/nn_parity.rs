@@ -151,11 +151,17 @@ fn cross_attention_with_custom_scale_matches_sdpa() {
 fn timesteps_match_diffusers() {
     let src = fixture();
     let t = get::<1>(&src, "timesteps.t");
-    // Arguments reach ~1000 rad, where a 1-ulp difference in a frequency moves sin/cos by ~6e-5.
+    // Same f32 op order as diffusers, but torch's CPU exp (MKL vmsExp, VML_HA) rounds 2 of the
+    // 128 frequencies (i = 10, 52; both within 0.007 ulp of a rounding tie) the other way from
+    // the correctly rounded ones we compute. One ulp of f_10 (3.0e-8) times t moves the sinusoid
+    // argument by t * 3.0e-8: below 1e-5 for t <= 250, 3.0e-5 at t = 999 (measured 3.04e-5).
     let y = Timesteps::new(256).forward(t.clone());
-    assert_close(y, get(&src, "timesteps.y"), 1e-4, "Timesteps(256)");
+    let reference = get::<2>(&src, "timesteps.y");
+    assert_eq!(t.clone().into_data().to_vec::<f32>().unwrap(), vec![0.0, 1.0, 17.0, 250.0, 999.0]);
+    assert_close(y.clone().slice([0..4, 0..256]), reference.clone().slice([0..4, 0..256]), 1e-5, "Timesteps(256), t <= 250");
+    assert_close(y.slice([4..5, 0..256]), reference.slice([4..5, 0..256]), 4e-5, "Timesteps(256), t = 999");
     let y = timestep_embedding(t, 33, false, 0.0, 2.0, 10000.0);
-    assert_close(y, get(&src, "timesteps_odd.y"), 2e-4, "odd width");
+    assert_close(y, get(&src, "timesteps_odd.y"), 1e-5, "odd width");
 }
 
 #[test]

@@ -53,14 +53,16 @@ fn check(src: &TensorSource, prefix: &str, h: &FlowMatchingHead<B>, layers: Vec<
         action_mask: Tensor::ones([b, 1, d], &Default::default()),
     };
     let loss = h.loss_at(actions.clone(), noise.clone(), &t, &cond).unwrap();
-    // Timesteps near 937 put the sinusoid arguments at ~1e3 rad (see dit_parity): 1e-4 relative.
-    assert_close(loss, get(src, &p("loss")), 1e-4, &p("loss"));
+    // Buckets 937 and 42: torch's MKL exp rounds 2 of the 128 timestep frequencies the other way
+    // (see starvla-core's timestep.rs), which moves the sinusoid by < 3e-5; after the timestep
+    // MLP, AdaLN and the DiT the outputs agree to ~1e-7.
+    assert_close(loss, get(src, &p("loss")), 1e-5, &p("loss"));
     let tt = Tensor::<B, 1>::from_data(TensorData::new(t.clone(), [b]), &Default::default()).reshape([b, 1, 1]);
     let x_t = noise * (tt.clone().neg() + 1.0) + actions * tt;
     let buckets: Vec<f32> = t.iter().map(|v| (v * 1000.0).floor()).collect();
     let dit_t = Tensor::<B, 1>::from_data(TensorData::new(buckets, [b]), &Default::default());
     let pred = h.velocity(x_t.clone(), dit_t.clone().reshape([b, 1]).expand([b, horizon]), dit_t.clone(), &cond).unwrap();
-    assert_close(pred.clone(), get(src, &p("pred")), 1e-4, &p("pred"));
+    assert_close(pred.clone(), get(src, &p("pred")), 1e-5, &p("pred"));
     // The state token conditions the prediction: another state moves the velocity.
     let state: Tensor<B, 3> = get(src, &p("state"));
     let moved = Condition { state: Some(state.neg() + 0.5), ..cond };
