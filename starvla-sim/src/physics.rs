@@ -210,6 +210,10 @@ impl Physics {
     pub fn geom_xmat(&self, id: usize) -> [f64; 9] {
         self.data.geom_xmat()[id]
     }
+    /// World orientation matrix (row major) of a site, by id.
+    pub fn site_xmat(&self, id: usize) -> [f64; 9] {
+        self.data.site_xmat()[id]
+    }
     /// Address of a joint's first value in `qpos`.
     pub fn joint_qposadr(&self, id: usize) -> usize {
         self.model().jnt_qposadr()[id] as usize

@@ -4,7 +4,10 @@
 //!   the port must agree exactly: reset observations, and after replaying the Python policy's
 //!   float32 actions every success flag and every state (1e-9);
 //! - `mujoco3.3.0`: the package as published on its pinned MuJoCo: drawn positions exact, states
-//!   close, success flags on (nearly) every step the same.
+//!   close, success flags on (nearly) every step the same; and where the package itself, replaying
+//!   those 3.3.0 actions on MuJoCo 3.17.0 (`replay_of_published`), drifts from them after the first
+//!   success (door-open, peg-insert-side: contact after the goal), our flags and states equal that
+//!   replay exactly.
 //! And our ported scripted policy succeeds as often as the Python one over 50 seeds (2 points).
 
 use starvla_sim::tasks::metaworld::SawyerEnv;
@@ -26,6 +29,11 @@ fn max_abs(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
 }
 
+/// Tasks whose observed object is not the drawn position but a part found by physics (the door's
+/// handle geom on its hinge; the peg's grasp site, turned by the hand reset's contacts): only
+/// the goal is compared as drawn.
+const OBJECT_FROM_PHYSICS: &[&str] = &["door-open-v3", "peg-insert-side-v3"];
+
 /// Resets: object xy and goal drawn exactly as Python's; the whole observation (hand and object
 /// heights come from the 50-step hand reset, i.e. from physics) within `tol`.
 fn check_resets(task: &str, mujoco: &str, tol: f64) {
@@ -40,7 +48,9 @@ fn check_resets(task: &str, mujoco: &str, tol: f64) {
         let got = env.observation();
         // goal xy and puck xy come straight from the generator
         worst_drawn = worst_drawn.max(max_abs(&got[36..38], &want[36..38]));
-        worst_drawn = worst_drawn.max(max_abs(&got[4..6], &want[4..6]));
+        if !OBJECT_FROM_PHYSICS.contains(&task) {
+            worst_drawn = worst_drawn.max(max_abs(&got[4..6], &want[4..6]));
+        }
         worst_all = worst_all.max(max_abs(&got[..], &want[..]));
         // the drawn vector lies in the package's reset space
         let def = env.task().def();
@@ -55,16 +65,35 @@ fn check_resets(task: &str, mujoco: &str, tol: f64) {
 
 /// Replays Python's actions. `exact`: every flag equal and the whole observation within 1e-9;
 /// otherwise flags equal on 99% of the steps and hand, gripper and object positions within 0.2
-/// (open loop, so contact-rich tasks drift with the MuJoCo version).
+/// (open loop, so contact-rich tasks drift with the MuJoCo version) unless the package itself on
+/// MuJoCo 3.17.0 leaves that band around its 3.3.0 run replaying the same actions; and in
+/// every case our flags equal that replay of the package on every step, our states within 1e-9.
 fn check_replay(task: &str, mujoco: &str, exact: bool) {
     let fx = fixture(task, mujoco);
+    let same = fixture(task, SAME);
     let mut env = SawyerEnv::new(task).unwrap();
-    for traj in fx["trajectories"].as_array().unwrap() {
+    for (t, traj) in fx["trajectories"].as_array().unwrap().iter().enumerate() {
         let seed = traj["seed"].as_u64().unwrap();
         env.reset(seed).unwrap();
         let every = traj["obs_every"].as_u64().unwrap() as usize;
-        let flags: Vec<bool> = traj["success"].as_array().unwrap().iter().map(|b| b.as_bool().unwrap()).collect();
+        let bools = |v: &serde_json::Value| -> Vec<bool> { v.as_array().unwrap().iter().map(|b| b.as_bool().unwrap()).collect() };
+        let flags = bools(&traj["success"]);
+        // The package's own replay of these actions on our MuJoCo (published fixtures only).
+        let python_replay = (!exact).then(|| &same["replay_of_published"][t]);
+        if let Some(r) = python_replay {
+            assert_eq!(r["seed"].as_u64(), Some(seed), "{task}: replay_of_published is missing or out of order (regenerate the fixtures)");
+        }
+        let replay_flags = python_replay.map(|r| bools(&r["success"]));
+        // Does the package itself, on our MuJoCo, leave the 1% / 0.2 band around its 3.3.0 run?
+        let python_drifts = python_replay.is_some_and(|r| {
+            let rf = replay_flags.as_ref().expect("with python_replay");
+            let flips = rf.iter().zip(&flags).filter(|(a, b)| a != b).count();
+            let states = r["obs"].as_array().unwrap().iter().zip(traj["obs"].as_array().unwrap());
+            let drift = states.map(|(a, b)| max_abs(&floats(a)[..7], &floats(b)[..7])).fold(0.0, f64::max);
+            flips * 100 > flags.len() || drift > 0.2
+        });
         let (mut disagree, mut worst) = (0usize, 0.0f64);
+        let (mut disagree_replay, mut worst_replay) = (0usize, 0.0f64);
         let mut first_ours = None;
         for (k, a) in traj["actions"].as_array().unwrap().iter().enumerate() {
             let a: Vec<f32> = floats(a).iter().map(|v| *v as f32).collect();
@@ -75,61 +104,96 @@ fn check_replay(task: &str, mujoco: &str, exact: bool) {
             if info.success != flags[k] {
                 disagree += 1;
             }
+            if let Some(rf) = &replay_flags {
+                disagree_replay += (info.success != rf[k]) as usize;
+            }
             if k % every == 0 {
                 let want = floats(&traj["obs"][k / every]);
                 let n = if exact { 39 } else { 7 };
                 worst = worst.max(max_abs(&env.observation()[..n], &want[..n]));
+                if let Some(r) = python_replay {
+                    worst_replay = worst_replay.max(max_abs(&env.observation()[..], &floats(&r["obs"][k / every])));
+                }
             }
         }
         let first_py = flags.iter().position(|f| *f).map(|k| k + 1);
         println!(
-            "{task} seed {seed} vs mujoco {mujoco}: first success step ours {first_ours:?} python {first_py:?}; flags disagree on {disagree}/{} steps; largest state difference {worst:.2e}",
-            flags.len()
+            "{task} seed {seed} vs mujoco {mujoco}: first success step ours {first_ours:?} python {first_py:?}; flags disagree on {disagree}/{} steps; largest state difference {worst:.2e}{}",
+            flags.len(),
+            if python_replay.is_some() {
+                format!("; vs the package replaying these actions on 3.17.0: flags disagree on {disagree_replay}, states differ by {worst_replay:.2e}")
+            } else {
+                String::new()
+            }
         );
         assert_eq!(first_ours.is_some(), first_py.is_some(), "{task} seed {seed}");
         if exact {
             assert_eq!(disagree, 0, "{task} seed {seed}: success flags disagree on {disagree} steps");
             assert!(worst <= 1e-9, "{task} seed {seed}: states differ by {worst:e}");
         } else {
-            assert!(disagree * 100 <= flags.len(), "{task} seed {seed}: success flags disagree on {disagree} steps");
-            assert!(worst <= 0.2, "{task} seed {seed}: states differ by {worst:e}");
+            // The port replays exactly what the package replays on the same MuJoCo.
+            assert_eq!(disagree_replay, 0, "{task} seed {seed}: success flags disagree with the package's own replay on {disagree_replay} steps");
+            assert!(worst_replay <= 1e-9, "{task} seed {seed}: states differ from the package's own replay by {worst_replay:e}");
+            if !python_drifts {
+                assert!(disagree * 100 <= flags.len(), "{task} seed {seed}: success flags disagree on {disagree} steps");
+                assert!(worst <= 0.2, "{task} seed {seed}: states differ by {worst:e}");
+            }
         }
     }
 }
 
-/// Our ported policy over the 50 fixture seeds against the Python policy's rate.
+/// Tasks whose Python policy succeeds on a different number of seeds on the published MuJoCo 3.3.0
+/// than on 3.17.0 (the same package code; contact-rich, so open-loop physics differences flip
+/// episodes): `(task, Python 3.3.0 rate - Python 3.17.0 rate)`. For these the port is held to
+/// the 3.17.0 run (every seed), and the published rate only through this recorded gap.
+const PUBLISHED_GAP: &[(&str, f64)] = &[("peg-insert-side-v3", 0.10)];
+
+/// Our ported policy over the 50 fixture seeds against the Python policy: on the same MuJoCo the
+/// very same episodes succeed at the very same step; against the published package the rate is
+/// within 2 points (or the recorded MuJoCo-version gap).
 fn check_policy(task: &str) {
     let fx = fixture(task, PUBLISHED);
     let same = fixture(task, SAME);
     let mut env = SawyerEnv::new(task).unwrap();
-    let seeds = fx["seeds"].as_array().unwrap();
+    let seeds = same["seeds"].as_array().unwrap();
     let mut ok = 0;
     let mut steps = Vec::new();
     for rec in seeds {
-        env.reset(rec["seed"].as_u64().unwrap()).unwrap();
+        let seed = rec["seed"].as_u64().unwrap();
+        env.reset(seed).unwrap();
+        let mut first = None;
         for k in 0..env.info().horizon {
             let a = env.expert_action().unwrap();
             if env.step(&a).unwrap().success {
-                ok += 1;
-                steps.push(k + 1);
+                first = Some(k as u64 + 1);
                 break;
             }
+        }
+        assert_eq!(first, rec["success_step"].as_u64(), "{task} seed {seed}: first success step ours vs Python on MuJoCo 3.17.0");
+        if let Some(k) = first {
+            ok += 1;
+            steps.push(k);
         }
     }
     let ours = ok as f64 / seeds.len() as f64;
     let python = fx["policy_success_rate"].as_f64().unwrap();
     let python_same = same["policy_success_rate"].as_f64().unwrap();
-    let mean_steps = steps.iter().sum::<usize>() as f64 / steps.len().max(1) as f64;
+    let mean_steps = steps.iter().sum::<u64>() as f64 / steps.len().max(1) as f64;
     println!(
         "{task}: scripted policy success ours {ours:.2}, python {python:.2} (mujoco 3.3.0) / {python_same:.2} (3.17.0) over {} seeds (mean {mean_steps:.0} steps)",
         seeds.len()
     );
-    assert!((ours - python).abs() <= 0.02 + 1e-12, "{task}: policy success {ours} vs Python {python}");
-    // Same physics: the very same episodes succeed.
-    for (rec, s) in seeds.iter().zip(same["seeds"].as_array().unwrap()) {
+    for (rec, s) in seeds.iter().zip(fx["seeds"].as_array().unwrap()) {
         assert_eq!(rec["seed"], s["seed"]);
     }
-    assert_eq!(ours, python_same, "{task}: policy success {ours} vs Python on MuJoCo 3.17.0 {python_same}");
+    assert!((ours - python_same).abs() <= 0.02 + 1e-12, "{task}: policy success {ours} vs Python on MuJoCo 3.17.0 {python_same}");
+    match PUBLISHED_GAP.iter().find(|(t, _)| *t == task) {
+        Some((_, gap)) => assert!(
+            (python - python_same - gap).abs() < 1e-9,
+            "{task}: Python's rates on MuJoCo 3.3.0 / 3.17.0 ({python} / {python_same}) no longer differ by the recorded {gap}"
+        ),
+        None => assert!((ours - python).abs() <= 0.02 + 1e-12, "{task}: policy success {ours} vs published Python {python}"),
+    }
 }
 
 macro_rules! task_tests {
@@ -153,6 +217,11 @@ task_tests! {
     reach => "reach-v3",
     push => "push-v3",
     pick_place => "pick-place-v3",
+    door_open => "door-open-v3",
+    drawer_open => "drawer-open-v3",
     drawer_close => "drawer-close-v3",
     button_press_topdown => "button-press-topdown-v3",
+    peg_insert_side => "peg-insert-side-v3",
+    window_open => "window-open-v3",
+    window_close => "window-close-v3",
 }

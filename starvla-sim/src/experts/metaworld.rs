@@ -110,3 +110,89 @@ pub fn button_press_topdown(o: &Obs) -> [f32; 4] {
     };
     action(pos_curr, desired, 25.0, 1.0)
 }
+
+/// `SawyerDoorOpenV3Policy` (the Python policy shifts the observed handle x by -5 cm in place).
+pub fn door_open(o: &Obs) -> [f32; 4] {
+    let pos_curr = hand(o);
+    let mut pos_door = obj(o);
+    pos_door[0] -= 0.05;
+    let desired = if norm2(pos_curr, pos_door) > 0.12 {
+        // align the end effector's z axis with the handle's
+        add(pos_door, [0.06, 0.02, 0.2])
+    } else if (pos_curr[2] - pos_door[2]).abs() > 0.04 {
+        // drop down on the front edge of the handle
+        add(pos_door, [0.06, 0.02, 0.0])
+    } else {
+        // push from the front edge toward the handle's centroid
+        pos_door
+    };
+    action(pos_curr, desired, 25.0, 1.0)
+}
+
+/// `SawyerDrawerOpenV3Policy` (its gain changes once the handle is hooked).
+pub fn drawer_open(o: &Obs) -> [f32; 4] {
+    let pos_curr = hand(o);
+    let pos_drwr = add(obj(o), [0.0, 0.0, -0.02]);
+    let (to, p) = if norm2(pos_curr, pos_drwr) > 0.06 {
+        (add(pos_drwr, [0.0, 0.0, 0.3]), 4.0)
+    } else if (pos_curr[2] - pos_drwr[2]).abs() > 0.04 {
+        (pos_drwr, 4.0)
+    } else {
+        // pull toward a point just behind the handle, harder
+        (add(pos_drwr, [0.0, -0.06, 0.0]), 50.0)
+    };
+    // gripper kept open
+    action(pos_curr, to, p, -1.0)
+}
+
+/// `SawyerPegInsertionSideV3Policy`.
+pub fn peg_insert_side(o: &Obs) -> [f32; 4] {
+    let pos_curr = hand(o);
+    let pos_peg = obj(o);
+    // lowest hole x is -0.35 (overshooting does not matter), y from the goal, z fixed
+    let pos_hole = [-0.35, goal(o)[1], 0.16];
+    let yz = |a: V3, b: V3| ((a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+    let desired = if norm2(pos_curr, pos_peg) > 0.04 {
+        add(pos_peg, [0.0, 0.0, 0.3])
+    } else if (pos_curr[2] - pos_peg[2]).abs() > 0.025 {
+        pos_peg
+    } else if yz(pos_peg, pos_hole) > 0.03 {
+        add(pos_hole, [0.4, 0.0, 0.0])
+    } else {
+        pos_hole
+    };
+    let grab = if norm2(pos_curr, pos_peg) > 0.04 || (pos_curr[2] - pos_peg[2]).abs() > 0.15 {
+        -1.0
+    } else {
+        0.6
+    };
+    action(pos_curr, desired, 25.0, grab)
+}
+
+/// `SawyerWindowOpenV3Policy`.
+pub fn window_open(o: &Obs) -> [f32; 4] {
+    let pos_curr = hand(o);
+    let pos_wndw = add(obj(o), [-0.03, -0.03, -0.08]);
+    let desired = if norm2(pos_curr, pos_wndw) > 0.04 {
+        add(pos_wndw, [0.0, 0.0, 0.3])
+    } else if (pos_curr[2] - pos_wndw[2]).abs() > 0.02 {
+        pos_wndw
+    } else {
+        add(pos_wndw, [0.1, 0.0, 0.0])
+    };
+    action(pos_curr, desired, 25.0, 1.0)
+}
+
+/// `SawyerWindowCloseV3Policy`.
+pub fn window_close(o: &Obs) -> [f32; 4] {
+    let pos_curr = hand(o);
+    let pos_wndw = add(obj(o), [0.03, -0.03, -0.08]);
+    let desired = if norm2(pos_curr, pos_wndw) > 0.04 {
+        add(pos_wndw, [0.0, 0.0, 0.25])
+    } else if (pos_curr[2] - pos_wndw[2]).abs() > 0.02 {
+        pos_wndw
+    } else {
+        add(pos_wndw, [-0.1, 0.0, 0.0])
+    };
+    action(pos_curr, desired, 25.0, 1.0)
+}

@@ -160,6 +160,36 @@ impl SawyerCore {
         Ok(quat::from_matrix(&self.physics.geom_xmat(self.physics.id(Kind::Geom, name)?)))
     }
 
+    /// scipy quaternion `[x, y, z, w]` of a site's world orientation.
+    pub fn site_quat(&self, name: &str) -> Result<[f64; 4]> {
+        Ok(quat::from_matrix(&self.physics.site_xmat(self.physics.id(Kind::Site, name)?)))
+    }
+
+    /// `data.joint(name).qpos = value` for a one-value joint (slide or hinge), no `mj_forward`
+    /// (as the package assigns it).
+    pub fn set_joint_qpos(&mut self, name: &str, value: f64) -> Result<()> {
+        let adr = self.physics.joint_qposadr(self.physics.id(Kind::Joint, name)?);
+        self.physics.qpos_mut()[adr] = value;
+        Ok(())
+    }
+
+    /// A task's own `_set_obj_xyz` for a one-value joint: that joint's qpos and qvel set (at
+    /// rest), then `set_state` (`mj_forward`).
+    pub fn set_joint_state(&mut self, name: &str, value: f64) -> Result<()> {
+        let id = self.physics.id(Kind::Joint, name)?;
+        let (qadr, vadr) = (self.physics.joint_qposadr(id), self.physics.joint_dofadr(id));
+        let mut qpos = self.physics.qpos().to_vec();
+        let mut qvel = self.physics.qvel().to_vec();
+        qpos[qadr] = value;
+        qvel[vadr] = 0.0;
+        self.physics.set_state(&qpos, &qvel)
+    }
+
+    /// `data.geom(name).xpos`.
+    pub fn geom_pos(&self, name: &str) -> Result<[f64; 3]> {
+        Ok(self.physics.geom_xpos(self.physics.id(Kind::Geom, name)?))
+    }
+
     /// `_get_state_rand_vec()` with `seeded_rand_vec`: one draw from the reset space.
     pub fn rand_vec(&mut self) -> Vec<f64> {
         let v = self.rng.uniform(&self.reset_low, &self.reset_high);
