@@ -16,7 +16,7 @@ commands:
                                                print rendering speed (frames/s, one physics step per frame)
   demo --task T --episodes N --out DIR [--seed S] [--size 224]
                                                record scripted-expert demonstrations (LeRobot v3.0)
-  eval --task T (--ckpt DIR | --server ws://HOST:PORT) --episodes N --out DIR
+  eval --task T (--ckpt DIR | --server ws://HOST:PORT [--api-key KEY]) --episodes N --out DIR
        [--seed S] [--size 224] [--videos K] [--ensemble] [--chunk C]
                                                closed-loop evaluation";
 
@@ -126,12 +126,14 @@ pub fn run(args: Vec<String>) -> Result<()> {
             Ok(())
         }
         "eval" => {
-            opts.check_known(&["task", "ckpt", "server", "episodes", "out", "seed", "size", "videos", "ensemble", "chunk", "backend"])?;
-            if let Some(server) = opts.get("server") {
-                return Err(SimError::Unsupported(format!(
-                    "--server {server}: the websocket policy client lands with starvla-serve (not in this build); use --ckpt DIR"
-                )));
-            }
+            opts.check_known(&["task", "ckpt", "server", "api-key", "episodes", "out", "seed", "size", "videos", "ensemble", "chunk", "backend"])?;
+            let (ckpt, server) = (opts.get("ckpt"), opts.get("server"));
+            let mut policy: Box<dyn crate::policy::Policy> = match (ckpt, server) {
+                (Some(_), Some(_)) => return Err(SimError::Input(format!("give either --ckpt or --server, not both\n{USAGE}"))),
+                (None, None) => return Err(SimError::Input(format!("missing --ckpt DIR or --server ws://HOST:PORT\n{USAGE}"))),
+                (Some(dir), None) => Box::new(crate::policy::CheckpointPolicy::load(std::path::Path::new(dir))?),
+                (None, Some(url)) => Box::new(crate::remote::RemotePolicy::connect(url, opts.get("api-key"))?),
+            };
             let config = crate::eval::EvalConfig {
                 task: opts.required("task")?.to_string(),
                 episodes: opts.number("episodes", None)?,
@@ -141,10 +143,9 @@ pub fn run(args: Vec<String>) -> Result<()> {
                 ensemble: opts.flag("ensemble"),
                 execute: opts.get("chunk").map(|c| c.parse()).transpose().map_err(|_| SimError::Input("--chunk: not a number".into()))?,
                 out: PathBuf::from(opts.required("out")?),
-                checkpoint: Some(PathBuf::from(opts.required("ckpt")?)),
+                checkpoint: ckpt.map(PathBuf::from),
             };
-            let mut policy = crate::policy::CheckpointPolicy::load(config.checkpoint.as_ref().expect("ckpt"))?;
-            let report = crate::eval::evaluate(&config, &mut policy)?;
+            let report = crate::eval::evaluate(&config, policy.as_mut())?;
             println!("{}", serde_json::to_string_pretty(&report).expect("json"));
             Ok(())
         }

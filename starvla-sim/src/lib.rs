@@ -19,6 +19,7 @@ pub mod eval;
 pub mod experts;
 pub mod physics;
 pub mod policy;
+pub mod remote;
 pub mod render;
 pub mod rng;
 pub mod tasks;

@@ -36,6 +36,16 @@ pub trait Policy {
     fn predict(&mut self, obs: &Observation) -> Result<Vec<Vec<f32>>>;
 }
 
+/// The image a model is given: the task's render resized (bicubic) to the training resolution
+/// `[H, W]` when it differs. Shared by the in-process and the remote policy so both send the same
+/// pixels.
+pub fn policy_image(image: &RgbImage, size: Option<[usize; 2]>) -> RgbImage {
+    match size {
+        Some([h, w]) if image.height() != h || image.width() != w => resize(image, w, h, Filter::Bicubic),
+        _ => image.clone(),
+    }
+}
+
 /// The CPU backend of the in-process policy.
 pub type Cpu = NdArray<f32>;
 
@@ -49,6 +59,8 @@ pub struct CheckpointPolicy {
     step: u64,
     tag: String,
     image_size: Option<[usize; 2]>,
+    /// Action dimensions of the embodiment's statistics (a padded model predicts more).
+    action_dim: usize,
 }
 
 fn perr(e: impl std::fmt::Display) -> SimError {
@@ -81,7 +93,9 @@ impl CheckpointPolicy {
             .single_tag()
             .map(str::to_string)
             .ok_or_else(|| SimError::Policy(format!("{}: dataset_statistics.json has several embodiments; one expected", root.display())))?;
-        let normalizer = starvla_data::stats::normalizer_for(stats.get(&tag).map_err(perr)?, &vla).map_err(perr)?;
+        let tag_stats = stats.get(&tag).map_err(perr)?;
+        let action_dim = tag_stats.action.dim();
+        let normalizer = starvla_data::stats::normalizer_for(tag_stats, &vla).map_err(perr)?;
         let device = Default::default();
         let framework = build::<Cpu>(&config, &device).map_err(perr)?;
         let source = run.load_model(step).map_err(perr)?;
@@ -101,6 +115,7 @@ impl CheckpointPolicy {
             step,
             tag,
             image_size: Some(vla.obs_image_size.unwrap_or([224, 224])),
+            action_dim,
         })
     }
 }
@@ -119,12 +134,7 @@ impl Policy for CheckpointPolicy {
     }
 
     fn predict(&mut self, obs: &Observation) -> Result<Vec<Vec<f32>>> {
-        let mut image = obs.image.clone();
-        if let Some([h, w]) = self.image_size
-            && (image.height() != h || image.width() != w)
-        {
-            image = resize(&image, w, h, Filter::Bicubic);
-        }
+        let image = policy_image(obs.image, self.image_size);
         let mut ex = Example::new(vec![image], obs.instruction).with_robot_tag(self.tag.clone());
         if self.config.datasets.vla_data.as_ref().is_some_and(|v| v.include_state) {
             let mut s = Matrix::new(1, obs.state.len(), obs.state.to_vec()).map_err(perr)?;
@@ -136,7 +146,13 @@ impl Policy for CheckpointPolicy {
         let out: Tensor<Cpu, 3> = self.framework.predict_action(&[ex]).map_err(perr)?;
         let [_, t, d] = out.dims();
         let values: Vec<f32> = out.into_data().convert::<f32>().to_vec().map_err(|e| perr(format!("{e:?}")))?;
-        let mut chunk = Matrix::new(t, d, values).map_err(perr)?;
+        if d < self.action_dim {
+            return Err(perr(format!("the model predicts {d}-D actions, the statistics of `{}` have {}", self.tag, self.action_dim)));
+        }
+        // The embodiment's leading dimensions, as starvla-serve returns them.
+        let dk = self.action_dim;
+        let values: Vec<f32> = values.chunks_exact(d).flat_map(|row| row[..dk].iter().copied()).collect();
+        let mut chunk = Matrix::new(t, dk, values).map_err(perr)?;
         self.normalizer.action.unnormalize(&mut chunk).map_err(perr)?;
         Ok((0..t).map(|r| chunk.row(r).to_vec()).collect())
     }
