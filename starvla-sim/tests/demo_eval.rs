@@ -12,7 +12,7 @@ use starvla_data::LeRobotDataset;
 use starvla_sim::demo::{DemoConfig, read_report, record};
 use starvla_sim::eval::{EvalConfig, evaluate};
 use starvla_sim::policy::{Observation, Policy};
-use starvla_sim::tasks::{self, Env};
+use starvla_sim::tasks;
 use starvla_sim::Result;
 
 const TASK: &str = "reach-v3";
