@@ -29,7 +29,7 @@ run_id: sim-remote-test
 run_root_dir: runs
 framework:
   name: VitOFT
-  vit: {image_size: 16, patch_size: 8, hidden_size: 16, num_layers: 1, num_heads: 2, intermediate_size: 32, max_text_len: 120, num_cameras: 1}
+  vit: {image_size: 16, patch_size: 8, hidden_size: 16, num_layers: 1, num_heads: 2, intermediate_size: 32, max_text_len: 200, num_cameras: 1}
   action_model: {action_dim: 4, action_horizon: 8, state_dim: 4}
 datasets: {vla_data: {data_mix: builtin_reach, per_device_batch_size: 8, include_state: true, obs_image_size: [16, 16], action_norm: min_max}}
 trainer:
