@@ -7,34 +7,12 @@ use burn::backend::{Autodiff, NdArray};
 use burn::tensor::backend::Backend;
 use starvla_core::checkpoint::RunDir;
 use starvla_core::config::{Override, TrainConfig};
-use starvla_core::{Example, Result};
 use starvla_models::frameworks::build;
-use starvla_train::data::{BatchSource, CoTrainSource, conversation_source};
+use starvla_train::data::{CoTrainSource, InMemorySource, conversation_source};
 use starvla_train::default_job::reach_example;
 use starvla_train::trainer::{TrainOptions, train};
 
 type AB = Autodiff<NdArray<f32>>;
-
-struct Fixed {
-    examples: Vec<Example>,
-    size: usize,
-    cursor: u64,
-}
-
-impl BatchSource for Fixed {
-    fn next_batch(&mut self) -> Result<Vec<Example>> {
-        let n = self.examples.len();
-        let start = (self.cursor as usize * self.size) % n;
-        self.cursor += 1;
-        Ok((0..self.size).map(|i| self.examples[(start + i) % n].clone()).collect())
-    }
-    fn cursor(&self) -> u64 {
-        self.cursor
-    }
-    fn seek(&mut self, cursor: u64) {
-        self.cursor = cursor;
-    }
-}
 
 fn config(root: &std::path::Path, vlm_scale: f64, steps: u64) -> TrainConfig {
     let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/qwen3_vl/model_a");
@@ -89,7 +67,7 @@ fn co_training_adds_the_scaled_vlm_loss_and_both_losses_fall() {
     let cfg = config(tmp.path(), scale, steps);
     AB::seed(&Default::default(), 5);
     let model = build::<AB>(&cfg, &Default::default()).unwrap();
-    let actions = Fixed { examples: (0..16).map(|i| reach_example(i, 4)).collect(), size: 4, cursor: 0 };
+    let actions = InMemorySource::new((0..16).map(|i| reach_example(i, 4)).collect(), 4, 5);
     let vlm = conversation_source(&cfg).unwrap().expect("datasets.vlm_data gives a VLM source");
     let mut data = CoTrainSource::new(actions, vlm);
     let run = RunDir::create(tmp.path().join("run")).unwrap();
