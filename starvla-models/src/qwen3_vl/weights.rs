@@ -88,10 +88,44 @@ pub fn cast_module<B: Backend, M: Module<B>>(module: M, dtype: DType) -> M {
             let value = if tensor.dtype() == self.0 {
                 tensor
             } else {
-                tensor.cast(self.0)
+                // The cast tensor must be a new leaf: left as a node of the autodiff graph it would
+                // pass its gradient to the old parameter and the optimizer would find none for it.
+                let require_grad = tensor.is_require_grad();
+                tensor.cast(self.0).detach().set_require_grad(require_grad)
             };
             Param::from_mapped_value(id, value, mapper)
         }
     }
     module.map(&mut Cast(dtype))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::backend::{Autodiff, NdArray};
+    use burn::module::AutodiffModule;
+    use burn::nn::{Linear, LinearConfig};
+    use burn::optim::GradientsParams;
+
+    type AB = Autodiff<NdArray<f32>>;
+
+    /// A cast module still trains: every parameter gets a gradient in the new dtype. (bf16 is not
+    /// available on the CPU backend; f64 exercises the same path.)
+    #[test]
+    fn cast_parameters_receive_gradients() {
+        let device = Default::default();
+        let linear: Linear<AB> = cast_module(LinearConfig::new(3, 2).init(&device), DType::F64);
+        let x = Tensor::<AB, 2>::ones([4, 3], &device).cast(DType::F64);
+        let loss = linear.forward(x).sum();
+        let grads = GradientsParams::from_grads(loss.backward(), &linear);
+        let weight = grads.get::<NdArray<f32>, 2>(linear.weight.id).expect("weight gradient");
+        assert_eq!(weight.dtype(), DType::F64);
+        assert_eq!(weight.into_data().to_vec::<f64>().unwrap(), vec![4.0; 6]);
+        let bias = linear.bias.as_ref().unwrap();
+        assert!(grads.get::<NdArray<f32>, 1>(bias.id).is_some(), "bias gradient");
+        // The frozen state survives the cast too.
+        let frozen: Linear<AB> = cast_module(LinearConfig::new(3, 2).init(&device).no_grad(), DType::F64);
+        assert!(!frozen.weight.val().is_require_grad());
+        let _ = frozen.valid();
+    }
 }
