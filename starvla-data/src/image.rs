@@ -1,10 +1,12 @@
 //! Encoded frames stored inside parquet files (LeRobot `image` features): PNG (any bit depth and
 //! colour type, through the `png` crate) and JPEG (FFmpeg's decoder), to RGB8.
 
+#[cfg(feature = "video")]
 use ffmpeg_next as ff;
 use starvla_core::RgbImage;
 
 /// Decodes JPEG bytes with FFmpeg's MJPEG decoder.
+#[cfg(feature = "video")]
 fn decode_jpeg(bytes: &[u8]) -> Result<RgbImage, String> {
     crate::video::init();
     let codec = ff::decoder::find(ff::codec::Id::MJPEG).ok_or("the system FFmpeg has no JPEG decoder")?;
@@ -19,6 +21,11 @@ fn decode_jpeg(bytes: &[u8]) -> Result<RgbImage, String> {
         | ff::software::scaling::Flags::FULL_CHR_H_INP
         | ff::software::scaling::Flags::ACCURATE_RND;
     crate::video::frame_to_rgb(&frame, &mut None, flags)
+}
+
+#[cfg(not(feature = "video"))]
+fn decode_jpeg(_bytes: &[u8]) -> Result<RgbImage, String> {
+    Err("JPEG images are decoded by FFmpeg, and this build has none (starvla-data without its `video` feature)".into())
 }
 
 /// Decodes PNG or JPEG bytes to RGB8.

@@ -46,6 +46,10 @@ pub use starvla_core::resize;
 pub mod sample;
 pub mod stats;
 pub mod verify;
+#[cfg(feature = "video")]
+pub mod video;
+#[cfg(not(feature = "video"))]
+#[path = "video_disabled.rs"]
 pub mod video;
 pub mod vlm;
 

@@ -59,7 +59,7 @@ fn write_demo(root: &Path, codec: VideoCodec) {
 
 #[test]
 fn written_dataset_reads_back() {
-    for codec in [VideoCodec::H264, VideoCodec::Av1] {
+    for codec in [VideoCodec::H264, VideoCodec::Av1, VideoCodec::Png] {
         let tmp = tempfile::tempdir().unwrap();
         let root = tmp.path().join("demo");
         write_demo(&root, codec);
@@ -82,8 +82,16 @@ fn written_dataset_reads_back() {
         for (img, want) in ex.images.iter().zip([picture(48, 32, 4), picture(64, 64, 4)]) {
             assert_eq!((img.width(), img.height()), (want.width(), want.height()));
             let d = mad(img.as_bytes(), want.as_bytes());
+            if codec == VideoCodec::Png {
+                assert_eq!(img.as_bytes(), want.as_bytes(), "PNG cameras are lossless");
+            }
             assert!(d < 6.0, "{codec:?}: mean abs diff {d}");
         }
+        let info: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(root.join("meta/info.json")).unwrap()).unwrap();
+        let dtype = &info["features"]["observation.images.top"]["dtype"];
+        assert_eq!(dtype, if codec == VideoCodec::Png { "image" } else { "video" });
+        assert_eq!(root.join("videos").exists(), codec != VideoCodec::Png);
+        assert_eq!(info["video_path"].is_null(), codec == VideoCodec::Png);
     }
 }
 
@@ -355,14 +363,21 @@ fn cli_info_stats_verify_sample() {
 /// `STARVLA_WRITE_FIXTURES=1 cargo test -p starvla-data --test pipeline lerobot_reads_what_we_write`,
 /// then `python fixtures/lerobot/make_fixtures.py --written`); `ref/written.json` is lerobot
 /// 0.6.1's `LeRobotDataset[i]` of it.
+/// `written_png` is the same recording with PNG cameras, read back by lerobot bit for bit.
 #[test]
 fn lerobot_reads_what_we_write() {
-    let root = fixtures().join("written");
+    for (name, codec, tolerance) in [("written", VideoCodec::Av1, 2.0), ("written_png", VideoCodec::Png, 0.0)] {
+        lerobot_reads(name, codec, tolerance);
+    }
+}
+
+fn lerobot_reads(name: &str, codec: VideoCodec, tolerance: f64) {
+    let root = fixtures().join(name);
     if std::env::var_os("STARVLA_WRITE_FIXTURES").is_some() {
         let _ = std::fs::remove_dir_all(&root);
-        write_demo(&root, VideoCodec::Av1);
+        write_demo(&root, codec);
     }
-    let text = std::fs::read_to_string(fixtures().join("ref/written.json")).unwrap();
+    let text = std::fs::read_to_string(fixtures().join(format!("ref/{name}.json"))).unwrap();
     let r: serde_json::Value = serde_json::from_str(&text).unwrap();
     assert_eq!(r["num_frames"], 12);
     let ds = LeRobotDataset::open(&root).unwrap();
@@ -380,7 +395,7 @@ fn lerobot_reads_what_we_write() {
             let (w, h, buf) = read_png(&fixtures().join("ref").join(png.as_str().unwrap()));
             assert_eq!((img.width(), img.height()), (w, h), "{cam}");
             let d = mad(img.as_bytes(), &buf);
-            assert!(d <= 2.0, "{cam}[{i}]: {d}");
+            assert!(d <= tolerance, "{name}: {cam}[{i}]: {d}");
         }
     }
 }

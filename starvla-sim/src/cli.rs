@@ -3,6 +3,8 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+use starvla_data::lerobot::writer::VideoCodec;
+
 use crate::error::{Result, SimError};
 use crate::render::save_png;
 use crate::tasks::{self, Env};
@@ -14,8 +16,9 @@ commands:
                                                render the policy camera after a seeded reset
   bench-render --task T --frames N [--size 224]
                                                print rendering speed (frames/s, one physics step per frame)
-  demo --task T --episodes N --out DIR [--seed S] [--size 224]
-                                               record scripted-expert demonstrations (LeRobot v3.0)
+  demo --task T --episodes N --out DIR [--seed S] [--size 224] [--codec av1|h264|png]
+                                               record scripted-expert demonstrations (LeRobot v3.0;
+                                               png: frames in the parquet, no FFmpeg needed)
   expert-check --task T --episodes N [--seed S]
                                                the scripted expert's success over seeds, no rendering
   eval --task T (--ckpt DIR | --server ws://HOST:PORT [--api-key KEY]) --episodes N --out DIR
@@ -116,13 +119,16 @@ pub fn run(args: Vec<String>) -> Result<()> {
             Ok(())
         }
         "demo" => {
-            opts.check_known(&["task", "episodes", "out", "seed", "size"])?;
+            opts.check_known(&["task", "episodes", "out", "seed", "size", "codec"])?;
+            let default_codec = if cfg!(feature = "video") { "av1" } else { "png" };
+            let codec = VideoCodec::parse(opts.get("codec").unwrap_or(default_codec)).map_err(|e| SimError::Input(format!("--codec: {e}")))?;
             let report = crate::demo::record(&crate::demo::DemoConfig {
                 task: opts.required("task")?.to_string(),
                 episodes: opts.number("episodes", None)?,
                 first_seed: opts.number("seed", Some(0u64))?,
                 size: opts.number("size", Some(224usize))?,
                 out: PathBuf::from(opts.required("out")?),
+                codec,
             })?;
             println!("{}", serde_json::to_string_pretty(&report).expect("json"));
             Ok(())

@@ -24,6 +24,8 @@ pub struct DemoConfig {
     /// Square image size.
     pub size: usize,
     pub out: PathBuf,
+    /// How camera frames are stored: mp4 (AV1, H.264; needs the `video` feature) or PNG.
+    pub codec: VideoCodec,
 }
 
 /// What was recorded.
@@ -82,7 +84,7 @@ pub fn record(cfg: &DemoConfig) -> Result<DemoReport> {
             cameras: vec![("observation.image".to_string(), cfg.size, cfg.size)],
             state_dim: Some(info.state_dim),
             action_dim: info.action_dim,
-            codec: VideoCodec::Av1,
+            codec: cfg.codec,
             crf: 30,
         },
     )

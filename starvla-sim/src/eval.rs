@@ -224,6 +224,11 @@ pub fn evaluate(cfg: &EvalConfig, policy: &mut dyn Policy) -> Result<EvalReport>
     if cfg.episodes == 0 {
         return Err(SimError::Input("--episodes must be at least 1".into()));
     }
+    if cfg.videos > 0 && !cfg!(feature = "video") {
+        return Err(SimError::Input(
+            "--videos: rollout videos are mp4 (FFmpeg), and this build has none (starvla-sim without its `video` feature)".into(),
+        ));
+    }
     let start = Instant::now();
     let mut env = tasks::make(&cfg.task)?;
     let info = env.info().clone();

@@ -54,7 +54,7 @@ impl Policy for ReplayPolicy {
 fn demonstrations_replay_and_evaluate_to_success() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("demos");
-    let report = record(&DemoConfig { task: TASK.into(), episodes: 2, first_seed: 5, size: SIZE, out: data.clone() }).unwrap();
+    let report = record(&DemoConfig { task: TASK.into(), episodes: 2, first_seed: 5, size: SIZE, out: data.clone(), codec: starvla_data::lerobot::writer::VideoCodec::Av1 }).unwrap();
     assert_eq!(report.seeds, vec![5, 6]);
     assert!(report.failed_seeds.is_empty());
 

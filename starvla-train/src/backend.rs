@@ -38,7 +38,7 @@ impl BackendChoice {
         match self {
             Self::Cpu => cfg!(feature = "ndarray"),
             Self::Wgpu => cfg!(feature = "wgpu"),
-            Self::Cuda => cfg!(feature = "cuda"),
+            Self::Cuda => cfg!(any(feature = "cuda", feature = "cuda-unfused")),
         }
     }
 

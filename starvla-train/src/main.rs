@@ -106,7 +106,7 @@ fn run(args: &[String]) -> Result<()> {
         BackendChoice::Cpu => run_on::<burn::backend::Autodiff<burn::backend::NdArray<f32>>>(&cfg, builtin, &options),
         #[cfg(feature = "wgpu")]
         BackendChoice::Wgpu => run_on::<burn::backend::Autodiff<burn::backend::Wgpu>>(&cfg, builtin, &options),
-        #[cfg(feature = "cuda")]
+        #[cfg(any(feature = "cuda", feature = "cuda-unfused"))]
         BackendChoice::Cuda => run_on::<burn::backend::Autodiff<burn::backend::Cuda>>(&cfg, builtin, &options),
         #[allow(unreachable_patterns)]
         other => Err(other.not_compiled()),

@@ -8,6 +8,8 @@ pub mod table;
 pub mod v2;
 pub mod v3;
 pub mod writer;
+#[cfg(feature = "video")]
+mod mp4_encoder;
 
 pub use dataset::{FrameInfo, LeRobotDataset};
 pub use meta::{DatasetMeta, Episode, Feature, Info, Version};

@@ -1,7 +1,8 @@
 //! Records episodes as a LeRobot v3.0 dataset (what lerobot 0.6.1's `LeRobotDataset` reads):
 //! `data/chunk-000/file-000.parquet` (snappy; vectors as `FixedSizeList<Float32>`), one mp4 per
 //! camera with the episodes concatenated (AV1 through libsvtav1, or H.264 through libx264;
-//! yuv420p, GOP 2), `meta/info.json`, `meta/tasks.parquet`, `meta/episodes/chunk-000/file-000.parquet`
+//! yuv420p, GOP 2) or, with [`VideoCodec::Png`], each frame a PNG in the data parquet (LeRobot's
+//! `image` features, what `use_videos=False` records; needs no FFmpeg), `meta/info.json`, `meta/tasks.parquet`, `meta/episodes/chunk-000/file-000.parquet`
 //! and `meta/stats.json` (min/max/mean/std/count/q01..q99 of the numeric features, and of the
 //! cameras per channel in [0, 1] from exact histograms of every frame, shape `[3, 1, 1]`).
 //!
@@ -13,10 +14,9 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use arrow_array::{ArrayRef, FixedSizeListArray, Float32Array, Float64Array, Int64Array, ListArray, RecordBatch, StringArray};
+use arrow_array::{ArrayRef, BinaryArray, FixedSizeListArray, Float32Array, Float64Array, Int64Array, ListArray, RecordBatch, StringArray, StructArray};
 use arrow_buffer::OffsetBuffer;
-use arrow_schema::{DataType, Field, Schema};
-use ffmpeg_next as ff;
+use arrow_schema::{DataType, Field, Fields, Schema};
 use parquet::arrow::ArrowWriter;
 use parquet::basic::Compression;
 use parquet::file::properties::WriterProperties;
@@ -25,14 +25,28 @@ use starvla_core::{Error, Result, RgbImage};
 
 use crate::stats::RunningStats;
 
-/// The video codec of the mp4s. AV1 is encoded by libsvtav1, or by libaom-av1 for frames under
-/// 64 pixels (which Debian's SVT-AV1 refuses).
+/// How camera frames are stored. AV1 is encoded by libsvtav1, or by libaom-av1 for frames under
+/// 64 pixels (which Debian's SVT-AV1 refuses). The mp4 codecs need the `video` feature.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum VideoCodec {
-    /// libsvtav1 (LeRobot's default).
+    /// mp4 through libsvtav1 (LeRobot's default).
     Av1,
-    /// libx264.
+    /// mp4 through libx264.
     H264,
+    /// No video: lossless PNG per frame inside the data parquet (`image` features).
+    Png,
+}
+
+impl VideoCodec {
+    /// `av1`, `h264` or `png`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "av1" => Ok(Self::Av1),
+            "h264" => Ok(Self::H264),
+            "png" => Ok(Self::Png),
+            other => Err(Error::Input(format!("unknown camera codec `{other}` (expected av1, h264 or png)"))),
+        }
+    }
 }
 
 /// The schema of a recording.
@@ -46,7 +60,7 @@ pub struct WriterConfig {
     pub state_dim: Option<usize>,
     pub action_dim: usize,
     pub codec: VideoCodec,
-    /// Encoder quality (LeRobot: 30 for AV1).
+    /// Encoder quality (LeRobot: 30 for AV1; unused for PNG).
     pub crf: u32,
 }
 
@@ -54,20 +68,86 @@ fn werr(path: &Path, message: impl Into<String>) -> Error {
     Error::Parse { file: path.display().to_string(), message: message.into() }
 }
 
-/// One camera's mp4, open for the whole recording.
-struct CameraEncoder {
+/// Where one camera's frames go.
+enum Sink {
+    #[cfg(feature = "video")]
+    Mp4(super::mp4_encoder::Mp4Encoder),
+    /// PNG bytes of every frame so far (written to the data parquet at the end).
+    Png(Vec<Vec<u8>>),
+}
+
+/// One camera of the recording.
+struct Camera {
+    /// The mp4, or for PNG cameras the data parquet (for error messages).
     path: PathBuf,
-    octx: ff::format::context::Output,
-    encoder: ff::encoder::Video,
-    scaler: ff::software::scaling::Context,
-    frames: i64,
-    time_base: ff::Rational,
-    stream_tb: ff::Rational,
     width: usize,
     height: usize,
+    frames: usize,
     /// Per channel, how many pixels had each value (for `stats.json`).
     histogram: [[u64; 256]; 3],
+    sink: Sink,
 }
+
+impl Camera {
+    fn open(root: &Path, key: &str, width: usize, height: usize, cfg: &WriterConfig) -> Result<Self> {
+        let (path, sink) = match cfg.codec {
+            VideoCodec::Png => (root.join("data/chunk-000/file-000.parquet"), Sink::Png(Vec::new())),
+            #[cfg(feature = "video")]
+            codec => {
+                let path = root.join(format!("videos/{key}/chunk-000/file-000.mp4"));
+                let enc = super::mp4_encoder::Mp4Encoder::open(&path, width, height, cfg.fps, codec, cfg.crf)?;
+                (path, Sink::Mp4(enc))
+            }
+            #[cfg(not(feature = "video"))]
+            codec => {
+                return Err(werr(
+                    &root.join(format!("videos/{key}")),
+                    format!(
+                        "{codec:?} video needs FFmpeg, and this build has none (starvla-data without its `video` \
+                         feature): record cameras as PNG images instead (`--codec png`)"
+                    ),
+                ));
+            }
+        };
+        Ok(Self { path, width, height, frames: 0, histogram: [[0; 256]; 3], sink })
+    }
+
+    fn push(&mut self, img: &RgbImage) -> Result<()> {
+        if (img.width(), img.height()) != (self.width, self.height) {
+            return Err(werr(
+                &self.path,
+                format!("frame is {}x{} (WxH), the camera was declared {}x{}", img.width(), img.height(), self.width, self.height),
+            ));
+        }
+        for p in img.as_bytes().chunks_exact(3) {
+            for c in 0..3 {
+                self.histogram[c][p[c] as usize] += 1;
+            }
+        }
+        self.frames += 1;
+        match &mut self.sink {
+            #[cfg(feature = "video")]
+            Sink::Mp4(enc) => enc.push(img),
+            Sink::Png(frames) => {
+                frames.push(encode_png(img).map_err(|m| werr(&self.path, m))?);
+                Ok(())
+            }
+        }
+    }
+}
+
+/// Lossless RGB8 PNG.
+fn encode_png(img: &RgbImage) -> std::result::Result<Vec<u8>, String> {
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, img.width() as u32, img.height() as u32);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut w = enc.write_header().map_err(|e| format!("cannot encode PNG: {e}"))?;
+    w.write_image_data(img.as_bytes()).map_err(|e| format!("cannot encode PNG: {e}"))?;
+    w.finish().map_err(|e| format!("cannot encode PNG: {e}"))?;
+    Ok(out)
+}
+
 
 /// LeRobot's image statistics (values in [0, 1], shape `[3, 1, 1]`) from exact histograms.
 fn image_stats(h: &[[u64; 256]; 3], frames: u64) -> Value {
@@ -107,129 +187,6 @@ fn image_stats(h: &[[u64; 256]; 3], frames: u64) -> Value {
     Value::Object(m)
 }
 
-impl CameraEncoder {
-    fn open(path: &Path, width: usize, height: usize, fps: u32, codec: VideoCodec, crf: u32) -> Result<Self> {
-        crate::video::init();
-        if let Some(d) = path.parent() {
-            std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
-        }
-        // Debian's SVT-AV1 (1.4) refuses frames under 64 px; libaom encodes those.
-        let name = match codec {
-            VideoCodec::Av1 if width >= 64 && height >= 64 => "libsvtav1",
-            VideoCodec::Av1 => "libaom-av1",
-            VideoCodec::H264 => "libx264",
-        };
-        let enc_codec = ff::encoder::find_by_name(name)
-            .ok_or_else(|| werr(path, format!("the system FFmpeg has no `{name}` encoder")))?;
-        let mut octx = ff::format::output(path).map_err(|e| werr(path, format!("cannot create mp4: {e}")))?;
-        let global = octx.format().flags().contains(ff::format::Flags::GLOBAL_HEADER);
-        let mut ctx = ff::codec::context::Context::new_with_codec(enc_codec).encoder().video().map_err(|e| werr(path, e.to_string()))?;
-        let time_base = ff::Rational::new(1, fps as i32);
-        ctx.set_width(width as u32);
-        ctx.set_height(height as u32);
-        ctx.set_format(ff::format::Pixel::YUV420P);
-        ctx.set_time_base(time_base);
-        ctx.set_frame_rate(Some(ff::Rational::new(fps as i32, 1)));
-        ctx.set_gop(2);
-        ctx.set_max_b_frames(0);
-        if global {
-            ctx.set_flags(ff::codec::Flags::GLOBAL_HEADER);
-        }
-        let mut opts = ff::Dictionary::new();
-        opts.set("crf", &crf.to_string());
-        match name {
-            "libsvtav1" => {
-                opts.set("preset", "12");
-                opts.set("svtav1-params", "keyint=2");
-            }
-            "libaom-av1" => {
-                opts.set("cpu-used", "8");
-                opts.set("row-mt", "1");
-            }
-            _ => {}
-        }
-        let encoder = ctx.open_with(opts).map_err(|e| werr(path, format!("cannot open the {name} encoder: {e}")))?;
-        {
-            let mut st = octx.add_stream(enc_codec).map_err(|e| werr(path, e.to_string()))?;
-            st.set_parameters(&encoder);
-            st.set_time_base(time_base);
-        }
-        octx.write_header().map_err(|e| werr(path, format!("cannot write the mp4 header: {e}")))?;
-        let stream_tb = octx.stream(0).unwrap().time_base();
-        let scaler = ff::software::scaling::Context::get(
-            ff::format::Pixel::RGB24,
-            width as u32,
-            height as u32,
-            ff::format::Pixel::YUV420P,
-            width as u32,
-            height as u32,
-            ff::software::scaling::Flags::BILINEAR,
-        )
-        .map_err(|e| werr(path, e.to_string()))?;
-        Ok(Self {
-            path: path.to_path_buf(),
-            octx,
-            encoder,
-            scaler,
-            frames: 0,
-            time_base,
-            stream_tb,
-            width,
-            height,
-            histogram: [[0; 256]; 3],
-        })
-    }
-
-    fn drain(&mut self) -> Result<()> {
-        let mut pkt = ff::Packet::empty();
-        while self.encoder.receive_packet(&mut pkt).is_ok() {
-            pkt.set_stream(0);
-            // One frame long: without a duration the mp4 edit list ends at the last frame's
-            // start and demuxers drop that frame.
-            if pkt.duration() == 0 {
-                pkt.set_duration(1);
-            }
-            pkt.rescale_ts(self.time_base, self.stream_tb);
-            pkt.write_interleaved(&mut self.octx).map_err(|e| werr(&self.path, format!("cannot write video data: {e}")))?;
-        }
-        Ok(())
-    }
-
-    fn push(&mut self, img: &RgbImage) -> Result<()> {
-        if (img.width(), img.height()) != (self.width, self.height) {
-            return Err(werr(
-                &self.path,
-                format!("frame is {}x{} (WxH), the camera was declared {}x{}", img.width(), img.height(), self.width, self.height),
-            ));
-        }
-        for p in img.as_bytes().chunks_exact(3) {
-            for c in 0..3 {
-                self.histogram[c][p[c] as usize] += 1;
-            }
-        }
-        let mut rgb = ff::frame::Video::new(ff::format::Pixel::RGB24, self.width as u32, self.height as u32);
-        let stride = rgb.stride(0);
-        let row = self.width * 3;
-        for y in 0..self.height {
-            rgb.data_mut(0)[y * stride..y * stride + row].copy_from_slice(&img.as_bytes()[y * row..(y + 1) * row]);
-        }
-        let mut yuv = ff::frame::Video::empty();
-        self.scaler.run(&rgb, &mut yuv).map_err(|e| werr(&self.path, e.to_string()))?;
-        yuv.set_pts(Some(self.frames));
-        self.frames += 1;
-        self.encoder.send_frame(&yuv).map_err(|e| werr(&self.path, format!("encoding failed: {e}")))?;
-        self.drain()
-    }
-
-    fn finish(mut self) -> Result<()> {
-        self.encoder.send_eof().map_err(|e| werr(&self.path, e.to_string()))?;
-        self.drain()?;
-        self.octx.write_trailer().map_err(|e| werr(&self.path, format!("cannot finish the mp4: {e}")))
-    }
-}
-
-// SAFETY: the FFmpeg contexts are owned by the writer alone and used through `&mut self`.
-unsafe impl Send for CameraEncoder {}
 
 #[derive(Debug, Clone)]
 struct EpisodeRecord {
@@ -243,7 +200,7 @@ struct EpisodeRecord {
 pub struct LeRobotWriter {
     root: PathBuf,
     cfg: WriterConfig,
-    cameras: Vec<CameraEncoder>,
+    cameras: Vec<Camera>,
     tasks: Vec<String>,
     task_of: HashMap<String, i64>,
     episodes: Vec<EpisodeRecord>,
@@ -272,9 +229,7 @@ impl LeRobotWriter {
         let cameras = cfg
             .cameras
             .iter()
-            .map(|(key, h, w)| {
-                CameraEncoder::open(&root.join(format!("videos/{key}/chunk-000/file-000.mp4")), *w, *h, cfg.fps, cfg.codec, cfg.crf)
-            })
+            .map(|(key, h, w)| Camera::open(&root, key, *w, *h, &cfg))
             .collect::<Result<_>>()?;
         Ok(Self {
             root,
@@ -381,9 +336,14 @@ impl LeRobotWriter {
             )));
         }
         let mut image_stats_of = Vec::new();
-        for cam in std::mem::take(&mut self.cameras) {
+        let mut png_columns = Vec::new();
+        for ((key, _, _), cam) in self.cfg.cameras.iter().zip(std::mem::take(&mut self.cameras)) {
             image_stats_of.push(image_stats(&cam.histogram, cam.frames as u64));
-            cam.finish()?;
+            match cam.sink {
+                #[cfg(feature = "video")]
+                Sink::Mp4(enc) => enc.finish()?,
+                Sink::Png(frames) => png_columns.push((key.clone(), frames)),
+            }
         }
         let n = self.frame_index.len();
         let fps = self.cfg.fps as f64;
@@ -401,6 +361,16 @@ impl LeRobotWriter {
         fields.push(f.with_name("action"));
         cols.push(a);
         hf.insert("action".into(), json!({"feature": {"dtype": "float32", "_type": "Value"}, "length": self.cfg.action_dim, "_type": "List"}));
+        // PNG cameras: HF `Image` columns, struct {bytes, path} as `datasets` writes them.
+        for (key, frames) in png_columns {
+            let struct_fields = Fields::from(vec![Field::new("bytes", DataType::Binary, true), Field::new("path", DataType::Utf8, true)]);
+            let bytes: ArrayRef = Arc::new(BinaryArray::from_iter_values(frames.iter().map(|b| b.as_slice())));
+            let paths: ArrayRef = Arc::new(StringArray::from(vec![None::<&str>; frames.len()]));
+            let arr = StructArray::new(struct_fields.clone(), vec![bytes, paths], None);
+            fields.push(Field::new(key.clone(), DataType::Struct(struct_fields), true));
+            cols.push(Arc::new(arr));
+            hf.insert(key, json!({"_type": "Image"}));
+        }
         fields.push(Field::new("timestamp", DataType::Float32, true));
         cols.push(Arc::new(Float32Array::from(self.timestamp.clone())));
         hf.insert("timestamp".into(), json!({"dtype": "float32", "_type": "Value"}));
@@ -465,7 +435,9 @@ impl LeRobotWriter {
         add_int("data/file_index".into(), ints(&|_| 0), &mut fields, &mut cols);
         add_int("dataset_from_index".into(), ints(&|e| e.from as i64), &mut fields, &mut cols);
         add_int("dataset_to_index".into(), ints(&|e| (e.from + e.length) as i64), &mut fields, &mut cols);
-        for (key, _, _) in &self.cfg.cameras {
+        let video_cameras: Vec<&String> =
+            if self.cfg.codec == VideoCodec::Png { Vec::new() } else { self.cfg.cameras.iter().map(|(k, _, _)| k).collect() };
+        for key in &video_cameras {
             add_int(format!("videos/{key}/chunk_index"), ints(&|_| 0), &mut fields, &mut cols);
             add_int(format!("videos/{key}/file_index"), ints(&|_| 0), &mut fields, &mut cols);
             fields.push(Field::new(format!("videos/{key}/from_timestamp"), DataType::Float64, true));
@@ -518,11 +490,15 @@ impl LeRobotWriter {
 
         let mut features = serde_json::Map::new();
         for (key, h, w) in &self.cfg.cameras {
+            if self.cfg.codec == VideoCodec::Png {
+                features.insert(key.clone(), json!({"dtype": "image", "shape": [h, w, 3], "names": ["height", "width", "channels"]}));
+                continue;
+            }
             features.insert(
                 key.clone(),
                 json!({"dtype": "video", "shape": [h, w, 3], "names": ["height", "width", "channels"],
                        "info": {"video.height": h, "video.width": w,
-                                "video.codec": match self.cfg.codec { VideoCodec::Av1 => "av1", VideoCodec::H264 => "h264" },
+                                "video.codec": match self.cfg.codec { VideoCodec::Av1 => "av1", VideoCodec::H264 => "h264", VideoCodec::Png => "png" },
                                 "video.pix_fmt": "yuv420p", "video.is_depth_map": false, "video.fps": self.cfg.fps,
                                 "video.channels": 3, "has_audio": false}}),
             );
@@ -547,7 +523,7 @@ impl LeRobotWriter {
             "fps": self.cfg.fps,
             "splits": {"train": format!("0:{}", self.episodes.len())},
             "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
-            "video_path": if self.cfg.cameras.is_empty() { Value::Null } else { json!("videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4") },
+            "video_path": if video_cameras.is_empty() { Value::Null } else { json!("videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4") },
             "features": features,
         });
         let info_path = self.root.join("meta/info.json");
