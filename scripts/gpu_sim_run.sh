@@ -1,0 +1,93 @@
+#!/bin/bash
+# The GPU-machine run for #6 (LoRA vs full memory on the 4B architecture) and #8 (MT10 and ALOHA
+# policies: demonstrations -> training -> closed-loop evaluation).
+# Usage (from dist/, packed by scripts/pack_gpu_dist.sh): gpu_sim_run.sh OUT train|eval   (eval expects ckpt_*.tar.gz from the train stage in .)
+set -u
+OUT=$1
+STAGE=$2
+cd "$(dirname "$0")"
+DIST=$PWD
+# Work outside the carried folder: a warm machine keeps it between the train and eval calls.
+D=/tmp/starvla-work
+mkdir -p $D && cp -r $DIST/cubecl.toml $D/ && cd $D
+T0=$(date +%s)
+stamp() { echo "[$(( $(date +%s) - T0 )) s] $*"; }
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
+DIST=$DIST python3 - <<'PY'
+import tarfile
+import glob
+import glob, os
+dist = os.environ["DIST"]
+for f in [f"{dist}/bins.tar.xz", f"{dist}/assets.tar.xz"]:
+    tarfile.open(f).extractall(".")
+# A fresh machine for the eval stage: the checkpoints the train stage returned.
+if not os.path.isdir("runs"):
+    for f in glob.glob(f"{dist}/ckpt_*.tar.gz"):
+        tarfile.open(f).extractall(".")
+PY
+for f in $DIST/debs/*.deb; do dpkg -x "$f" /; done
+ldconfig
+export MUJOCO_GL=egl STARVLA_MUJOCO_DIR=$D/mujoco
+if [ "$STAGE" = train ]; then rm -rf data runs logs eval; fi
+mkdir -p logs data/metaworld data/aloha eval
+ls -la bin | tee logs/bins.txt
+
+MT10="reach-v3 push-v3 pick-place-v3 door-open-v3 drawer-open-v3 drawer-close-v3 button-press-topdown-v3 peg-insert-side-v3 window-open-v3 window-close-v3"
+if [ "$STAGE" = train ]; then
+# 1. LoRA against full fine-tuning, alone on the GPU (the sampler reads nvidia-smi's total).
+stamp "lora memory"
+for m in lora full; do timeout 120 ./bin/starvla-lora-memory --mode $m --steps 3 > logs/lora_$m.json 2> logs/lora_$m.log; echo "rc $?" >> logs/lora_$m.log; done
+cat logs/lora_*.json
+
+# 2. Rendering speed at the training resolutions (and 224).
+stamp "render bench"
+for s in 96 224; do ./bin/starvla-sim bench-render --task pick-place-v3 --frames 500 --size $s; done 2>&1 | tee logs/render.txt
+for s in 112 224; do ./bin/starvla-sim bench-render --task AlohaTransferCube-v0 --frames 500 --size $s; done 2>&1 | tee -a logs/render.txt
+
+# 3. Demonstrations (PNG cameras: this build links no FFmpeg).
+stamp "demos"
+for t in $MT10; do
+  timeout 150 ./bin/starvla-sim demo --task $t --episodes 50 --size 96 --codec png --out data/metaworld/$t > logs/demo_$t.json 2>&1 &
+done
+for k in 0 1 2 3; do
+  timeout 150 ./bin/starvla-sim demo --task AlohaTransferCube-v0 --episodes 25 --seed $((k * 200)) --size 112 --codec png --out data/aloha/tc$k > logs/demo_aloha$k.json 2>&1 &
+done
+wait
+python3 - <<'PY'
+import json
+mix = {"mt10": [[t, 1.0, "sawyer"] for t in "reach-v3 push-v3 pick-place-v3 door-open-v3 drawer-open-v3 drawer-close-v3 button-press-topdown-v3 peg-insert-side-v3 window-open-v3 window-close-v3".split()]}
+json.dump(mix, open("data/metaworld/mixtures.json", "w"))
+json.dump({"aloha": [[f"tc{k}", 1.0, "aloha"] for k in range(4)]}, open("data/aloha/mixtures.json", "w"))
+PY
+grep -h '"frames"\|"task"' logs/demo_*.json | paste - - | head -20
+stamp "demos done"
+
+# 4. Training, both on the GPU at once.
+for c in mt10 aloha; do
+  timeout ${TRAIN_S:-400} ./bin/starvla-train --config $DIST/../configs/vit_oft_$c.yaml --backend cuda > logs/train_$c.log 2>&1 &
+done
+wait
+stamp "training done"
+tail -c 1500 logs/train_mt10.log; tail -c 1500 logs/train_aloha.log
+ls runs/*/checkpoints | head -30
+tar czf "$OUT/train_logs.tar.gz" logs runs/*/metrics.jsonl runs/*/summary.jsonl runs/*/*.png data/*/mixtures.json data/*/*/meta/info.json
+for r in vit-oft-mt10 vit-oft-aloha; do
+  m=$(ls -t runs/$r/checkpoints/*_model.safetensors 2>/dev/null | head -1)
+  [ -n "$m" ] && tar czf "$OUT/ckpt_$r.tar.gz" runs/$r/config*.yaml runs/$r/summary.jsonl runs/$r/dataset_statistics.json "$m"
+done
+fi
+if [ "$STAGE" = eval ]; then
+
+# 5. Closed-loop evaluation on unseen seeds (policy on the CPU in-process, rendering on the GPU).
+for t in $MT10; do
+  timeout ${EVAL_S:-420} ./bin/starvla-sim eval --task $t --ckpt runs/vit-oft-mt10 --episodes 50 --seed 1000 --size 96 --out eval/$t > logs/eval_$t.log 2>&1 &
+done
+for k in 0 1 2 3 4; do
+  timeout ${EVAL_S:-420} ./bin/starvla-sim eval --task AlohaTransferCube-v0 --ckpt runs/vit-oft-aloha --episodes 20 --seed $((1000 + 20 * k)) --size 112 --chunk 10 --out eval/aloha$k > logs/eval_aloha$k.log 2>&1 &
+done
+wait
+stamp "eval done"
+grep -h '"success_rate"' eval/*/results.json | head -20
+tar czf "$OUT/eval.tar.gz" logs eval
+fi
+stamp "end"
