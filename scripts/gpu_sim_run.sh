@@ -28,12 +28,12 @@ PY
 for f in $DIST/debs/*.deb; do dpkg -x "$f" /; done
 ldconfig
 export MUJOCO_GL=egl STARVLA_MUJOCO_DIR=$D/mujoco
-if [ "$STAGE" = train ]; then rm -rf data runs logs eval; fi
+if [ "$STAGE" != eval ]; then rm -rf data runs logs eval; fi
 mkdir -p logs data/metaworld data/aloha eval
 ls -la bin | tee logs/bins.txt
 
 MT10="reach-v3 push-v3 pick-place-v3 door-open-v3 drawer-open-v3 drawer-close-v3 button-press-topdown-v3 peg-insert-side-v3 window-open-v3 window-close-v3"
-if [ "$STAGE" = train ]; then
+if [ "$STAGE" = train ] || [ "$STAGE" = all ]; then
 # 1. LoRA against full fine-tuning, alone on the GPU (the sampler reads nvidia-smi's total).
 stamp "lora memory"
 for m in lora full; do timeout 120 ./bin/starvla-lora-memory --mode $m --steps 3 > logs/lora_$m.json 2> logs/lora_$m.log; echo "rc $?" >> logs/lora_$m.log; done
@@ -41,16 +41,16 @@ cat logs/lora_*.json
 
 # 2. Rendering speed at the training resolutions (and 224).
 stamp "render bench"
-for s in 96 224; do ./bin/starvla-sim bench-render --task pick-place-v3 --frames 500 --size $s; done 2>&1 | tee logs/render.txt
-for s in 112 224; do ./bin/starvla-sim bench-render --task AlohaTransferCube-v0 --frames 500 --size $s; done 2>&1 | tee -a logs/render.txt
+for s in 64 224; do ./bin/starvla-sim bench-render --task pick-place-v3 --frames 300 --size $s; done 2>&1 | tee logs/render.txt
+for s in 112 224; do ./bin/starvla-sim bench-render --task AlohaTransferCube-v0 --frames 300 --size $s; done 2>&1 | tee -a logs/render.txt
 
 # 3. Demonstrations (PNG cameras: this build links no FFmpeg).
 stamp "demos"
 for t in $MT10; do
-  timeout 150 ./bin/starvla-sim demo --task $t --episodes 50 --size 96 --codec png --out data/metaworld/$t > logs/demo_$t.json 2>&1 &
+  timeout ${DEMO_S:-150} ./bin/starvla-sim demo --task $t --episodes 50 --size 64 --codec png --out data/metaworld/$t > logs/demo_$t.json 2>&1 &
 done
-for k in 0 1 2 3; do
-  timeout 150 ./bin/starvla-sim demo --task AlohaTransferCube-v0 --episodes 25 --seed $((k * 200)) --size 112 --codec png --out data/aloha/tc$k > logs/demo_aloha$k.json 2>&1 &
+for k in $([ "${ALOHA:-1}" = 1 ] && echo 0 1 2 3); do
+  timeout ${DEMO_S:-150} ./bin/starvla-sim demo --task AlohaTransferCube-v0 --episodes 25 --seed $((k * 200)) --size 112 --codec png --out data/aloha/tc$k > logs/demo_aloha$k.json 2>&1 &
 done
 wait
 python3 - <<'PY'
@@ -63,7 +63,7 @@ grep -h '"frames"\|"task"' logs/demo_*.json | paste - - | head -20
 stamp "demos done"
 
 # 4. Training, both on the GPU at once.
-for c in mt10 aloha; do
+for c in mt10 $([ "${ALOHA:-1}" = 1 ] && echo aloha); do
   timeout ${TRAIN_S:-400} ./bin/starvla-train --config $DIST/../configs/vit_oft_$c.yaml --backend cuda > logs/train_$c.log 2>&1 &
 done
 wait
@@ -76,18 +76,34 @@ for r in vit-oft-mt10 vit-oft-aloha; do
   [ -n "$m" ] && tar czf "$OUT/ckpt_$r.tar.gz" runs/$r/config*.yaml runs/$r/summary.jsonl runs/$r/dataset_statistics.json "$m"
 done
 fi
-if [ "$STAGE" = eval ]; then
+if [ "$STAGE" = eval ] || [ "$STAGE" = all ]; then
 
 # 5. Closed-loop evaluation on unseen seeds (policy on the CPU in-process, rendering on the GPU).
+# 50 episodes per MT10 task (seeds 1000-1049) and 100 ALOHA episodes (1000-1099), in pieces of
+# 25 and 10 so that the processes share the cores.
 for t in $MT10; do
-  timeout ${EVAL_S:-420} ./bin/starvla-sim eval --task $t --ckpt runs/vit-oft-mt10 --episodes 50 --seed 1000 --size 96 --out eval/$t > logs/eval_$t.log 2>&1 &
+  for k in 0 1; do
+    timeout ${EVAL_S:-420} ./bin/starvla-sim eval --task $t --ckpt runs/vit-oft-mt10 --episodes 25 --seed $((1000 + 25 * k)) --size 64 --out eval/$t-$k > logs/eval_$t-$k.log 2>&1 &
+  done
 done
-for k in 0 1 2 3 4; do
-  timeout ${EVAL_S:-420} ./bin/starvla-sim eval --task AlohaTransferCube-v0 --ckpt runs/vit-oft-aloha --episodes 20 --seed $((1000 + 20 * k)) --size 112 --chunk 10 --out eval/aloha$k > logs/eval_aloha$k.log 2>&1 &
+for k in $([ "${ALOHA:-1}" = 1 ] && echo 0 1 2 3 4 5 6 7 8 9); do
+  timeout ${EVAL_S:-420} ./bin/starvla-sim eval --task AlohaTransferCube-v0 --ckpt runs/vit-oft-aloha --episodes 10 --seed $((1000 + 10 * k)) --size 112 --chunk 10 --out eval/aloha-$k > logs/eval_aloha-$k.log 2>&1 &
 done
 wait
 stamp "eval done"
-grep -h '"success_rate"' eval/*/results.json | head -20
+python3 - <<'PY'
+import json, glob, collections
+tot = collections.defaultdict(lambda: [0, 0])
+for f in sorted(glob.glob("eval/*/results.json")):
+    r = json.load(open(f))
+    eps = r.get("episodes") or r.get("results") or []
+    task = f.split("/")[1].rsplit("-", 1)[0]
+    n = len(eps) if isinstance(eps, list) else 0
+    s = sum(1 for e in eps if e.get("success")) if n else 0
+    tot[task][0] += s; tot[task][1] += n
+for t, (s, n) in tot.items():
+    print(f"{t}: {s}/{n}")
+PY
 tar czf "$OUT/eval.tar.gz" logs eval
 fi
 stamp "end"
