@@ -162,6 +162,14 @@ fn mixture_is_deterministic_and_weighted() {
     assert_eq!(resolve("libero_all", None).unwrap().len(), 4);
     let err = starvla_data::mixture::vla_mixture(&vla_cfg(serde_json::json!({"data_mix": "libero_10"})), 8, 0).unwrap_err().to_string();
     assert!(err.contains("libero_10_no_noops_1.0.0_lerobot"), "names the missing dataset dir: {err}");
+    // An unknown name says where mixtures are defined, with and without a mixtures.json.
+    let err = starvla_data::mixture::vla_mixture(&vla_cfg(serde_json::json!({"data_mix": "mine"})), 8, 0).unwrap_err().to_string();
+    assert!(err.contains("`mine`") && err.contains("x/mixtures.json does not exist") && err.contains("libero_all"), "{err}");
+    let root = _t.path().to_str().unwrap();
+    let err = starvla_data::mixture::vla_mixture(&vla_cfg(serde_json::json!({"data_root_dir": root, "data_mix": "mine"})), 8, 0)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("mixtures.json and StarVLA's built-in") && err.contains("both"), "{err}");
     assert_eq!(resolve("both", Some(&_t.path().join("mixtures.json"))).unwrap()[1].weight, 3.0);
     let err = check_supported(&vla_cfg(serde_json::json!({"dataset_py": "umi_datasets"}))).unwrap_err().to_string();
     assert!(err.contains("datasets.vla_data.dataset_py"), "{err}");
