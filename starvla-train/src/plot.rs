@@ -135,6 +135,13 @@ fn fmt_num(v: f64, fine: bool) -> String {
 }
 
 /// One panel: `series` (x, y) as lines, `dots` as points, y on a log scale when `log`.
+/// Left edge of an x-axis label centred on `x`, kept inside the image (the last tick sits at the
+/// right margin, narrower than a long step number).
+fn x_label_start(x: f64, label: &str) -> usize {
+    let width = label.chars().count() * 8;
+    (x as usize).saturating_sub(width / 2).min(W.saturating_sub(width))
+}
+
 fn panel(c: &mut Canvas, top: usize, title: &str, series: &[(f64, f64)], dots: &[(f64, f64)], log: bool, x_max: f64) {
     let (x0, x1) = (MARGIN_L as f64, (W - MARGIN_R) as f64);
     let (y0, y1) = ((top + PANEL_H - MARGIN_B) as f64, (top + MARGIN_T) as f64);
@@ -163,7 +170,8 @@ fn panel(c: &mut Canvas, top: usize, title: &str, series: &[(f64, f64)], dots: &
     for k in 0..=4 {
         let step = x_max * k as f64 / 4.0;
         let x = x0 + (x1 - x0) * k as f64 / 4.0;
-        c.text((x as usize).saturating_sub(8), y0 as usize + 6, &fmt_num(step.round(), false), black);
+        let label = fmt_num(step.round(), false);
+        c.text(x_label_start(x, &label), y0 as usize + 6, &label, black);
     }
     c.text(MARGIN_L + 8, top + 2, title, black);
     let map = |(sx, sy): (f64, f64)| (x0 + (x1 - x0) * sx / x_max.max(1.0), y0 + (y1 - y0) * (tf(sy) - lo) / (hi - lo));
@@ -211,4 +219,21 @@ pub fn render_curves(lines: &[LogLine]) -> Result<Vec<u8>> {
 pub fn write_curves(metrics: &Path, out: &Path) -> Result<()> {
     let lines = read_metrics(metrics)?;
     write_atomic(out, &render_curves(&lines)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn x_labels_stay_inside_the_image() {
+        let right = (W - MARGIN_R) as f64;
+        for label in ["0", "1500", "15000", "1500000"] {
+            let start = x_label_start(right, label);
+            assert!(start + label.len() * 8 <= W, "{label} ends at {}", start + label.len() * 8);
+        }
+        // Away from the edge a label is centred on its tick.
+        assert_eq!(x_label_start(400.0, "1500"), 384);
+        assert_eq!(x_label_start(MARGIN_L as f64, "0"), MARGIN_L - 4);
+    }
 }
