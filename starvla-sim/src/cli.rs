@@ -143,12 +143,6 @@ pub fn run(args: Vec<String>) -> Result<()> {
         "eval" => {
             opts.check_known(&["task", "ckpt", "server", "api-key", "episodes", "out", "seed", "size", "videos", "ensemble", "chunk", "backend"])?;
             let (ckpt, server) = (opts.get("ckpt"), opts.get("server"));
-            let mut policy: Box<dyn crate::policy::Policy> = match (ckpt, server) {
-                (Some(_), Some(_)) => return Err(SimError::Input(format!("give either --ckpt or --server, not both\n{USAGE}"))),
-                (None, None) => return Err(SimError::Input(format!("missing --ckpt DIR or --server ws://HOST:PORT\n{USAGE}"))),
-                (Some(dir), None) => Box::new(crate::policy::CheckpointPolicy::load(std::path::Path::new(dir))?),
-                (None, Some(url)) => Box::new(crate::remote::RemotePolicy::connect(url, opts.get("api-key"))?),
-            };
             let config = crate::eval::EvalConfig {
                 task: opts.required("task")?.to_string(),
                 episodes: opts.number("episodes", None)?,
@@ -159,6 +153,14 @@ pub fn run(args: Vec<String>) -> Result<()> {
                 execute: opts.get("chunk").map(|c| c.parse()).transpose().map_err(|_| SimError::Input("--chunk: not a number".into()))?,
                 out: PathBuf::from(opts.required("out")?),
                 checkpoint: ckpt.map(PathBuf::from),
+            };
+            // Options this build cannot honour fail before a checkpoint loads or a server is dialled.
+            crate::eval::check_options(&config)?;
+            let mut policy: Box<dyn crate::policy::Policy> = match (ckpt, server) {
+                (Some(_), Some(_)) => return Err(SimError::Input(format!("give either --ckpt or --server, not both\n{USAGE}"))),
+                (None, None) => return Err(SimError::Input(format!("missing --ckpt DIR or --server ws://HOST:PORT\n{USAGE}"))),
+                (Some(dir), None) => Box::new(crate::policy::CheckpointPolicy::load(std::path::Path::new(dir))?),
+                (None, Some(url)) => Box::new(crate::remote::RemotePolicy::connect(url, opts.get("api-key"))?),
             };
             let report = crate::eval::evaluate(&config, policy.as_mut())?;
             println!("{}", serde_json::to_string_pretty(&report).expect("json"));

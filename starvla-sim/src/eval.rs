@@ -219,16 +219,22 @@ fn write_video(frames: &[RgbImage], fps: u32, action_dim: usize, path: &PathBuf)
     Ok(())
 }
 
-/// Evaluates `policy` on `cfg.task`; writes `cfg.out/results.json` and the videos.
-pub fn evaluate(cfg: &EvalConfig, policy: &mut dyn Policy) -> Result<EvalReport> {
-    if cfg.episodes == 0 {
-        return Err(SimError::Input("--episodes must be at least 1".into()));
-    }
+/// Errors for options this build cannot honour (rollout videos need the `video` feature).
+pub fn check_options(cfg: &EvalConfig) -> Result<()> {
     if cfg.videos > 0 && !cfg!(feature = "video") {
         return Err(SimError::Input(
             "--videos: rollout videos are mp4 (FFmpeg), and this build has none (starvla-sim without its `video` feature)".into(),
         ));
     }
+    Ok(())
+}
+
+/// Evaluates `policy` on `cfg.task`; writes `cfg.out/results.json` and the videos.
+pub fn evaluate(cfg: &EvalConfig, policy: &mut dyn Policy) -> Result<EvalReport> {
+    if cfg.episodes == 0 {
+        return Err(SimError::Input("--episodes must be at least 1".into()));
+    }
+    check_options(cfg)?;
     let start = Instant::now();
     let mut env = tasks::make(&cfg.task)?;
     let info = env.info().clone();
