@@ -72,7 +72,8 @@ fn werr(path: &Path, message: impl Into<String>) -> Error {
 enum Sink {
     #[cfg(feature = "video")]
     Mp4(super::mp4_encoder::Mp4Encoder),
-    /// PNG bytes of every frame so far (written to the data parquet at the end).
+    /// PNG bytes of every frame so far, held in memory until `finalize` writes the data parquet
+    /// (some 10 KB a frame at 112x112: fine for demonstrations, not for hours of large frames).
     Png(Vec<Vec<u8>>),
 }
 
@@ -147,7 +148,6 @@ fn encode_png(img: &RgbImage) -> std::result::Result<Vec<u8>, String> {
     w.finish().map_err(|e| format!("cannot encode PNG: {e}"))?;
     Ok(out)
 }
-
 
 /// LeRobot's image statistics (values in [0, 1], shape `[3, 1, 1]`) from exact histograms.
 fn image_stats(h: &[[u64; 256]; 3], frames: u64) -> Value {
