@@ -1,7 +1,8 @@
 #!/bin/bash
 # The GPU-machine run for #6 (LoRA vs full memory on the 4B architecture) and #8 (MT10 and ALOHA
 # policies: demonstrations -> training -> closed-loop evaluation).
-# Usage (from dist/, packed by scripts/pack_gpu_dist.sh): gpu_sim_run.sh OUT train|eval   (eval expects ckpt_*.tar.gz from the train stage in .)
+# Usage (from dist/, packed by scripts/pack_gpu_dist.sh): gpu_sim_run.sh OUT train|eval|all
+# (eval on a fresh machine expects the ckpt_*.tar.gz the train stage returned, in dist/).
 set -u
 OUT=$1
 STAGE=$2
@@ -9,14 +10,12 @@ cd "$(dirname "$0")"
 DIST=$PWD
 # Work outside the carried folder: a warm machine keeps it between the train and eval calls.
 D=/tmp/starvla-work
-mkdir -p $D && cp -r $DIST/cubecl.toml $D/ && cd $D
+mkdir -p $D && cp $DIST/cubecl.toml $D/ && cd $D
 T0=$(date +%s)
 stamp() { echo "[$(( $(date +%s) - T0 )) s] $*"; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
 DIST=$DIST python3 - <<'PY'
-import tarfile
-import glob
-import glob, os
+import glob, os, tarfile
 dist = os.environ["DIST"]
 for f in [f"{dist}/bins.tar.xz", f"{dist}/assets.tar.xz"]:
     tarfile.open(f).extractall(".")

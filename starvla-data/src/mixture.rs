@@ -78,9 +78,10 @@ pub fn resolve(data_mix: &str, registry_file: Option<&Path>) -> Result<Vec<Mixtu
 pub fn vla_mixture(cfg: &VlaDataConfig, action_horizon: usize, seed: u64) -> Result<Mixture> {
     let root = Path::new(&cfg.data_root_dir);
     let reg = root.join("mixtures.json");
-    let entries = resolve(&cfg.data_mix, reg.exists().then_some(reg.as_path())).map_err(|e| match e {
+    let has_registry = reg.exists();
+    let entries = resolve(&cfg.data_mix, has_registry.then_some(reg.as_path())).map_err(|e| match e {
         // Say where names come from: a user's own mixture lives in `<data_root_dir>/mixtures.json`.
-        Error::Unknown { .. } if reg.exists() => Error::Input(format!("{e} (read from {} and StarVLA's built-in mixtures)", reg.display())),
+        Error::Unknown { .. } if has_registry => Error::Input(format!("{e} (read from {} and StarVLA's built-in mixtures)", reg.display())),
         Error::Unknown { .. } => Error::Input(format!(
             "{e} (StarVLA's built-in mixtures; {} does not exist: define your own mixture there as \
              {{\"{}\": [[\"dataset_dir\", 1.0, \"robot_type\"]]}})",
