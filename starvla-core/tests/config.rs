@@ -172,3 +172,27 @@ fn cosine_with_min_lr_matches_transformers_formula() {
     assert_eq!((cw.factor(2), cw.factor(4), cw.factor(100)), (0.5, 1.0, 1.0));
     assert!(Schedule::new(SchedulerType::CosineWithMinLr, 0, 10, 1.0, &kw).is_err());
 }
+
+#[test]
+fn sim_eval_takes_defaults_and_rejects_bad_values() {
+    let cfg = TrainConfig::from_yaml_str("framework: {name: VitOFT}\ntrainer: {sim_eval: {task: drawer-close-v3}}\n", "s.yaml").unwrap();
+    let sim = cfg.trainer.sim_eval.as_ref().unwrap();
+    assert_eq!((sim.task.as_str(), sim.episodes, sim.seed, sim.size, sim.execute, sim.ensemble), ("drawer-close-v3", 10, 1000, None, None, false));
+    let cfg = TrainConfig::from_yaml_with_overrides(
+        "framework: {name: VitOFT}\ntrainer: {sim_eval: {task: reach-v3, size: 64}}\n",
+        "s.yaml",
+        &[ov("trainer.sim_eval.episodes", "3")],
+    )
+    .unwrap();
+    assert_eq!(cfg.trainer.sim_eval.as_ref().unwrap().episodes, 3);
+    for (yaml, key) in [
+        ("trainer: {sim_eval: {task: reach-v3, episodes: 0}}", "trainer.sim_eval.episodes"),
+        ("trainer: {sim_eval: {task: ' '}}", "trainer.sim_eval.task"),
+        ("trainer: {sim_eval: {task: reach-v3, size: 0}}", "trainer.sim_eval.size"),
+        ("trainer: {sim_eval: {task: reach-v3, ensemble: true, execute: 2}}", "trainer.sim_eval.execute"),
+        ("trainer: {sim_eval: {task: reach-v3, episode: 2}}", "trainer.sim_eval.episode"),
+    ] {
+        let err = TrainConfig::from_yaml_str(&format!("framework: {{name: VitOFT}}\n{yaml}\n"), "s.yaml").unwrap_err().to_string();
+        assert!(err.contains(key), "{yaml} -> {err}");
+    }
+}

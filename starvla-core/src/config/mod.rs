@@ -24,7 +24,7 @@ pub use framework::{
 };
 pub use lora::{LoraConfig, LoraSave};
 pub use overrides::{Override, apply_override, parse_override_args};
-pub use trainer::{LossScale, OptimizerConfig, Schedule, SchedulerKwargs, SchedulerType, TrainerConfig};
+pub use trainer::{LossScale, OptimizerConfig, Schedule, SchedulerKwargs, SchedulerType, SimEvalConfig, TrainerConfig};
 
 use crate::error::{Error, Result};
 

@@ -57,6 +57,41 @@ pub struct TrainerConfig {
     /// Checkpoints are always safetensors here; `pt` is accepted and written as safetensors.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub save_format: Option<String>,
+    /// Closed-loop success in a starvla-sim task at every `eval_interval` (a starvla extension).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sim_eval: Option<SimEvalConfig>,
+}
+
+/// `trainer.sim_eval`: evaluate the policy closed loop in a starvla-sim task (`starvla-sim tasks`
+/// lists them) at every `eval_interval` and at the last step: `episodes` seeded episodes from
+/// `seed` upwards, the task's camera rendered at `size` (default: `datasets.vla_data.obs_image_size`),
+/// a new chunk every `execute` actions (default: the whole chunk) or ACT's temporal `ensemble`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimEvalConfig {
+    pub task: String,
+    #[serde(default = "d_sim_episodes")]
+    pub episodes: usize,
+    #[serde(default = "d_sim_seed")]
+    pub seed: u64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub size: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub execute: Option<usize>,
+    #[serde(default)]
+    pub ensemble: bool,
+    /// End episodes after this many steps if the task's horizon is longer (recorded in each
+    /// results.json): failed episodes cost the whole horizon of rendering.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_steps: Option<usize>,
+}
+
+fn d_sim_episodes() -> usize {
+    10
+}
+/// Evaluation seeds start far from the seeds demonstrations are usually recorded with (0 up).
+fn d_sim_seed() -> u64 {
+    1000
 }
 
 fn d_max_steps() -> u64 {
@@ -140,6 +175,22 @@ impl TrainerConfig {
             && f != "pt"
         {
             return bad("save_format", "expected `safetensors` (or `pt`, written as safetensors)");
+        }
+        if let Some(sim) = &self.sim_eval {
+            if sim.task.trim().is_empty() {
+                return bad("sim_eval.task", "names no task (`starvla-sim tasks` lists them)");
+            }
+            if sim.episodes == 0 {
+                return bad("sim_eval.episodes", "must be at least 1");
+            }
+            for (key, v) in [("size", sim.size), ("execute", sim.execute), ("max_steps", sim.max_steps)] {
+                if v == Some(0) {
+                    return bad(&format!("sim_eval.{key}"), "must be at least 1");
+                }
+            }
+            if sim.ensemble && sim.execute.is_some() {
+                return bad("sim_eval.execute", "temporal ensembling queries every step; set `execute` or `ensemble`, not both");
+            }
         }
         self.clip_norm()?;
         self.schedule()?;
