@@ -16,14 +16,16 @@ commands:
                                                render the policy camera after a seeded reset
   bench-render --task T --frames N [--size 224]
                                                print rendering speed (frames/s, one physics step per frame)
-  demo --task T --episodes N --out DIR [--seed S] [--size 224] [--codec av1|h264|png]
+  demo --task T --episodes N --out DIR [--seed S] [--size 224] [--codec av1|h264|png] [--max-seconds S]
                                                record scripted-expert demonstrations (LeRobot v3.0;
-                                               png: frames in the parquet, no FFmpeg needed)
+                                               png: frames in the parquet, no FFmpeg needed;
+                                               --max-seconds: start no episode after S s, keep those recorded)
   expert-check --task T --episodes N [--seed S]
                                                the scripted expert's success over seeds, no rendering
   eval --task T (--ckpt DIR | --server ws://HOST:PORT [--api-key KEY]) --episodes N --out DIR
-       [--seed S] [--size 224] [--videos K] [--ensemble] [--chunk C]
-                                               closed-loop evaluation";
+       [--seed S] [--size 224] [--videos K] [--ensemble] [--chunk C] [--max-steps M]
+                                               closed-loop evaluation (--max-steps: end episodes
+                                               before the task's horizon)";
 
 /// `--name value` options after the command.
 struct Options {
@@ -119,7 +121,7 @@ pub fn run(args: Vec<String>) -> Result<()> {
             Ok(())
         }
         "demo" => {
-            opts.check_known(&["task", "episodes", "out", "seed", "size", "codec"])?;
+            opts.check_known(&["task", "episodes", "out", "seed", "size", "codec", "max-seconds"])?;
             let default_codec = if cfg!(feature = "video") { "av1" } else { "png" };
             let codec = VideoCodec::parse(opts.get("codec").unwrap_or(default_codec)).map_err(|e| SimError::Input(format!("--codec: {e}")))?;
             let report = crate::demo::record(&crate::demo::DemoConfig {
@@ -129,6 +131,7 @@ pub fn run(args: Vec<String>) -> Result<()> {
                 size: opts.number("size", Some(224usize))?,
                 out: PathBuf::from(opts.required("out")?),
                 codec,
+                max_seconds: opts.get("max-seconds").map(|v| v.parse::<f64>()).transpose().map_err(|_| SimError::Input("--max-seconds: not a number".into()))?,
             })?;
             println!("{}", serde_json::to_string_pretty(&report).expect("json"));
             Ok(())
@@ -141,7 +144,7 @@ pub fn run(args: Vec<String>) -> Result<()> {
             Ok(())
         }
         "eval" => {
-            opts.check_known(&["task", "ckpt", "server", "api-key", "episodes", "out", "seed", "size", "videos", "ensemble", "chunk", "backend"])?;
+            opts.check_known(&["task", "ckpt", "server", "api-key", "episodes", "out", "seed", "size", "videos", "ensemble", "chunk", "backend", "max-steps"])?;
             let (ckpt, server) = (opts.get("ckpt"), opts.get("server"));
             let config = crate::eval::EvalConfig {
                 task: opts.required("task")?.to_string(),
@@ -153,6 +156,7 @@ pub fn run(args: Vec<String>) -> Result<()> {
                 execute: opts.get("chunk").map(|c| c.parse()).transpose().map_err(|_| SimError::Input("--chunk: not a number".into()))?,
                 out: PathBuf::from(opts.required("out")?),
                 checkpoint: ckpt.map(PathBuf::from),
+                max_steps: opts.get("max-steps").map(|c| c.parse()).transpose().map_err(|_| SimError::Input("--max-steps: not a number".into()))?,
             };
             // Options this build cannot honour fail before a checkpoint loads or a server is dialled.
             crate::eval::check_options(&config)?;

@@ -26,6 +26,9 @@ pub struct DemoConfig {
     pub out: PathBuf,
     /// How camera frames are stored: mp4 (AV1, H.264; needs the `video` feature) or PNG.
     pub codec: VideoCodec,
+    /// Wall-clock budget: no new episode starts after it, and what is recorded is kept (at least
+    /// one episode). `None`: until `episodes` are recorded.
+    pub max_seconds: Option<f64>,
 }
 
 /// What was recorded.
@@ -41,6 +44,8 @@ pub struct DemoReport {
     pub frames: usize,
     pub fps: u32,
     pub image_size: usize,
+    /// Fewer episodes than asked because `max_seconds` ran out.
+    pub stopped_by_time_limit: bool,
 }
 
 fn data_err(e: starvla_core::Error) -> SimError {
@@ -99,12 +104,21 @@ pub fn record(cfg: &DemoConfig) -> Result<DemoReport> {
         frames: 0,
         fps,
         image_size: cfg.size,
+        stopped_by_time_limit: false,
     };
+    let started = std::time::Instant::now();
     let mut seed = cfg.first_seed;
     // A broken expert must not loop for ever: give up after 10x the wanted episodes.
     let max_tries = cfg.episodes * 10;
     let mut tries = 0;
     while report.seeds.len() < cfg.episodes {
+        if let Some(limit) = cfg.max_seconds
+            && !report.seeds.is_empty()
+            && started.elapsed().as_secs_f64() >= limit
+        {
+            report.stopped_by_time_limit = true;
+            break;
+        }
         if tries == max_tries {
             return Err(SimError::Input(format!(
                 "{}: the expert succeeded on {} of {tries} seeds; stopped before {} episodes",

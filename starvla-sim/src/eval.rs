@@ -37,6 +37,15 @@ pub struct EvalConfig {
     pub out: PathBuf,
     /// The checkpoint evaluated (for the protocol).
     pub checkpoint: Option<PathBuf>,
+    /// Episode length cap below the task's horizon (recorded in the protocol); `None`: the horizon.
+    pub max_steps: Option<usize>,
+}
+
+impl EvalConfig {
+    /// The steps an episode may take: the task's horizon, or less if `max_steps` says so.
+    pub fn episode_length(&self, horizon: usize) -> usize {
+        self.max_steps.map_or(horizon, |m| m.min(horizon))
+    }
 }
 
 /// One episode's outcome.
@@ -156,7 +165,8 @@ fn episode(
         queue: Default::default(),
     };
     let mut queries = 0;
-    for step in 0..info.horizon {
+    let length = cfg.episode_length(info.horizon);
+    for step in 0..length {
         let image = tasks::observe(env, cam)?;
         if exec.needs_query() {
             let state = env.state();
@@ -185,7 +195,7 @@ fn episode(
             return Ok(EpisodeResult { seed, success: true, steps: step + 1, policy_queries: queries });
         }
     }
-    Ok(EpisodeResult { seed, success: false, steps: info.horizon, policy_queries: queries })
+    Ok(EpisodeResult { seed, success: false, steps: length, policy_queries: queries })
 }
 
 /// Writes `frames` as `path` (H.264 mp4) through the data crate's encoder.
@@ -234,6 +244,9 @@ pub fn evaluate(cfg: &EvalConfig, policy: &mut dyn Policy) -> Result<EvalReport>
     if cfg.episodes == 0 {
         return Err(SimError::Input("--episodes must be at least 1".into()));
     }
+    if cfg.max_steps == Some(0) {
+        return Err(SimError::Input("--max-steps must be at least 1".into()));
+    }
     check_options(cfg)?;
     let start = Instant::now();
     let mut env = tasks::make(&cfg.task)?;
@@ -262,7 +275,8 @@ pub fn evaluate(cfg: &EvalConfig, policy: &mut dyn Policy) -> Result<EvalReport>
         "instruction": info.instruction,
         "episodes": n,
         "seeds": results.iter().map(|r| r.seed).collect::<Vec<_>>(),
-        "horizon": info.horizon,
+        "horizon": cfg.episode_length(info.horizon),
+        "task_horizon": info.horizon,
         "image_size": [cfg.size, cfg.size],
         "camera": info.camera,
         "execution": if cfg.ensemble { serde_json::json!({"temporal_ensembling": true, "m": ENSEMBLE_M}) }

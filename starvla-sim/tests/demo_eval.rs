@@ -54,9 +54,9 @@ impl Policy for ReplayPolicy {
 fn demonstrations_replay_and_evaluate_to_success() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("demos");
-    let report = record(&DemoConfig { task: TASK.into(), episodes: 2, first_seed: 5, size: SIZE, out: data.clone(), codec: starvla_data::lerobot::writer::VideoCodec::Av1 }).unwrap();
+    let report = record(&DemoConfig { task: TASK.into(), episodes: 2, first_seed: 5, size: SIZE, out: data.clone(), codec: starvla_data::lerobot::writer::VideoCodec::Av1, max_seconds: None }).unwrap();
     assert_eq!(report.seeds, vec![5, 6]);
-    assert!(report.failed_seeds.is_empty());
+    assert!(report.failed_seeds.is_empty() && !report.stopped_by_time_limit);
 
     // Read back through starvla-data.
     let ds = LeRobotDataset::open(&data).unwrap();
@@ -106,6 +106,7 @@ fn demonstrations_replay_and_evaluate_to_success() {
             execute: None,
             out: out.clone(),
             checkpoint: None,
+            max_steps: None,
         };
         let r = evaluate(&cfg, &mut policy).unwrap();
         assert_eq!(r.successes, episodes_n, "ensemble={ensemble}: {:?}", r.episodes);
@@ -126,4 +127,38 @@ fn demonstrations_replay_and_evaluate_to_success() {
         let video = &r.videos[0];
         assert!(std::fs::metadata(video).unwrap().len() > 1000, "{}", video.display());
     }
+
+    // An episode cap below the horizon ends the episode there (a failure) and is in the protocol.
+    let out = dir.path().join("eval-capped");
+    let mut policy = ReplayPolicy { episodes, order: seeds, current: 0, step: 0, horizon: 4, ensemble: false };
+    let cfg = EvalConfig {
+        task: TASK.into(),
+        episodes: 1,
+        first_seed: 5,
+        size: SIZE,
+        videos: 0,
+        ensemble: false,
+        execute: None,
+        out: out.clone(),
+        checkpoint: None,
+        max_steps: Some(3),
+    };
+    let r = evaluate(&cfg, &mut policy).unwrap();
+    assert_eq!((r.successes, r.episodes[0].steps), (0, 3));
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    assert_eq!((json["protocol"]["horizon"].as_u64(), json["protocol"]["task_horizon"].as_u64()), (Some(3), Some(500)));
+}
+
+#[test]
+fn a_time_limit_keeps_the_episodes_recorded_so_far() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("demos");
+    let codec = starvla_data::lerobot::writer::VideoCodec::Png;
+    // A zero budget still records one episode, then stops and writes a readable dataset.
+    let report = record(&DemoConfig { task: TASK.into(), episodes: 3, first_seed: 5, size: 32, out: data.clone(), codec, max_seconds: Some(0.0) }).unwrap();
+    assert_eq!(report.seeds, vec![5]);
+    assert!(report.stopped_by_time_limit);
+    let ds = LeRobotDataset::open(&data).unwrap();
+    assert_eq!((ds.episodes().len(), ds.len()), (1, report.frames));
+    assert_eq!(read_report(&data).unwrap()["stopped_by_time_limit"], serde_json::json!(true));
 }

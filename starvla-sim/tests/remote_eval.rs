@@ -106,6 +106,7 @@ fn config(out: &Path, ckpt: Option<&Path>) -> EvalConfig {
         execute: None,
         out: out.to_path_buf(),
         checkpoint: ckpt.map(Path::to_path_buf),
+        max_steps: None,
     }
 }
 
