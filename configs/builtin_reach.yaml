@@ -1,10 +1,11 @@
-# The job `cargo run --release -p starvla-train` runs with no arguments (embedded in the binary).
+# The built-in reach task (no simulator needed): `starvla-train --config configs/builtin_reach.yaml`,
+# and what `starvla-train` runs with no arguments when built without the `sim` feature.
 # A VitOFT policy (small ViT + byte-text backbone, OFT head) learns, from random initialisation,
 # the built-in reach task: the image shows one block, the instruction says whether to pick it up
 # or touch its left or right side, and the 4-step action chunk (x, y, gripper) moves the end
 # effector there. Every key here is a StarVLA key except framework.vit (the small backbone's
 # sizes) and datasets.vla_data.action_norm.
-run_id: default-job
+run_id: builtin-reach
 run_root_dir: runs
 seed: 42
 

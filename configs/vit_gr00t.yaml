@@ -1,4 +1,4 @@
-# VitGR00T on the built-in reach task (as configs/default_job.yaml, with the GR00T head):
+# VitGR00T on the built-in reach task (as configs/builtin_reach.yaml, with the GR00T head):
 #   cargo run --release -p starvla-train -- --config configs/vit_gr00t.yaml
 # The GR00T N1.5 flow-matching DiT (StarVLA's QwenGR00T head) on the small ViT backbone. StarVLA's
 # keys and defaults; the DiT is scaled down from DiT-B (768 wide, 16 layers) for two CPU cores.

@@ -1,4 +1,4 @@
-# VitPI on the built-in reach task (as configs/default_job.yaml, with the PI head):
+# VitPI on the built-in reach task (as configs/builtin_reach.yaml, with the PI head):
 #   cargo run --release -p starvla-train -- --config configs/vit_pi.yaml
 # StarVLA's layer-wise cross-DiT (QwenPI / QwenFM; pi0-style flow matching) on the small ViT
 # backbone: DiT block i cross-attends backbone layer i; the DiT runs at the backbone width

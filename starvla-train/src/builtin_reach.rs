@@ -1,5 +1,6 @@
-//! The job `starvla-train` runs with no arguments: a VitOFT policy learns the built-in "reach"
-//! task from random initialisation, then is evaluated on held-out scenes.
+//! The built-in "reach" task, which needs no simulator and no dataset (`data_mix: builtin_reach`):
+//! a VitOFT policy learns it from random initialisation, then is evaluated on held-out scenes.
+//! Tests use it, and `starvla-train` runs it with no arguments when built without `sim`.
 //!
 //! The task: a 32x32 scene holds one coloured 8x8 block at a random cell; the instruction says
 //! what to do with it: "pick up the block" (go to it and close the gripper), "touch the left side
@@ -22,8 +23,8 @@ use starvla_models::frameworks::{AnyFramework, build};
 use crate::data::{InMemorySource, mix};
 use crate::trainer::{TrainOptions, action_mse, train};
 
-/// The embedded config (`configs/default_job.yaml`).
-pub const DEFAULT_CONFIG: &str = include_str!("../../configs/default_job.yaml");
+/// The built-in task's config (`configs/builtin_reach.yaml`).
+pub const BUILTIN_CONFIG: &str = include_str!("../../configs/builtin_reach.yaml");
 
 /// The name under which the built-in task appears as `datasets.vla_data.data_mix`.
 pub const BUILTIN_MIX: &str = "builtin_reach";

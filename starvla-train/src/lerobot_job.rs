@@ -8,11 +8,11 @@ use starvla_core::checkpoint::RunDir;
 use starvla_core::config::{TrainConfig, VitConfig};
 use starvla_core::{Error, Example, Framework, Result};
 use starvla_data::loader::{Loader, LoaderOptions};
-use starvla_data::mixture::{Mixture, vla_mixture};
+use starvla_data::mixture::{Mixture, MixtureEntry, MixtureOptions, vla_mixture};
 use starvla_models::frameworks::{AnyFramework, build};
 
 use crate::data::BatchSource;
-use crate::trainer::{TrainOptions, action_mse, train};
+use crate::trainer::{ClosedLoop, TrainOptions, action_mse, train_with_closed_loop};
 
 /// Batches of a mixture through the prefetching loader; batch `k` is batch `k % per_epoch` of
 /// epoch `k / per_epoch`, so a resumed run continues exactly where it stopped.
@@ -76,12 +76,47 @@ pub struct MixtureReport {
     pub steps: u64,
     pub first_loss: f64,
     pub final_loss: f64,
-    /// Action MSE (normalised units) on a batch drawn from the mixture with an unused epoch.
+    /// Action MSE (normalised units) on the held-out dataset when one was given, else on a batch
+    /// drawn from the mixture with an unused epoch.
     pub eval_action_mse: f64,
+    /// Whether `eval_action_mse` comes from held-out episodes.
+    pub eval_heldout: bool,
+    /// The closed-loop evaluation at the last step (`trainer.sim_eval`).
+    pub closed_loop: Option<ClosedLoop>,
+}
+
+/// At most this many held-out frames go into the final action error.
+const HELDOUT_FRAMES: u64 = 256;
+
+/// Samples of the held-out dataset `dir`, normalised with the training statistics.
+fn heldout_examples(dir: &std::path::Path, cfg: &starvla_core::config::VlaDataConfig, mixture: &Mixture, horizon: usize, seed: u64) -> Result<Vec<Example>> {
+    let tag = mixture.statistics.single_tag().ok_or_else(|| {
+        Error::Input("a held-out dataset needs a single-embodiment mixture (its statistics normalise it)".into())
+    })?;
+    let root = dir.parent().unwrap_or(std::path::Path::new("."));
+    let name = dir.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+    let entry = MixtureEntry { dataset: name, weight: 1.0, robot_type: tag.to_string() };
+    let mut options = MixtureOptions::from_config(cfg, horizon, seed);
+    options.stats = Some(mixture.statistics.tags.clone());
+    let heldout = Mixture::open(root, &[entry], cfg, &options)?;
+    let n = (heldout.len() as u64).min(HELDOUT_FRAMES);
+    (0..n).map(|i| heldout.get(0, i)).collect()
 }
 
 /// Trains the framework of `cfg` on its LeRobot mixture.
 pub fn run_mixture<AB: AutodiffBackend>(cfg: &TrainConfig, device: &AB::Device, options: &TrainOptions) -> Result<MixtureReport> {
+    run_mixture_with::<AB>(cfg, device, options, None)
+}
+
+/// [`run_mixture`], reporting the final action error on the dataset `heldout` (same embodiment,
+/// other episodes) when given. With `trainer.sim_eval` (and the `sim` feature) the policy is also
+/// evaluated closed loop at every `eval_interval`.
+pub fn run_mixture_with<AB: AutodiffBackend>(
+    cfg: &TrainConfig,
+    device: &AB::Device,
+    options: &TrainOptions,
+    heldout: Option<&std::path::Path>,
+) -> Result<MixtureReport> {
     let vla = cfg
         .datasets
         .vla_data
@@ -114,6 +149,13 @@ pub fn run_mixture<AB: AutodiffBackend>(cfg: &TrainConfig, device: &AB::Device, 
             ),
         ));
     }
+    #[cfg(not(feature = "sim"))]
+    if cfg.trainer.sim_eval.is_some() {
+        return Err(Error::Unsupported(
+            "trainer.sim_eval: closed-loop evaluation needs the `sim` feature of starvla-train (starvla-sim, MuJoCo)".into(),
+        ));
+    }
+    let heldout_batch = heldout.map(|dir| heldout_examples(dir, vla, &mixture, horizon, cfg.seed)).transpose()?;
     let run = RunDir::create(cfg.run_dir())?;
     run.write_config(&cfg)?;
     run.write_statistics(&mixture.statistics)?;
@@ -130,17 +172,48 @@ pub fn run_mixture<AB: AutodiffBackend>(cfg: &TrainConfig, device: &AB::Device, 
         model
     };
     let b = vla.per_device_batch_size.max(1);
-    let eval_batch = (0..b as u64).map(|i| mixture.get(u64::MAX, i)).collect::<Result<Vec<_>>>()?;
+    let eval_batch = match &heldout_batch {
+        Some(h) => h[..h.len().min(b)].to_vec(),
+        None => (0..b as u64).map(|i| mixture.get(u64::MAX, i)).collect::<Result<Vec<_>>>()?,
+    };
+    #[cfg(feature = "sim")]
+    let evaluator = crate::sim_eval::SimEvaluator::from_config(&cfg, &mixture.statistics, run.root())?
+        .map(|mut e| {
+            e.progress = options.progress;
+            e
+        });
+    #[cfg(feature = "sim")]
+    let mut hook = |step: u64, m: &<AnyFramework<AB> as AutodiffModule<AB>>::InnerModule| {
+        evaluator.as_ref().expect("hook only with an evaluator").evaluate(step, m)
+    };
+    #[cfg(feature = "sim")]
+    let hook: Option<crate::trainer::ClosedLoopHook<'_, _>> = if evaluator.is_some() { Some(&mut hook) } else { None };
+    #[cfg(not(feature = "sim"))]
+    let hook = None;
     let mut source = MixtureSource::new(mixture, LoaderOptions::from_config(vla, 0))?;
     let outcome = match crate::data::conversation_source(&cfg)? {
-        Some(vlm) => train::<AB, _>(&cfg, model, &mut crate::data::CoTrainSource::new(source, vlm), Some(&eval_batch), &run, options)?,
-        None => train::<AB, _>(&cfg, model, &mut source, Some(&eval_batch), &run, options)?,
+        Some(vlm) => train_with_closed_loop::<AB, _>(
+            &cfg,
+            model,
+            &mut crate::data::CoTrainSource::new(source, vlm),
+            Some(&eval_batch),
+            &run,
+            options,
+            hook,
+        )?,
+        None => train_with_closed_loop::<AB, _>(&cfg, model, &mut source, Some(&eval_batch), &run, options, hook)?,
     };
-    Ok(MixtureReport {
+    let final_batch = heldout_batch.as_deref().unwrap_or(&eval_batch);
+    let report = MixtureReport {
         run_dir: run.root().to_path_buf(),
         steps: outcome.steps,
         first_loss: outcome.history.first().map_or(f64::NAN, |l| l.loss),
         final_loss: outcome.history.last().map_or(f64::NAN, |l| l.loss),
-        eval_action_mse: action_mse(&outcome.model.valid(), &eval_batch)?,
-    })
+        eval_action_mse: action_mse(&outcome.model.valid(), final_batch)?,
+        eval_heldout: heldout_batch.is_some(),
+        closed_loop: outcome.history.iter().rev().find_map(|l| l.closed_loop.clone()),
+    };
+    let path = run.root().join("report.json");
+    starvla_core::atomic::write_atomic(&path, serde_json::to_string_pretty(&report).expect("json").as_bytes())?;
+    Ok(report)
 }

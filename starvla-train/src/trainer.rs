@@ -36,7 +36,27 @@ pub struct LogLine {
     /// Action MSE on the held-out batch (normalised units), at evaluation steps.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub eval_action_mse: Option<f64>,
+    /// Closed-loop success in the simulator (`trainer.sim_eval`), at evaluation steps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub closed_loop: Option<ClosedLoop>,
 }
+
+/// One closed-loop evaluation: seeded episodes of a simulator task driven by the model.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ClosedLoop {
+    pub task: String,
+    pub episodes: usize,
+    pub successes: usize,
+    pub success_rate: f64,
+    /// 95% Wilson score interval of the success rate.
+    pub ci95: [f64; 2],
+    /// The evaluation's `results.json` (protocol and every episode).
+    pub results: std::path::PathBuf,
+}
+
+/// Called at every evaluation step with the step and the model (no autodiff): closed-loop
+/// evaluation (`crate::sim_eval`).
+pub type ClosedLoopHook<'a, IM> = &'a mut dyn FnMut(u64, &IM) -> Result<ClosedLoop>;
 
 /// Knobs that are not part of the StarVLA config.
 #[derive(Debug, Clone, Default)]
@@ -137,6 +157,24 @@ pub fn train<AB, M>(
     eval_batch: Option<&[Example]>,
     run: &RunDir,
     options: &TrainOptions,
+) -> Result<TrainOutcome<M>>
+where
+    AB: AutodiffBackend,
+    M: AutodiffModule<AB> + Framework<AB>,
+    M::InnerModule: Framework<AB::InnerBackend>,
+{
+    train_with_closed_loop::<AB, M>(cfg, model, data, eval_batch, run, options, None)
+}
+
+/// [`train`], with `closed_loop` run at every evaluation step (`trainer.sim_eval`).
+pub fn train_with_closed_loop<AB, M>(
+    cfg: &TrainConfig,
+    model: M,
+    data: &mut dyn BatchSource,
+    eval_batch: Option<&[Example]>,
+    run: &RunDir,
+    options: &TrainOptions,
+    mut closed_loop: Option<ClosedLoopHook<'_, M::InnerModule>>,
 ) -> Result<TrainOutcome<M>>
 where
     AB: AutodiffBackend,
@@ -284,11 +322,18 @@ where
         let lr_now = t.base_lr() * factor;
         let eval_now = done % t.eval_interval == 0 || done == max_steps;
         let log_now = done % t.logging_frequency == 0 || done == max_steps;
-        let eval_action_mse = match (eval_now, eval_batch) {
-            (true, Some(batch)) => Some(action_mse(&model.valid(), batch)?),
-            _ => None,
+        let (eval_action_mse, closed_loop_now) = if eval_now && (eval_batch.is_some() || closed_loop.is_some()) {
+            let valid = model.valid();
+            let mse = eval_batch.map(|b| action_mse(&valid, b)).transpose()?;
+            let sim = match closed_loop.as_mut() {
+                Some(hook) => Some(hook(done, &valid)?),
+                None => None,
+            };
+            (mse, sim)
+        } else {
+            (None, None)
         };
-        if log_now || eval_action_mse.is_some() {
+        if log_now || eval_action_mse.is_some() || closed_loop_now.is_some() {
             let elapsed = last_log.0.elapsed().as_secs_f64().max(1e-9);
             let samples = (done - last_log.1) as f64 * (batch_size as u64 * accum) as f64;
             let line = LogLine {
@@ -305,6 +350,7 @@ where
                 grad_norm: stats.grad_norm,
                 samples_per_s: samples / elapsed,
                 eval_action_mse,
+                closed_loop: closed_loop_now.clone(),
             };
             last_log = (Instant::now(), done);
             let mut f = std::fs::OpenOptions::new()
@@ -320,8 +366,14 @@ where
             objective,
             lr_now,
             rate,
-            &eval_action_mse.map_or(String::new(), |m| format!("  eval action MSE {m:.4}")),
-            log_now,
+            &format!(
+                "{}{}",
+                eval_action_mse.map_or(String::new(), |m| format!("  eval action MSE {m:.4}")),
+                closed_loop_now
+                    .as_ref()
+                    .map_or(String::new(), |c| format!("  closed loop {}/{} on {}", c.successes, c.episodes, c.task))
+            ),
+            log_now || closed_loop_now.is_some(),
         );
         if done % t.save_interval == 0 || done == max_steps {
             let (weights, adapters) = checkpoint_tensors::<AB, M>(cfg, &model, &opt.groups);

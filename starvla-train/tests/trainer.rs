@@ -9,7 +9,7 @@ use starvla_core::tensor_io::{LoadOptions, collect_params, load_module};
 use starvla_core::{Example, Matrix, Result};
 use starvla_models::frameworks::{AnyFramework, build};
 use starvla_train::data::BatchSource;
-use starvla_train::default_job::reach_example;
+use starvla_train::builtin_reach::reach_example;
 use starvla_train::trainer::{TrainOptions, train};
 
 type AB = Autodiff<NdArray<f32>>;

@@ -1,4 +1,4 @@
-//! The whole path on the default job, shortened: embedded YAML -> framework from the registry ->
+//! The whole path on the built-in reach job, shortened: embedded YAML -> framework from the registry ->
 //! training -> StarVLA run directory -> reload the checkpoint and reproduce the predictions.
 
 use burn::backend::{Autodiff, NdArray};
@@ -8,17 +8,17 @@ use starvla_core::statistics::DatasetStatistics;
 use starvla_core::tensor_io::{LoadOptions, TensorSource, load_module};
 use starvla_core::Framework;
 use starvla_models::frameworks::build;
-use starvla_train::default_job::{DEFAULT_CONFIG, ROBOT_TAG, reach_example, run_builtin};
+use starvla_train::builtin_reach::{BUILTIN_CONFIG, ROBOT_TAG, reach_example, run_builtin};
 use starvla_train::trainer::TrainOptions;
 
 #[test]
-fn default_job_runs_end_to_end_and_its_checkpoint_reloads() {
+fn builtin_reach_job_runs_end_to_end_and_its_checkpoint_reloads() {
     let tmp = tempfile::tempdir().unwrap();
-    let steps = std::env::var("STARVLA_TEST_DEFAULT_JOB_STEPS").unwrap_or_else(|_| "40".into());
+    let steps = std::env::var("STARVLA_TEST_BUILTIN_STEPS").unwrap_or_else(|_| "40".into());
     let ov = |k: &str, v: &str| Override { key: k.into(), value: v.into() };
     let cfg = TrainConfig::from_yaml_with_overrides(
-        DEFAULT_CONFIG,
-        "default_job.yaml",
+        BUILTIN_CONFIG,
+        "builtin_reach.yaml",
         &[
             ov("run_root_dir", tmp.path().to_str().unwrap()),
             ov("trainer.max_train_steps", &steps),
