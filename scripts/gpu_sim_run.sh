@@ -34,39 +34,46 @@ ls -la bin | tee logs/bins.txt
 MT10="reach-v3 push-v3 pick-place-v3 door-open-v3 drawer-open-v3 drawer-close-v3 button-press-topdown-v3 peg-insert-side-v3 window-open-v3 window-close-v3"
 if [ "$STAGE" = train ] || [ "$STAGE" = all ]; then
 # 1. LoRA against full fine-tuning, alone on the GPU (the sampler reads nvidia-smi's total).
+#    LORA=0 skips it.
 stamp "lora memory"
-for m in lora full; do timeout 120 ./bin/starvla-lora-memory --mode $m --steps 3 > logs/lora_$m.json 2> logs/lora_$m.log; echo "rc $?" >> logs/lora_$m.log; done
-cat logs/lora_*.json
+for m in $([ "${LORA:-1}" = 1 ] && echo lora full); do timeout 120 ./bin/starvla-lora-memory --mode $m --steps 3 > logs/lora_$m.json 2> logs/lora_$m.log; echo "rc $?" >> logs/lora_$m.log; done
+cat logs/lora_*.json 2>/dev/null
 
 # 2. Rendering speed at the training resolutions (and 224).
 stamp "render bench"
 for s in 64 224; do ./bin/starvla-sim bench-render --task pick-place-v3 --frames 300 --size $s; done 2>&1 | tee logs/render.txt
 for s in 112 224; do ./bin/starvla-sim bench-render --task AlohaTransferCube-v0 --frames 300 --size $s; done 2>&1 | tee -a logs/render.txt
 
-# 3. Demonstrations (PNG cameras: this build links no FFmpeg).
+# 3. Demonstrations (PNG cameras: this build links no FFmpeg). All processes share one GPU for
+#    rendering (~400 frames/s in all), so each stops starting episodes after DEMO_S seconds and
+#    keeps what it recorded; the mixtures list only the datasets that were written.
 stamp "demos"
 for t in $MT10; do
-  timeout ${DEMO_S:-150} ./bin/starvla-sim demo --task $t --episodes 50 --size 64 --codec png --out data/metaworld/$t > logs/demo_$t.json 2>&1 &
+  timeout $(( ${DEMO_S:-200} + 90 )) ./bin/starvla-sim demo --task $t --episodes ${MT10_DEMOS:-30} --size 64 --codec png --max-seconds ${DEMO_S:-200} --out data/metaworld/$t > logs/demo_$t.json 2>&1 &
 done
 for k in $([ "${ALOHA:-1}" = 1 ] && echo 0 1 2 3); do
-  timeout ${DEMO_S:-150} ./bin/starvla-sim demo --task AlohaTransferCube-v0 --episodes 25 --seed $((k * 200)) --size 112 --codec png --out data/aloha/tc$k > logs/demo_aloha$k.json 2>&1 &
+  timeout $(( ${DEMO_S:-200} + 90 )) ./bin/starvla-sim demo --task AlohaTransferCube-v0 --episodes ${ALOHA_DEMOS:-20} --seed $((k * 200)) --size 112 --codec png --max-seconds ${DEMO_S:-200} --out data/aloha/tc$k > logs/demo_aloha$k.json 2>&1 &
 done
 wait
 python3 - <<'PY'
-import json
-mix = {"mt10": [[t, 1.0, "sawyer"] for t in "reach-v3 push-v3 pick-place-v3 door-open-v3 drawer-open-v3 drawer-close-v3 button-press-topdown-v3 peg-insert-side-v3 window-open-v3 window-close-v3".split()]}
-json.dump(mix, open("data/metaworld/mixtures.json", "w"))
-json.dump({"aloha": [[f"tc{k}", 1.0, "aloha"] for k in range(4)]}, open("data/aloha/mixtures.json", "w"))
+import json, os
+def done(root, names):
+    return [n for n in names if os.path.exists(f"{root}/{n}/meta/starvla_sim.json")]
+mt10 = done("data/metaworld", "reach-v3 push-v3 pick-place-v3 door-open-v3 drawer-open-v3 drawer-close-v3 button-press-topdown-v3 peg-insert-side-v3 window-open-v3 window-close-v3".split())
+json.dump({"mt10": [[t, 1.0, "sawyer"] for t in mt10]}, open("data/metaworld/mixtures.json", "w"))
+json.dump({"aloha": [[t, 1.0, "aloha"] for t in done("data/aloha", [f"tc{k}" for k in range(4)])]}, open("data/aloha/mixtures.json", "w"))
+print("mt10 datasets:", len(mt10))
 PY
-grep -h '"frames"\|"task"' logs/demo_*.json | paste - - | head -20
+grep -h '"frames"\|"task"\|stopped_by' logs/demo_*.json | paste - - - | head -20
 stamp "demos done"
 
 # 4. Training, both on the GPU at once.
 for c in mt10 $([ "${ALOHA:-1}" = 1 ] && echo aloha); do
-  timeout ${TRAIN_S:-400} ./bin/starvla-train --config $DIST/../configs/vit_oft_$c.yaml --backend cuda > logs/train_$c.log 2>&1 &
+  timeout ${TRAIN_S:-400} ./bin/starvla-train --config $DIST/../configs/vit_oft_$c.yaml --backend cuda ${TRAIN_ARGS:-} > logs/train_$c.log 2>&1 &
 done
 wait
 stamp "training done"
+grep -h "starvla-train: error" logs/train_*.log
 tail -c 1500 logs/train_mt10.log; tail -c 1500 logs/train_aloha.log
 ls runs/*/checkpoints | head -30
 tar czf "$OUT/train_logs.tar.gz" logs runs/*/metrics.jsonl runs/*/summary.jsonl runs/*/*.png data/*/mixtures.json data/*/*/meta/info.json
@@ -80,7 +87,8 @@ if [ "$STAGE" = eval ] || [ "$STAGE" = all ]; then
 # 5. Closed-loop evaluation on unseen seeds (policy on the CPU in-process, rendering on the GPU).
 # 50 episodes per MT10 task (seeds 1000-1049) and 100 ALOHA episodes (1000-1099), in pieces of
 # 25 and 10 so that the processes share the cores.
-for t in $MT10; do
+# EVAL_TASKS: a subset of MT10 (e.g. the tasks a cut-off run did not finish).
+for t in ${EVAL_TASKS:-$MT10}; do
   for k in 0 1; do
     timeout ${EVAL_S:-420} ./bin/starvla-sim eval --task $t --ckpt runs/vit-oft-mt10 --episodes 25 --seed $((1000 + 25 * k)) --size 64 --out eval/$t-$k > logs/eval_$t-$k.log 2>&1 &
   done
