@@ -156,6 +156,12 @@ pub fn run_mixture_with<AB: AutodiffBackend>(
         ));
     }
     let heldout_batch = heldout.map(|dir| heldout_examples(dir, vla, &mixture, horizon, cfg.seed)).transpose()?;
+    // A wrong simulator task fails here, before the run directory exists.
+    #[cfg(feature = "sim")]
+    let evaluator = crate::sim_eval::SimEvaluator::from_config(&cfg, &mixture.statistics, &cfg.run_dir())?.map(|mut e| {
+        e.progress = options.progress;
+        e
+    });
     let run = RunDir::create(cfg.run_dir())?;
     run.write_config(&cfg)?;
     run.write_statistics(&mixture.statistics)?;
@@ -176,12 +182,6 @@ pub fn run_mixture_with<AB: AutodiffBackend>(
         Some(h) => h[..h.len().min(b)].to_vec(),
         None => (0..b as u64).map(|i| mixture.get(u64::MAX, i)).collect::<Result<Vec<_>>>()?,
     };
-    #[cfg(feature = "sim")]
-    let evaluator = crate::sim_eval::SimEvaluator::from_config(&cfg, &mixture.statistics, run.root())?
-        .map(|mut e| {
-            e.progress = options.progress;
-            e
-        });
     #[cfg(feature = "sim")]
     let mut hook = |step: u64, m: &<AnyFramework<AB> as AutodiffModule<AB>>::InnerModule| {
         evaluator.as_ref().expect("hook only with an evaluator").evaluate(step, m)

@@ -64,6 +64,21 @@ fn default_job_runs_shortened_and_reuses_its_demonstrations() {
     assert!(out.status.success(), "{stderr}");
     assert!(stderr.contains("reusing 1 demonstrations of button-press-topdown-v3") && !stderr.contains("recording"), "{stderr}");
     assert!(dir.path().join("runs/again/report.json").is_file());
+
+    // The same config from its file, on those demonstrations, asked to evaluate in a task whose
+    // actions do not fit the data: an error before the run directory is made.
+    let out = Command::new(env!("CARGO_BIN_EXE_starvla-train"))
+        .current_dir(dir.path())
+        .env_remove("STARVLA_DEMOS")
+        .env("STARVLA_MAX_STEPS", "1")
+        .args(["--config", concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/default_job.yaml")])
+        .args(["--trainer.sim_eval.task", "AlohaTransferCube-v0", "--run_id", "wrong"])
+        .output()
+        .unwrap();
+    let stderr = text(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("trainer.sim_eval.task") && stderr.contains("14-D") && stderr.contains("`sawyer` has 4"), "{stderr}");
+    assert!(!dir.path().join("runs/wrong").exists());
 }
 
 #[test]
