@@ -164,7 +164,6 @@ impl<B: Backend, F: Framework<B>> Policy for FrameworkPolicy<'_, B, F> {
 pub struct CheckpointPolicy {
     framework: AnyFramework<Cpu>,
     spec: PolicySpec,
-    config: TrainConfig,
     root: PathBuf,
     step: u64,
 }
@@ -191,7 +190,7 @@ impl CheckpointPolicy {
                 report.missing
             )));
         }
-        Ok(Self { framework, spec, config, root: root.to_path_buf(), step })
+        Ok(Self { framework, spec, root: root.to_path_buf(), step })
     }
 }
 
@@ -204,7 +203,7 @@ impl Policy for CheckpointPolicy {
             "framework": self.framework.name(),
             "action_horizon": self.framework.action_horizon(),
             "robot_tag": self.spec.robot_tag(),
-            "include_state": self.config.datasets.vla_data.as_ref().is_some_and(|v| v.include_state),
+            "include_state": self.spec.include_state,
         })
     }
 

@@ -158,10 +158,7 @@ pub fn run_mixture_with<AB: AutodiffBackend>(
     let heldout_batch = heldout.map(|dir| heldout_examples(dir, vla, &mixture, horizon, cfg.seed)).transpose()?;
     // A wrong simulator task fails here, before the run directory exists.
     #[cfg(feature = "sim")]
-    let evaluator = crate::sim_eval::SimEvaluator::from_config(&cfg, &mixture.statistics, &cfg.run_dir())?.map(|mut e| {
-        e.progress = options.progress;
-        e
-    });
+    let evaluator = crate::sim_eval::SimEvaluator::from_config(&cfg, &mixture.statistics, &cfg.run_dir(), options.progress)?;
     let run = RunDir::create(cfg.run_dir())?;
     run.write_config(&cfg)?;
     run.write_statistics(&mixture.statistics)?;
@@ -183,11 +180,11 @@ pub fn run_mixture_with<AB: AutodiffBackend>(
         None => (0..b as u64).map(|i| mixture.get(u64::MAX, i)).collect::<Result<Vec<_>>>()?,
     };
     #[cfg(feature = "sim")]
-    let mut hook = |step: u64, m: &<AnyFramework<AB> as AutodiffModule<AB>>::InnerModule| {
-        evaluator.as_ref().expect("hook only with an evaluator").evaluate(step, m)
-    };
+    let mut hook = evaluator
+        .as_ref()
+        .map(|e| move |step: u64, m: &<AnyFramework<AB> as AutodiffModule<AB>>::InnerModule| e.evaluate(step, m));
     #[cfg(feature = "sim")]
-    let hook: Option<crate::trainer::ClosedLoopHook<'_, _>> = if evaluator.is_some() { Some(&mut hook) } else { None };
+    let hook = hook.as_mut().map(|h| h as crate::trainer::ClosedLoopHook<'_, _>);
     #[cfg(not(feature = "sim"))]
     let hook = None;
     let mut source = MixtureSource::new(mixture, LoaderOptions::from_config(vla, 0))?;

@@ -125,16 +125,17 @@ fn print_mixture_report(r: &starvla_train::lerobot_job::MixtureReport) {
 }
 
 fn run(args: &[String]) -> Result<()> {
+    // Only the simulator's default job fills in `--make-demos`.
+    #[cfg_attr(not(feature = "sim"), allow(unused_mut))]
     let mut cli = parse_cli(args)?;
     let overrides = parse_override_args(&cli.overrides)?;
     let cfg = match &cli.config {
         Some(path) => TrainConfig::load(std::path::Path::new(path), &overrides)?,
         #[cfg(feature = "sim")]
         None => {
-            use starvla_train::default_job::{DEFAULT_CONFIG, DEFAULT_DEMOS, DEFAULT_HELDOUT_DEMOS};
+            use starvla_train::default_job::{DEFAULT_CONFIG, DEFAULT_DEMOS};
             let cfg = TrainConfig::from_yaml_with_overrides(DEFAULT_CONFIG, "configs/default_job.yaml (embedded)", &overrides)?;
             let demos = *cli.make_demos.get_or_insert(DEFAULT_DEMOS);
-            cli.heldout_demos.get_or_insert(DEFAULT_HELDOUT_DEMOS);
             let (task, episodes) = cfg.trainer.sim_eval.as_ref().map_or(("?", 0), |s| (s.task.as_str(), s.episodes));
             eprintln!(
                 "starvla-train: no --config given, running the embedded default job: the simulator's expert \
@@ -187,7 +188,7 @@ fn run(args: &[String]) -> Result<()> {
             if builtin {
                 return Err(Error::config("command line", "--make-demos", "the builtin_reach task makes its own data"));
             }
-            let request = starvla_train::sim_demos::DemoRequest { episodes: n, heldout: cli.heldout_demos.unwrap_or(2) };
+            let request = starvla_train::sim_demos::DemoRequest { episodes: n, heldout: cli.heldout_demos.unwrap_or(starvla_train::default_job::DEFAULT_HELDOUT_DEMOS) };
             starvla_train::sim_demos::prepare(&cfg, request, true)?.heldout
         }
         None => None,

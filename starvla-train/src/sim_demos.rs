@@ -140,7 +140,7 @@ pub fn prepare(cfg: &TrainConfig, request: DemoRequest, progress: bool) -> Resul
     if request.episodes == 0 {
         return Err(Error::Input("--make-demos: at least one episode".into()));
     }
-    let size = sim.size.or_else(|| vla.obs_image_size.map(|[h, _]| h)).unwrap_or(224);
+    let size = crate::sim_eval::camera_size(cfg);
     if let Some([h, w]) = vla.obs_image_size
         && h != w
     {

@@ -24,7 +24,18 @@ pub struct SimEvaluator {
     size: usize,
     root: PathBuf,
     /// Say on stderr when an evaluation starts (it renders for a while on a CPU).
-    pub progress: bool,
+    progress: bool,
+}
+
+/// The square camera size the simulator renders for `cfg`: `trainer.sim_eval.size`, else the
+/// data's `obs_image_size` height, else 224.
+pub fn camera_size(cfg: &TrainConfig) -> usize {
+    cfg.trainer
+        .sim_eval
+        .as_ref()
+        .and_then(|s| s.size)
+        .or_else(|| cfg.datasets.vla_data.as_ref().and_then(|v| v.obs_image_size).map(|[h, _]| h))
+        .unwrap_or(224)
 }
 
 fn sim_error(e: starvla_sim::SimError) -> Error {
@@ -34,7 +45,7 @@ fn sim_error(e: starvla_sim::SimError) -> Error {
 impl SimEvaluator {
     /// `None` when the config has no `trainer.sim_eval`. Errors before any step if the task is
     /// unknown, its assets are missing, or its actions do not match the training data.
-    pub fn from_config(cfg: &TrainConfig, stats: &DatasetStatistics, run_root: &Path) -> Result<Option<Self>> {
+    pub fn from_config(cfg: &TrainConfig, stats: &DatasetStatistics, run_root: &Path, progress: bool) -> Result<Option<Self>> {
         let Some(sim) = cfg.trainer.sim_eval.clone() else {
             return Ok(None);
         };
@@ -54,11 +65,7 @@ impl SimEvaluator {
                 ),
             ));
         }
-        let size = sim
-            .size
-            .or_else(|| cfg.datasets.vla_data.as_ref().and_then(|v| v.obs_image_size).map(|[h, _]| h))
-            .unwrap_or(224);
-        Ok(Some(Self { cfg: sim, spec, size, root: run_root.to_path_buf(), progress: false }))
+        Ok(Some(Self { cfg: sim, spec, size: camera_size(cfg), root: run_root.to_path_buf(), progress }))
     }
 
     /// The task evaluated.

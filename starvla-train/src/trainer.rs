@@ -325,10 +325,7 @@ where
         let (eval_action_mse, closed_loop_now) = if eval_now && (eval_batch.is_some() || closed_loop.is_some()) {
             let valid = model.valid();
             let mse = eval_batch.map(|b| action_mse(&valid, b)).transpose()?;
-            let sim = match closed_loop.as_mut() {
-                Some(hook) => Some(hook(done, &valid)?),
-                None => None,
-            };
+            let sim = closed_loop.as_mut().map(|hook| hook(done, &valid)).transpose()?;
             (mse, sim)
         } else {
             (None, None)
