@@ -95,6 +95,12 @@ grep -h '"frames"\|"task"\|stopped_by' logs/demo_*.json | paste - - - | head -20
 stamp "demos done"
 
 # 4. Training, both on the GPU at once (TRAIN_ARGS for both, TRAIN_ARGS_MT10 / _ALOHA for one).
+#    TRAIN_END=N: training stops N seconds after this script started (whatever the demonstrations
+#    took), so that the call ends inside its time limit; else after TRAIN_S seconds.
+if [ -n "${TRAIN_END:-}" ]; then
+  TRAIN_S=$(( TRAIN_END - ($(date +%s) - T0) )); [ $TRAIN_S -lt 60 ] && TRAIN_S=60
+  stamp "training for at most $TRAIN_S s"
+fi
 [ "${MT10_RUN:-1}" = 1 ] && timeout ${TRAIN_S:-400} ./bin/starvla-train --config $DIST/../configs/vit_oft_mt10.yaml --backend cuda ${TRAIN_ARGS:-} ${TRAIN_ARGS_MT10:-} > logs/train_mt10.log 2>&1 &
 pids="$!"
 if [ "${ALOHA:-1}" = 1 ]; then
@@ -108,7 +114,10 @@ tail -c 1500 logs/train_mt10.log; tail -c 1500 logs/train_aloha.log
 ls runs/*/checkpoints | head -30
 tar czf "$OUT/train_logs.tar.gz" logs runs/*/metrics.jsonl runs/*/summary.jsonl runs/*/*.png data/*/mixtures.json data/*/*/meta/info.json
 for r in vit-oft-mt10 vit-oft-aloha; do
-  m=$(ls -t runs/$r/checkpoints/*_model.safetensors 2>/dev/null | head -1)
+  # The last completed save (summary.jsonl's last line): a save cut off by the timeout may have
+  # left a newer model file that no summary line names.
+  st=$(python3 -c "import json,sys; l=[json.loads(x) for x in open(sys.argv[1]) if x.strip()]; print(max(x['steps'] for x in l))" runs/$r/summary.jsonl 2>/dev/null)
+  m=$([ -n "$st" ] && ls runs/$r/checkpoints/steps_${st}_model.safetensors 2>/dev/null)
   [ -n "$m" ] && tar czf "$OUT/ckpt_$r.tar.gz" runs/$r/config*.yaml runs/$r/summary.jsonl runs/$r/dataset_statistics.json "$m"
 done
 fi
