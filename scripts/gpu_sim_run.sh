@@ -76,8 +76,10 @@ for t in $([ "${MT10_RUN:-1}" = 1 ] && echo $MT10); do
   timeout $(( ${DEMO_S:-200} + 90 )) ./bin/starvla-sim demo --task $t --episodes ${MT10_DEMOS:-30} --size 64 --codec png --max-seconds ${DEMO_S:-200} --out data/metaworld/$t > logs/demo_$t.json 2>&1 &
   pids="$pids $!"
 done
-for k in $([ "${ALOHA:-1}" = 1 ] && echo 0 1 2 3); do
-  timeout $(( ${DEMO_S:-200} + 90 )) ./bin/starvla-sim demo --task AlohaTransferCube-v0 --episodes ${ALOHA_DEMOS:-25} --seed $((k * 200)) --size 112 --codec png --max-seconds ${DEMO_S:-200} --out data/aloha/tc$k > logs/demo_aloha$k.json 2>&1 &
+# ALOHA_PROCS processes (at most 8) of ALOHA_DEMOS episodes each, on seeds k*100.. (the
+# evaluation's seeds start at 1000).
+for k in $([ "${ALOHA:-1}" = 1 ] && seq 0 $(( ${ALOHA_PROCS:-4} - 1 ))); do
+  timeout $(( ${DEMO_S:-200} + 90 )) ./bin/starvla-sim demo --task AlohaTransferCube-v0 --episodes ${ALOHA_DEMOS:-25} --seed $((k * 100)) --size 112 --codec png --max-seconds ${DEMO_S:-200} --out data/aloha/tc$k > logs/demo_aloha$k.json 2>&1 &
   pids="$pids $!"
 done
 # (only these: an MT10_CKPT_TAR evaluation may still be running)
@@ -88,7 +90,7 @@ def done(root, names):
     return [n for n in names if os.path.exists(f"{root}/{n}/meta/starvla_sim.json")]
 mt10 = done("data/metaworld", os.environ["MT10"].split())
 json.dump({"mt10": [[t, 1.0, "sawyer"] for t in mt10]}, open("data/metaworld/mixtures.json", "w"))
-json.dump({"aloha": [[t, 1.0, "aloha"] for t in done("data/aloha", [f"tc{k}" for k in range(4)])]}, open("data/aloha/mixtures.json", "w"))
+json.dump({"aloha": [[t, 1.0, "aloha"] for t in done("data/aloha", [f"tc{k}" for k in range(8)])]}, open("data/aloha/mixtures.json", "w"))
 print("mt10 datasets:", len(mt10))
 PY
 grep -h '"frames"\|"task"\|stopped_by' logs/demo_*.json | paste - - - | head -20
