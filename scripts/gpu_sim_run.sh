@@ -131,6 +131,12 @@ if [ "$STAGE" = eval ] || [ "$STAGE" = all ]; then
 # EVAL_TASKS: a subset of MT10 (e.g. the tasks a cut-off run did not finish); EVAL_TASKS=none: no
 # MT10. ALOHA_ENSEMBLE=1 adds the same 100 ALOHA episodes with ACT's temporal ensembling.
 export RAYON_NUM_THREADS=1
+# EVAL_END=N: the evaluations stop N seconds after this script started (with `all`, whatever
+# training took); else after EVAL_S seconds.
+if [ -n "${EVAL_END:-}" ]; then
+  EVAL_S=$(( EVAL_END - ($(date +%s) - T0) )); [ $EVAL_S -lt 30 ] && EVAL_S=30
+  stamp "evaluating for at most $EVAL_S s"
+fi
 [ "${EVAL_TASKS:-}" = none ] || [ "${MT10_RUN:-1}" = 0 ] || mt10_eval runs/vit-oft-mt10
 for k in $([ "${ALOHA:-1}" = 1 ] && echo 0 1 2 3 4 5 6 7 8 9); do
   timeout ${EVAL_S:-420} ./bin/starvla-sim eval --task AlohaTransferCube-v0 --ckpt runs/vit-oft-aloha --episodes 10 --seed $((1000 + 10 * k)) --size 112 --chunk 10 --out $E/aloha-$k > $E/logs/eval_aloha-$k.log 2>&1 &
