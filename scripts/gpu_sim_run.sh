@@ -29,14 +29,20 @@ ldconfig
 export MUJOCO_GL=egl STARVLA_MUJOCO_DIR=$D/mujoco
 # results.json records the commit the binaries came from (packed by pack_gpu_dist.sh).
 [ -f $DIST/COMMIT ] && export STARVLA_COMMIT=$(cat $DIST/COMMIT)
-if [ "$STAGE" != eval ]; then rm -rf data runs logs eval; fi
+# Each call's evaluation results are its own (they come back in this call's archive).
+rm -rf eval
+if [ "$STAGE" != eval ]; then rm -rf data runs logs; fi
 mkdir -p logs data/metaworld data/aloha
 MT10="reach-v3 push-v3 pick-place-v3 door-open-v3 drawer-open-v3 drawer-close-v3 button-press-topdown-v3 peg-insert-side-v3 window-open-v3 window-close-v3"
-# Evaluation results and logs go straight to $OUT (results.json is rewritten after every episode),
-# so a call cut off by its time limit still returns every finished episode. One CPU thread per
-# process: 20-40 processes share the 16 cores.
-E=$OUT/eval
+# Evaluation results and logs go to eval/ (results.json is rewritten after every episode), and a
+# loop snapshots eval/ into $OUT/eval_results.tar.gz every 15 s: a call cut off by its time limit
+# still returns every finished episode, and one archive stays inside the device tool's 8 returned
+# files (a folder of 20-40 results.json does not). One CPU thread per process: 20-40 processes
+# share the 16 cores.
+E=$D/eval
 mkdir -p $E/logs
+( while sleep 15; do tar czf $OUT/.eval.tgz -C $D eval 2>/dev/null && mv $OUT/.eval.tgz $OUT/eval_results.tar.gz; done ) &
+SNAP=$!
 # 50 episodes per MT10 task (seeds 1000-1049, in two processes of 25) of the checkpoint $1.
 mt10_eval() {
   for t in ${EVAL_TASKS:-$MT10}; do
@@ -158,4 +164,6 @@ for t, (s, n) in tot.items():
     print(f"{t}: {s}/{n}")
 PY
 fi
+kill $SNAP 2>/dev/null
+tar czf $OUT/eval_results.tar.gz -C $D eval 2>/dev/null
 stamp "end"
