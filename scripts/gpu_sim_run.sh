@@ -13,6 +13,8 @@ D=/tmp/starvla-work
 mkdir -p $D && cp $DIST/cubecl.toml $D/ && cd $D
 T0=$(date +%s)
 stamp() { echo "[$(( $(date +%s) - T0 )) s] $*"; }
+# Seconds from now until $1 seconds after the start of this script, at least $2.
+until_mark() { local s=$(( $1 - ($(date +%s) - T0) )); echo $(( s < $2 ? $2 : s )); }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
 DIST=$DIST python3 - <<'PY'
 import glob, os, tarfile
@@ -34,17 +36,22 @@ rm -rf eval
 if [ "$STAGE" != eval ]; then rm -rf data runs logs; fi
 mkdir -p logs data/metaworld data/aloha
 MT10="reach-v3 push-v3 pick-place-v3 door-open-v3 drawer-open-v3 drawer-close-v3 button-press-topdown-v3 peg-insert-side-v3 window-open-v3 window-close-v3"
-# Evaluation results and logs go to eval/ (results.json is rewritten after every episode), and a
-# loop snapshots eval/ into $OUT/eval_results.tar.gz every 15 s: a call cut off by its time limit
-# still returns every finished episode, and one archive stays inside the device tool's 8 returned
-# files (a folder of 20-40 results.json does not). One CPU thread per process: 20-40 processes
-# share the 16 cores.
+# Evaluation results and logs go to eval/ (results.json is rewritten after every episode). Once
+# an evaluation starts, a loop snapshots eval/ into $OUT/eval_results.tar.gz every 15 s: a call cut
+# off by its time limit still returns every finished episode, and one archive stays inside the
+# device tool's 8 returned files (a folder of 20-40 results.json does not). One CPU thread per
+# process: 20-40 processes share the 16 cores.
 E=$D/eval
 mkdir -p $E/logs
-( while sleep 15; do tar czf $OUT/.eval.tgz -C $D eval 2>/dev/null && mv $OUT/.eval.tgz $OUT/eval_results.tar.gz; done ) &
-SNAP=$!
+SNAP=""
+snapshot_eval() {
+  [ -n "$SNAP" ] && return
+  ( while sleep 15; do tar czf $OUT/.eval.tgz -C $D eval 2>/dev/null && mv $OUT/.eval.tgz $OUT/eval_results.tar.gz; done ) &
+  SNAP=$!
+}
 # 50 episodes per MT10 task (seeds 1000-1049, in two processes of 25) of the checkpoint $1.
 mt10_eval() {
+  snapshot_eval
   for t in ${EVAL_TASKS:-$MT10}; do
     for k in 0 1; do
       RAYON_NUM_THREADS=1 timeout ${EVAL_S:-420} ./bin/starvla-sim eval --task $t --ckpt $1 --episodes 25 --seed $((1000 + 25 * k)) --size 64 --out $E/$t-$k > $E/logs/eval_$t-$k.log 2>&1 &
@@ -82,8 +89,8 @@ for t in $([ "${MT10_RUN:-1}" = 1 ] && echo $MT10); do
   timeout $(( ${DEMO_S:-200} + 90 )) ./bin/starvla-sim demo --task $t --episodes ${MT10_DEMOS:-30} --size 64 --codec png --max-seconds ${DEMO_S:-200} --out data/metaworld/$t > logs/demo_$t.json 2>&1 &
   pids="$pids $!"
 done
-# ALOHA_PROCS processes (at most 8) of ALOHA_DEMOS episodes each, on seeds k*100.. (the
-# evaluation's seeds start at 1000).
+# ALOHA_PROCS processes of ALOHA_DEMOS episodes each, on seeds k*100.. (up to 10 processes of up to
+# 100 stay clear of the evaluation's seeds, which start at 1000).
 for k in $([ "${ALOHA:-1}" = 1 ] && seq 0 $(( ${ALOHA_PROCS:-4} - 1 ))); do
   timeout $(( ${DEMO_S:-200} + 90 )) ./bin/starvla-sim demo --task AlohaTransferCube-v0 --episodes ${ALOHA_DEMOS:-25} --seed $((k * 100)) --size 112 --codec png --max-seconds ${DEMO_S:-200} --out data/aloha/tc$k > logs/demo_aloha$k.json 2>&1 &
   pids="$pids $!"
@@ -96,7 +103,7 @@ def done(root, names):
     return [n for n in names if os.path.exists(f"{root}/{n}/meta/starvla_sim.json")]
 mt10 = done("data/metaworld", os.environ["MT10"].split())
 json.dump({"mt10": [[t, 1.0, "sawyer"] for t in mt10]}, open("data/metaworld/mixtures.json", "w"))
-json.dump({"aloha": [[t, 1.0, "aloha"] for t in done("data/aloha", [f"tc{k}" for k in range(8)])]}, open("data/aloha/mixtures.json", "w"))
+json.dump({"aloha": [[t, 1.0, "aloha"] for t in done("data/aloha", sorted(os.listdir("data/aloha")))]}, open("data/aloha/mixtures.json", "w"))
 print("mt10 datasets:", len(mt10))
 PY
 grep -h '"frames"\|"task"\|stopped_by' logs/demo_*.json | paste - - - | head -20
@@ -105,10 +112,7 @@ stamp "demos done"
 # 4. Training, both on the GPU at once (TRAIN_ARGS for both, TRAIN_ARGS_MT10 / _ALOHA for one).
 #    TRAIN_END=N: training stops N seconds after this script started (whatever the demonstrations
 #    took), so that the call ends inside its time limit; else after TRAIN_S seconds.
-if [ -n "${TRAIN_END:-}" ]; then
-  TRAIN_S=$(( TRAIN_END - ($(date +%s) - T0) )); [ $TRAIN_S -lt 60 ] && TRAIN_S=60
-  stamp "training for at most $TRAIN_S s"
-fi
+if [ -n "${TRAIN_END:-}" ]; then TRAIN_S=$(until_mark $TRAIN_END 60); stamp "training for at most $TRAIN_S s"; fi
 [ "${MT10_RUN:-1}" = 1 ] && timeout ${TRAIN_S:-400} ./bin/starvla-train --config $DIST/../configs/vit_oft_mt10.yaml --backend cuda ${TRAIN_ARGS:-} ${TRAIN_ARGS_MT10:-} > logs/train_mt10.log 2>&1 &
 pids="$!"
 if [ "${ALOHA:-1}" = 1 ]; then
@@ -139,10 +143,8 @@ if [ "$STAGE" = eval ] || [ "$STAGE" = all ]; then
 export RAYON_NUM_THREADS=1
 # EVAL_END=N: the evaluations stop N seconds after this script started (with `all`, whatever
 # training took); else after EVAL_S seconds.
-if [ -n "${EVAL_END:-}" ]; then
-  EVAL_S=$(( EVAL_END - ($(date +%s) - T0) )); [ $EVAL_S -lt 30 ] && EVAL_S=30
-  stamp "evaluating for at most $EVAL_S s"
-fi
+if [ -n "${EVAL_END:-}" ]; then EVAL_S=$(until_mark $EVAL_END 30); stamp "evaluating for at most $EVAL_S s"; fi
+snapshot_eval
 [ "${EVAL_TASKS:-}" = none ] || [ "${MT10_RUN:-1}" = 0 ] || mt10_eval runs/vit-oft-mt10
 for k in $([ "${ALOHA:-1}" = 1 ] && echo 0 1 2 3 4 5 6 7 8 9); do
   timeout ${EVAL_S:-420} ./bin/starvla-sim eval --task AlohaTransferCube-v0 --ckpt runs/vit-oft-aloha --episodes 10 --seed $((1000 + 10 * k)) --size 112 --chunk 10 --out $E/aloha-$k > $E/logs/eval_aloha-$k.log 2>&1 &
@@ -164,6 +166,5 @@ for t, (s, n) in tot.items():
     print(f"{t}: {s}/{n}")
 PY
 fi
-kill $SNAP 2>/dev/null
-tar czf $OUT/eval_results.tar.gz -C $D eval 2>/dev/null
+if [ -n "$SNAP" ]; then kill $SNAP; tar czf $OUT/eval_results.tar.gz -C $D eval; fi
 stamp "end"
