@@ -3,6 +3,9 @@
 # policies: demonstrations -> training -> closed-loop evaluation).
 # Usage (from dist/, packed by scripts/pack_gpu_dist.sh): gpu_sim_run.sh OUT train|eval|all
 # (eval on a fresh machine expects the ckpt_*.tar.gz the train stage returned, in dist/).
+# RESUME=1 with train: continue the ALOHA run where the last call stopped (`trainer.is_resume`):
+# on a warm machine from its run directory and demonstrations, on a fresh one from the
+# ckpt_vit-oft-aloha.tar.gz (model + train state) in dist/, with the demonstrations made again.
 set -u
 OUT=$1
 STAGE=$2
@@ -33,7 +36,7 @@ export MUJOCO_GL=egl STARVLA_MUJOCO_DIR=$D/mujoco
 [ -f $DIST/COMMIT ] && export STARVLA_COMMIT=$(cat $DIST/COMMIT)
 # Each call's evaluation results are its own (they come back in this call's archive).
 rm -rf eval
-if [ "$STAGE" != eval ]; then rm -rf data runs logs; fi
+if [ "$STAGE" != eval ] && [ "${RESUME:-0}" != 1 ]; then rm -rf data runs logs; fi
 mkdir -p logs data/metaworld data/aloha
 MT10="reach-v3 push-v3 pick-place-v3 door-open-v3 drawer-open-v3 drawer-close-v3 button-press-topdown-v3 peg-insert-side-v3 window-open-v3 window-close-v3"
 # Evaluation results and logs go to eval/ (results.json is rewritten after every episode). Once
@@ -89,9 +92,11 @@ for t in $([ "${MT10_RUN:-1}" = 1 ] && echo $MT10); do
   timeout $(( ${DEMO_S:-200} + 90 )) ./bin/starvla-sim demo --task $t --episodes ${MT10_DEMOS:-30} --size 64 --codec png --max-seconds ${DEMO_S:-200} --out data/metaworld/$t > logs/demo_$t.json 2>&1 &
   pids="$pids $!"
 done
+# A resumed run keeps the demonstrations a warm machine still has.
+[ "${RESUME:-0}" = 1 ] && [ -f data/aloha/mixtures.json ] && grep -q tc data/aloha/mixtures.json && ALOHA_DEMO_SKIP=1
 # ALOHA_PROCS processes of ALOHA_DEMOS episodes each, on seeds k*100.. (up to 10 processes of up to
 # 100 stay clear of the evaluation's seeds, which start at 1000).
-for k in $([ "${ALOHA:-1}" = 1 ] && seq 0 $(( ${ALOHA_PROCS:-4} - 1 ))); do
+for k in $([ "${ALOHA:-1}" = 1 ] && [ -z "${ALOHA_DEMO_SKIP:-}" ] && seq 0 $(( ${ALOHA_PROCS:-4} - 1 ))); do
   timeout $(( ${DEMO_S:-200} + 90 )) ./bin/starvla-sim demo --task AlohaTransferCube-v0 --episodes ${ALOHA_DEMOS:-25} --seed $((k * 100)) --size 112 --codec png --max-seconds ${DEMO_S:-200} --out data/aloha/tc$k > logs/demo_aloha$k.json 2>&1 &
   pids="$pids $!"
 done
@@ -116,7 +121,7 @@ if [ -n "${TRAIN_END:-}" ]; then TRAIN_S=$(until_mark $TRAIN_END 60); stamp "tra
 [ "${MT10_RUN:-1}" = 1 ] && timeout ${TRAIN_S:-400} ./bin/starvla-train --config $DIST/../configs/vit_oft_mt10.yaml --backend cuda ${TRAIN_ARGS:-} ${TRAIN_ARGS_MT10:-} > logs/train_mt10.log 2>&1 &
 pids="$!"
 if [ "${ALOHA:-1}" = 1 ]; then
-  timeout ${TRAIN_S:-400} ./bin/starvla-train --config $DIST/../configs/vit_oft_aloha.yaml --backend cuda ${TRAIN_ARGS:-} ${TRAIN_ARGS_ALOHA:-} > logs/train_aloha.log 2>&1 &
+  timeout ${TRAIN_S:-400} ./bin/starvla-train --config $DIST/../configs/vit_oft_aloha.yaml --backend cuda ${TRAIN_ARGS:-} ${TRAIN_ARGS_ALOHA:-} $([ "${RESUME:-0}" = 1 ] && echo --trainer.is_resume true) >> logs/train_aloha.log 2>&1 &
   pids="$pids $!"
 fi
 wait $pids
@@ -130,7 +135,8 @@ for r in vit-oft-mt10 vit-oft-aloha; do
   # left a newer model file that no summary line names.
   st=$(python3 -c "import json,sys; l=[json.loads(x) for x in open(sys.argv[1]) if x.strip()]; print(max(x['steps'] for x in l))" runs/$r/summary.jsonl 2>/dev/null)
   m=$([ -n "$st" ] && ls runs/$r/checkpoints/steps_${st}_model.safetensors 2>/dev/null)
-  [ -n "$m" ] && tar czf "$OUT/ckpt_$r.tar.gz" runs/$r/config*.yaml runs/$r/summary.jsonl runs/$r/dataset_statistics.json "$m"
+  # With the train state (optimizer moments, data cursor), so that RESUME=1 can continue it.
+  [ -n "$m" ] && tar czf "$OUT/ckpt_$r.tar.gz" runs/$r/config*.yaml runs/$r/summary.jsonl runs/$r/metrics.jsonl runs/$r/dataset_statistics.json runs/$r/checkpoints/steps_${st}_*
 done
 fi
 if [ "$STAGE" = eval ] || [ "$STAGE" = all ]; then
