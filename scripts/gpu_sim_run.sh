@@ -3,9 +3,11 @@
 # policies: demonstrations -> training -> closed-loop evaluation).
 # Usage (from dist/, packed by scripts/pack_gpu_dist.sh): gpu_sim_run.sh OUT train|eval|all
 # (eval on a fresh machine expects the ckpt_*.tar.gz the train stage returned, in dist/).
+# ALOHA_SIZE: the ALOHA camera size for demonstrations and evaluation (default 112; the training
+# size comes from the config, e.g. TRAIN_ARGS_ALOHA='--framework.vit.image_size 224 ...').
 # RESUME=1 with train: continue the ALOHA run where the last call stopped (`trainer.is_resume`):
 # on a warm machine from its run directory and demonstrations, on a fresh one from the
-# ckpt_vit-oft-aloha.tar.gz (model + train state) in dist/, with the demonstrations made again.
+# ckpt_vit-oft-aloha.tar.gz + state_vit-oft-aloha.tar.gz in dist/, with the demonstrations made again.
 set -u
 OUT=$1
 STAGE=$2
@@ -26,7 +28,7 @@ for f in [f"{dist}/bins.tar.xz", f"{dist}/assets.tar.xz"]:
     tarfile.open(f).extractall(".")
 # A fresh machine for the eval stage: the checkpoints the train stage returned.
 if not os.path.isdir("runs"):
-    for f in glob.glob(f"{dist}/ckpt_*.tar.gz"):
+    for f in glob.glob(f"{dist}/ckpt_*.tar.gz") + glob.glob(f"{dist}/state_*.tar.gz"):
         tarfile.open(f).extractall(".")
 PY
 for f in $DIST/debs/*.deb; do dpkg -x "$f" /; done
@@ -97,7 +99,7 @@ done
 # ALOHA_PROCS processes of ALOHA_DEMOS episodes each, on seeds k*100.. (up to 10 processes of up to
 # 100 stay clear of the evaluation's seeds, which start at 1000).
 for k in $([ "${ALOHA:-1}" = 1 ] && [ -z "${ALOHA_DEMO_SKIP:-}" ] && seq 0 $(( ${ALOHA_PROCS:-4} - 1 ))); do
-  timeout $(( ${DEMO_S:-200} + 90 )) ./bin/starvla-sim demo --task AlohaTransferCube-v0 --episodes ${ALOHA_DEMOS:-25} --seed $((k * 100)) --size 112 --codec png --max-seconds ${DEMO_S:-200} --out data/aloha/tc$k > logs/demo_aloha$k.json 2>&1 &
+  timeout $(( ${DEMO_S:-200} + 90 )) ./bin/starvla-sim demo --task AlohaTransferCube-v0 --episodes ${ALOHA_DEMOS:-25} --seed $((k * 100)) --size ${ALOHA_SIZE:-112} --codec png --max-seconds ${DEMO_S:-200} --out data/aloha/tc$k > logs/demo_aloha$k.json 2>&1 &
   pids="$pids $!"
 done
 # (only these: an MT10_CKPT_TAR evaluation may still be running)
@@ -135,8 +137,10 @@ for r in vit-oft-mt10 vit-oft-aloha; do
   # left a newer model file that no summary line names.
   st=$(python3 -c "import json,sys; l=[json.loads(x) for x in open(sys.argv[1]) if x.strip()]; print(max(x['steps'] for x in l))" runs/$r/summary.jsonl 2>/dev/null)
   m=$([ -n "$st" ] && ls runs/$r/checkpoints/steps_${st}_model.safetensors 2>/dev/null)
-  # With the train state (optimizer moments, data cursor), so that RESUME=1 can continue it.
-  [ -n "$m" ] && tar czf "$OUT/ckpt_$r.tar.gz" runs/$r/config*.yaml runs/$r/summary.jsonl runs/$r/metrics.jsonl runs/$r/dataset_statistics.json runs/$r/checkpoints/steps_${st}_*
+  # The train state (optimizer moments, data cursor) in its own archive, for RESUME=1: the device
+  # tool returns files up to 16 MiB, and the model must come back even when the state does not.
+  [ -n "$m" ] && tar czf "$OUT/ckpt_$r.tar.gz" runs/$r/config*.yaml runs/$r/summary.jsonl runs/$r/metrics.jsonl runs/$r/dataset_statistics.json "$m"
+  [ -n "$m" ] && tar czf "$OUT/state_$r.tar.gz" runs/$r/checkpoints/steps_${st}_train_state.*
 done
 fi
 if [ "$STAGE" = eval ] || [ "$STAGE" = all ]; then
@@ -153,9 +157,9 @@ if [ -n "${EVAL_END:-}" ]; then EVAL_S=$(until_mark $EVAL_END 30); stamp "evalua
 snapshot_eval
 [ "${EVAL_TASKS:-}" = none ] || [ "${MT10_RUN:-1}" = 0 ] || mt10_eval runs/vit-oft-mt10
 for k in $([ "${ALOHA:-1}" = 1 ] && echo 0 1 2 3 4 5 6 7 8 9); do
-  timeout ${EVAL_S:-420} ./bin/starvla-sim eval --task AlohaTransferCube-v0 --ckpt runs/vit-oft-aloha --episodes 10 --seed $((1000 + 10 * k)) --size 112 --chunk 10 --out $E/aloha-$k > $E/logs/eval_aloha-$k.log 2>&1 &
+  timeout ${EVAL_S:-420} ./bin/starvla-sim eval --task AlohaTransferCube-v0 --ckpt runs/vit-oft-aloha --episodes 10 --seed $((1000 + 10 * k)) --size ${ALOHA_SIZE:-112} --chunk 10 --out $E/aloha-$k > $E/logs/eval_aloha-$k.log 2>&1 &
   if [ "${ALOHA_ENSEMBLE:-0}" = 1 ]; then
-    timeout ${EVAL_S:-420} ./bin/starvla-sim eval --task AlohaTransferCube-v0 --ckpt runs/vit-oft-aloha --episodes 10 --seed $((1000 + 10 * k)) --size 112 --ensemble --out $E/alohaensemble-$k > $E/logs/eval_alohaensemble-$k.log 2>&1 &
+    timeout ${EVAL_S:-420} ./bin/starvla-sim eval --task AlohaTransferCube-v0 --ckpt runs/vit-oft-aloha --episodes 10 --seed $((1000 + 10 * k)) --size ${ALOHA_SIZE:-112} --ensemble --out $E/alohaensemble-$k > $E/logs/eval_alohaensemble-$k.log 2>&1 &
   fi
 done
 wait

@@ -56,6 +56,11 @@ pub struct EpisodeResult {
     /// Steps taken (the success step, or the horizon).
     pub steps: usize,
     pub policy_queries: usize,
+    /// The highest step reward of the episode (LeRobot's `max_rewards`), where the task has a
+    /// reward: for ALOHA it says how far a failure got (1 touched, 2 lifted, 3 both grippers on
+    /// the cube, 4 transferred).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_reward: Option<f64>,
 }
 
 /// Everything the evaluation wrote to `results.json`.
@@ -69,6 +74,9 @@ pub struct EvalReport {
     /// 95% Wilson score interval of the success rate.
     pub ci95: [f64; 2],
     pub successes: usize,
+    /// The mean of the episodes' `max_reward` (LeRobot's `avg_max_reward`), for tasks with a reward.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub avg_max_reward: Option<f64>,
     pub episodes: Vec<EpisodeResult>,
     pub videos: Vec<PathBuf>,
     pub wall_s: f64,
@@ -168,6 +176,7 @@ fn episode(
         queue: Default::default(),
     };
     let mut queries = 0;
+    let mut max_reward: Option<f64> = None;
     let length = cfg.episode_length(info.horizon);
     for step in 0..length {
         // Rendering dominates an episode's cost: between queries of a chunk nothing looks at the
@@ -197,11 +206,15 @@ fn episode(
             f.push(image);
         }
         let action = exec.action(step);
-        if env.step(&action)?.success {
-            return Ok(EpisodeResult { seed, success: true, steps: step + 1, policy_queries: queries });
+        let stepped = env.step(&action)?;
+        if let Some(r) = stepped.reward {
+            max_reward = Some(max_reward.map_or(r, |m| m.max(r)));
+        }
+        if stepped.success {
+            return Ok(EpisodeResult { seed, success: true, steps: step + 1, policy_queries: queries, max_reward });
         }
     }
-    Ok(EpisodeResult { seed, success: false, steps: length, policy_queries: queries })
+    Ok(EpisodeResult { seed, success: false, steps: length, policy_queries: queries, max_reward })
 }
 
 /// Writes `frames` as `path` (H.264 mp4) through the data crate's encoder.
@@ -285,6 +298,7 @@ pub fn evaluate(cfg: &EvalConfig, policy: &mut dyn Policy) -> Result<EvalReport>
         success_rate: 0.0,
         ci95: wilson95(0, 0),
         successes: 0,
+        avg_max_reward: None,
         episodes: Vec::new(),
         videos: Vec::new(),
         wall_s: 0.0,
@@ -300,6 +314,8 @@ pub fn evaluate(cfg: &EvalConfig, policy: &mut dyn Policy) -> Result<EvalReport>
         }
         report.successes += usize::from(r.success);
         report.episodes.push(r);
+        let rewards: Vec<f64> = report.episodes.iter().filter_map(|e| e.max_reward).collect();
+        report.avg_max_reward = (!rewards.is_empty()).then(|| rewards.iter().sum::<f64>() / rewards.len() as f64);
         report.success_rate = report.successes as f64 / report.episodes.len() as f64;
         report.ci95 = wilson95(report.successes, report.episodes.len());
         report.complete = report.episodes.len() == seeds.len();

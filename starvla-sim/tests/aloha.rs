@@ -105,7 +105,9 @@ fn replaying_gym_aloha_actions_succeeds_and_our_expert_plans_the_same_trajectory
         let mut best = 0;
         for a in &actions {
             let a: Vec<f32> = a.iter().map(|v| *v as f32).collect();
-            env.step(&a).unwrap();
+            let info = env.step(&a).unwrap();
+            // The step reports gym-aloha's staged reward (an evaluation's `max_reward`).
+            assert_eq!(info.reward, Some(env.reward() as f64));
             best = best.max(env.reward());
         }
         assert_eq!(python_max, MAX_REWARD as u64, "{task} seed {seed}: the Python reference expert succeeds");
@@ -159,4 +161,51 @@ fn bad_inputs_are_named() {
     assert!(env.step(&a).unwrap_err().to_string().contains("action[3]"));
     assert!(starvla_sim::tasks::make("gym_aloha/AlohaTransferCube-v0").is_ok());
     assert!(starvla_sim::tasks::make("AlohaCube-v0").is_err());
+}
+
+/// Plays a fixed list of joint targets as one chunk per episode (the expert's plan, or the
+/// initial pose held still).
+struct FixedChunk(Vec<Vec<f32>>);
+
+impl starvla_sim::policy::Policy for FixedChunk {
+    fn describe(&self) -> serde_json::Value {
+        serde_json::json!({"kind": "fixed chunk"})
+    }
+    fn reset(&mut self) {}
+    fn predict(&mut self, _obs: &starvla_sim::policy::Observation) -> starvla_sim::Result<Vec<Vec<f32>>> {
+        Ok(self.0.clone())
+    }
+}
+
+/// An ALOHA evaluation reports how far each episode got (gym-aloha's staged reward, LeRobot's
+/// `max_rewards` / `avg_max_reward`): the expert's plan reaches 4, holding the reset pose 0.
+#[test]
+fn an_aloha_evaluation_reports_each_episodes_max_reward() {
+    let dir = tempfile::tempdir().unwrap();
+    let name = "AlohaTransferCube-v0";
+    let mut env = AlohaEnv::new(name).unwrap();
+    env.reset(3).unwrap();
+    let hold = env.state();
+    let plan: Vec<Vec<f32>> = env.expert_plan().unwrap().joint_actions.iter().map(|a| a.iter().map(|v| *v as f32).collect()).collect();
+    for (policy, want, steps) in [(FixedChunk(plan), 4.0, None), (FixedChunk(vec![hold; 8]), 0.0, Some(16))] {
+        let out = dir.path().join(format!("eval-{want}"));
+        let cfg = starvla_sim::eval::EvalConfig {
+            task: name.into(),
+            episodes: 1,
+            first_seed: 3,
+            size: 32,
+            videos: 0,
+            ensemble: false,
+            execute: None,
+            out: out.clone(),
+            checkpoint: None,
+            max_steps: steps,
+        };
+        let mut policy = policy;
+        let r = starvla_sim::eval::evaluate(&cfg, &mut policy).unwrap();
+        assert_eq!(r.successes, usize::from(want == 4.0), "{:?}", r.episodes);
+        let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+        assert_eq!(json["episodes"][0]["max_reward"].as_f64(), Some(want), "{json}");
+        assert_eq!(json["avg_max_reward"].as_f64(), Some(want), "{json}");
+    }
 }

@@ -125,6 +125,8 @@ fn demonstrations_replay_and_evaluate_to_success() {
         assert_eq!(json["protocol"]["horizon"], 500);
         assert_eq!(json["protocol"]["seeds"].as_array().unwrap().len(), episodes_n);
         assert!(json["protocol"]["commit"].as_str().unwrap().len() >= 7);
+        // MetaWorld's shaped reward is not computed here, so no reward is reported for it.
+        assert!(json.get("avg_max_reward").is_none() && json["episodes"][0].get("max_reward").is_none(), "{json}");
         let video = &r.videos[0];
         assert!(std::fs::metadata(video).unwrap().len() > 1000, "{}", video.display());
     }

@@ -18,6 +18,9 @@ pub struct StepInfo {
     pub success: bool,
     /// The step count reached the task's horizon.
     pub truncated: bool,
+    /// The task's own reward for the step where the suite defines one (gym-aloha's contact
+    /// stages 0-4); `None` for MetaWorld, whose shaped reward starvla-sim does not compute.
+    pub reward: Option<f64>,
 }
 
 /// Fixed facts about a task.

@@ -235,7 +235,7 @@ impl Env for AlohaEnv {
         self.scene.step();
         self.steps += 1;
         self.reward = self.scene.reward();
-        Ok(StepInfo { success: self.reward == MAX_REWARD, truncated: self.steps == HORIZON })
+        Ok(StepInfo { success: self.reward == MAX_REWARD, truncated: self.steps == HORIZON, reward: Some(self.reward as f64) })
     }
 
     fn state(&self) -> Vec<f32> {

@@ -493,6 +493,7 @@ impl Env for SawyerEnv {
         Ok(StepInfo {
             success,
             truncated: self.path_length == self.info.horizon,
+            reward: None,
         })
     }
 
