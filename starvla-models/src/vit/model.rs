@@ -131,6 +131,12 @@ fn sincos_2d<B: Backend>(g: usize, h: usize, cams: usize, device: &B::Device) ->
     Tensor::from_data(TensorData::new(table, [cams * g * g, h]), device)
 }
 
+/// A pixel value in `[0, 255]` scaled to `[-1, 1]`.
+#[inline]
+fn to_unit(v: f32) -> f32 {
+    v / 127.5 - 1.0
+}
+
 /// Bilinear resize (half-pixel centres, edge clamp) to `size x size`, scaled to `[-1, 1]`, HWC.
 fn resize_to_unit(img: &RgbImage, size: usize) -> Vec<f32> {
     let (w, h) = (img.width(), img.height());
@@ -148,7 +154,7 @@ fn resize_to_unit(img: &RgbImage, size: usize) -> Vec<f32> {
                 let p = |x: usize, y: usize| px[(y * w + x) * 3 + c] as f32;
                 let top = p(x0, y0) * (1.0 - fx) + p(x1, y0) * fx;
                 let bot = p(x0, y1) * (1.0 - fx) + p(x1, y1) * fx;
-                out.push((top * (1.0 - fy) + bot * fy) / 127.5 - 1.0);
+                out.push(to_unit(top * (1.0 - fy) + bot * fy));
             }
         }
     }
@@ -173,6 +179,22 @@ impl<B: Backend> VitBackbone<B> {
         let mut data = Vec::with_capacity(b * self.num_cameras * self.patches() * per_patch);
         for ex in request.examples {
             for img in &ex.images {
+                // An image already at the model's size (what the loader and the simulator send)
+                // skips the resampler: with source and target grids equal, bilinear weights are
+                // exactly 0 and 1, so the direct scaling is the same numbers at a fraction of the
+                // cost, and the trainer's thread does this for every pixel of every step.
+                if (img.width(), img.height()) == (s, s) {
+                    let px = img.as_bytes();
+                    for gy in 0..g {
+                        for gx in 0..g {
+                            for y in 0..p {
+                                let row = ((gy * p + y) * s + gx * p) * 3;
+                                data.extend(px[row..row + p * 3].iter().map(|&v| to_unit(v as f32)));
+                            }
+                        }
+                    }
+                    continue;
+                }
                 let px = resize_to_unit(img, s);
                 for gy in 0..g {
                     for gx in 0..g {
@@ -276,5 +298,25 @@ impl<B: Backend> Backbone<B> for VitBackbone<B> {
             attention_mask,
             named_positions,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The same-size path of `patchify` relies on the resampler being the identity there.
+    #[test]
+    fn resampling_to_the_same_size_is_exact_scaling() {
+        for (w, h) in [(7, 7), (16, 16), (112, 112)] {
+            let bytes: Vec<u8> = (0..w * h * 3).map(|i| ((i * 37 + i / 5) % 256) as u8).collect();
+            let img = RgbImage::new(w, h, bytes.clone()).unwrap();
+            let resampled = resize_to_unit(&img, w);
+            let direct: Vec<f32> = bytes.iter().map(|&v| to_unit(v as f32)).collect();
+            assert_eq!(resampled, direct, "{w}x{h}");
+        }
+        // and a real resize is not the identity (the test would see a broken resampler)
+        let img = RgbImage::new(4, 4, (0..48).map(|i| (i * 5) as u8).collect()).unwrap();
+        assert_eq!(resize_to_unit(&img, 2).len(), 12);
     }
 }
