@@ -137,8 +137,19 @@ fn to_unit(v: f32) -> f32 {
     v / 127.5 - 1.0
 }
 
-/// Bilinear resize (half-pixel centres, edge clamp) to `size x size`, scaled to `[-1, 1]`, HWC.
+/// `img` at `size x size`, scaled to `[-1, 1]`, HWC. An image already at that size (what the
+/// loader and the simulator send) skips the resampler: with equal grids the bilinear weights are
+/// exactly 0 and 1, so direct scaling gives the same numbers at a fraction of the cost, and the
+/// trainer's thread does this for every pixel of every step.
 fn resize_to_unit(img: &RgbImage, size: usize) -> Vec<f32> {
+    if (img.width(), img.height()) == (size, size) {
+        return img.as_bytes().iter().map(|&v| to_unit(v as f32)).collect();
+    }
+    bilinear_to_unit(img, size)
+}
+
+/// Bilinear resize (half-pixel centres, edge clamp) to `size x size`, scaled to `[-1, 1]`, HWC.
+fn bilinear_to_unit(img: &RgbImage, size: usize) -> Vec<f32> {
     let (w, h) = (img.width(), img.height());
     let px = img.as_bytes();
     let mut out = Vec::with_capacity(size * size * 3);
@@ -179,22 +190,6 @@ impl<B: Backend> VitBackbone<B> {
         let mut data = Vec::with_capacity(b * self.num_cameras * self.patches() * per_patch);
         for ex in request.examples {
             for img in &ex.images {
-                // An image already at the model's size (what the loader and the simulator send)
-                // skips the resampler: with source and target grids equal, bilinear weights are
-                // exactly 0 and 1, so the direct scaling is the same numbers at a fraction of the
-                // cost, and the trainer's thread does this for every pixel of every step.
-                if (img.width(), img.height()) == (s, s) {
-                    let px = img.as_bytes();
-                    for gy in 0..g {
-                        for gx in 0..g {
-                            for y in 0..p {
-                                let row = ((gy * p + y) * s + gx * p) * 3;
-                                data.extend(px[row..row + p * 3].iter().map(|&v| to_unit(v as f32)));
-                            }
-                        }
-                    }
-                    continue;
-                }
                 let px = resize_to_unit(img, s);
                 for gy in 0..g {
                     for gx in 0..g {
@@ -305,18 +300,19 @@ impl<B: Backend> Backbone<B> for VitBackbone<B> {
 mod tests {
     use super::*;
 
-    /// The same-size path of `patchify` relies on the resampler being the identity there.
+    /// The same-size shortcut of `resize_to_unit` relies on the resampler being the identity there.
     #[test]
     fn resampling_to_the_same_size_is_exact_scaling() {
         for (w, h) in [(7, 7), (16, 16), (112, 112)] {
             let bytes: Vec<u8> = (0..w * h * 3).map(|i| ((i * 37 + i / 5) % 256) as u8).collect();
             let img = RgbImage::new(w, h, bytes.clone()).unwrap();
-            let resampled = resize_to_unit(&img, w);
+            let resampled = bilinear_to_unit(&img, w);
             let direct: Vec<f32> = bytes.iter().map(|&v| to_unit(v as f32)).collect();
             assert_eq!(resampled, direct, "{w}x{h}");
+            assert_eq!(resize_to_unit(&img, w), direct, "{w}x{h}");
         }
         // and a real resize is not the identity (the test would see a broken resampler)
         let img = RgbImage::new(4, 4, (0..48).map(|i| (i * 5) as u8).collect()).unwrap();
-        assert_eq!(resize_to_unit(&img, 2).len(), 12);
+        assert_eq!(bilinear_to_unit(&img, 2).len(), 12);
     }
 }
