@@ -17,10 +17,12 @@ commands:
   bench-render --task T --frames N [--size 224]
                                                print rendering speed (frames/s, one physics step per frame)
   demo --task T --episodes N --out DIR [--seed S] [--size 224] [--codec av1|h264|png] [--max-seconds S]
-                                               record scripted-expert demonstrations (LeRobot v3.0;
+       [--handover-jitter M]                   record scripted-expert demonstrations (LeRobot v3.0;
                                                png: frames in the parquet, no FFmpeg needed;
-                                               --max-seconds: start no episode after S s, keep those recorded)
-  expert-check --task T --episodes N [--seed S]
+                                               --max-seconds: start no episode after S s, keep those recorded;
+                                               --handover-jitter: ALOHA only, move the arms' meeting point
+                                               per seed by up to M metres per axis, default 0 = ACT's script)
+  expert-check --task T --episodes N [--seed S] [--handover-jitter M]
                                                the scripted expert's success over seeds, no rendering
   eval --task T (--ckpt DIR | --server ws://HOST:PORT [--api-key KEY]) --episodes N --out DIR
        [--seed S] [--size 224] [--videos K] [--ensemble] [--chunk C] [--max-steps M]
@@ -121,7 +123,7 @@ pub fn run(args: Vec<String>) -> Result<()> {
             Ok(())
         }
         "demo" => {
-            opts.check_known(&["task", "episodes", "out", "seed", "size", "codec", "max-seconds"])?;
+            opts.check_known(&["task", "episodes", "out", "seed", "size", "codec", "max-seconds", "handover-jitter"])?;
             let default_codec = if cfg!(feature = "video") { "av1" } else { "png" };
             let codec = VideoCodec::parse(opts.get("codec").unwrap_or(default_codec)).map_err(|e| SimError::Input(format!("--codec: {e}")))?;
             let report = crate::demo::record(&crate::demo::DemoConfig {
@@ -132,13 +134,15 @@ pub fn run(args: Vec<String>) -> Result<()> {
                 out: PathBuf::from(opts.required("out")?),
                 codec,
                 max_seconds: opts.get("max-seconds").map(|v| v.parse::<f64>()).transpose().map_err(|_| SimError::Input("--max-seconds: not a number".into()))?,
+                handover_jitter: opts.number("handover-jitter", Some(0.0f64))?,
             })?;
             println!("{}", serde_json::to_string_pretty(&report).expect("json"));
             Ok(())
         }
         "expert-check" => {
-            opts.check_known(&["task", "episodes", "seed"])?;
+            opts.check_known(&["task", "episodes", "seed", "handover-jitter"])?;
             let mut env = tasks::make(opts.required("task")?)?;
+            env.set_handover_jitter(opts.number("handover-jitter", Some(0.0f64))?)?;
             let report = expert_check(env.as_mut(), opts.number("seed", Some(0u64))?, opts.number("episodes", None)?)?;
             println!("{}", serde_json::to_string_pretty(&report).expect("json"));
             Ok(())

@@ -29,6 +29,8 @@ pub struct DemoConfig {
     /// Wall-clock budget: no new episode starts after it, and what is recorded is kept (at least
     /// one episode). `None`: until `episodes` are recorded.
     pub max_seconds: Option<f64>,
+    /// The ALOHA experts' per-seed handover-point jitter in metres (0: ACT's script).
+    pub handover_jitter: f64,
 }
 
 /// What was recorded.
@@ -46,6 +48,8 @@ pub struct DemoReport {
     pub image_size: usize,
     /// Fewer episodes than asked because `max_seconds` ran out.
     pub stopped_by_time_limit: bool,
+    /// The handover jitter the expert ran with (m).
+    pub handover_jitter: f64,
 }
 
 fn data_err(e: starvla_core::Error) -> SimError {
@@ -79,6 +83,7 @@ pub fn record(cfg: &DemoConfig) -> Result<DemoReport> {
         return Err(SimError::Input("--episodes must be at least 1".into()));
     }
     let mut env = tasks::make(&cfg.task)?;
+    env.set_handover_jitter(cfg.handover_jitter)?;
     let info = env.info().clone();
     let fps = info.fps.round() as u32;
     let mut writer = LeRobotWriter::create(
@@ -105,6 +110,7 @@ pub fn record(cfg: &DemoConfig) -> Result<DemoReport> {
         fps,
         image_size: cfg.size,
         stopped_by_time_limit: false,
+        handover_jitter: cfg.handover_jitter,
     };
     let started = std::time::Instant::now();
     let mut seed = cfg.first_seed;

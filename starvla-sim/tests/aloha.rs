@@ -148,6 +148,30 @@ fn expert_succeeds_on_the_first_seeds() {
     }
 }
 
+/// With the meeting point jittered the expert still succeeds, its joint trajectory differs from
+/// the unjittered one after the pick, and a task without a handover refuses the option.
+#[test]
+fn jittered_handover_still_succeeds() {
+    use starvla_sim::tasks::Env;
+    let mut env = AlohaEnv::new("AlohaTransferCube-v0").unwrap();
+    env.reset(0).unwrap();
+    let plain = env.expert_plan().unwrap().joint_actions.clone();
+    env.set_handover_jitter(0.02).unwrap();
+    let jittered = env.expert_plan().unwrap().joint_actions.clone();
+    let differs = |t: usize| plain[t].iter().zip(&jittered[t]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(differs(60) > 1e-3, "the left arm heads for the moved meeting point from the start");
+    assert!(differs(250) > 1e-3, "both arms meet elsewhere");
+    for seed in 0..3 {
+        let step = expert_episode(&mut env, seed);
+        assert!(step.is_some(), "seed {seed}: the jittered expert did not reach reward 4");
+    }
+    assert!(env.set_handover_jitter(0.5).is_err());
+    let mut reach = starvla_sim::tasks::make("reach-v3").unwrap();
+    assert!(reach.set_handover_jitter(0.0).is_ok());
+    let err = reach.set_handover_jitter(0.02).unwrap_err().to_string();
+    assert!(err.contains("reach-v3") && err.contains("handover"), "{err}");
+}
+
 #[test]
 fn bad_inputs_are_named() {
     let mut env = AlohaEnv::new("insertion").unwrap();

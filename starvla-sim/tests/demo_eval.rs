@@ -54,7 +54,7 @@ impl Policy for ReplayPolicy {
 fn demonstrations_replay_and_evaluate_to_success() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("demos");
-    let report = record(&DemoConfig { task: TASK.into(), episodes: 2, first_seed: 5, size: SIZE, out: data.clone(), codec: starvla_data::lerobot::writer::VideoCodec::Av1, max_seconds: None }).unwrap();
+    let report = record(&DemoConfig { task: TASK.into(), episodes: 2, first_seed: 5, size: SIZE, out: data.clone(), codec: starvla_data::lerobot::writer::VideoCodec::Av1, max_seconds: None, handover_jitter: 0.0 }).unwrap();
     assert_eq!(report.seeds, vec![5, 6]);
     assert!(report.failed_seeds.is_empty() && !report.stopped_by_time_limit);
 
@@ -209,7 +209,7 @@ fn a_time_limit_keeps_the_episodes_recorded_so_far() {
     let data = dir.path().join("demos");
     let codec = starvla_data::lerobot::writer::VideoCodec::Png;
     // A zero budget still records one episode, then stops and writes a readable dataset.
-    let report = record(&DemoConfig { task: TASK.into(), episodes: 3, first_seed: 5, size: 32, out: data.clone(), codec, max_seconds: Some(0.0) }).unwrap();
+    let report = record(&DemoConfig { task: TASK.into(), episodes: 3, first_seed: 5, size: 32, out: data.clone(), codec, max_seconds: Some(0.0), handover_jitter: 0.0 }).unwrap();
     assert_eq!(report.seeds, vec![5]);
     assert!(report.stopped_by_time_limit);
     let ds = LeRobotDataset::open(&data).unwrap();

@@ -88,6 +88,7 @@ fn ensure(root: &Path, name: &str, task: &str, n: usize, first_seed: u64, size: 
         out: tmp.clone(),
         codec: VideoCodec::Png,
         max_seconds: None,
+        handover_jitter: 0.0,
     })
     .map_err(sim_error)?;
     std::fs::rename(&tmp, &dir).map_err(|e| Error::io(&dir, e))?;

@@ -14,8 +14,15 @@
 //! mocap targets and push the objects instead of grasping them: the expert then fails on nearly
 //! every seed, as reported for ACT on MuJoCo 3 (tonyzhaozh/act issues #37, #45; ACT pins MuJoCo
 //! 2.3). The joint-position scene a policy is evaluated in is the package's, unchanged.
+//!
+//! One option beyond ACT: [`Variation::meet_jitter`] moves the meeting point of both arms by a
+//! per-seed offset. ACT's script always meets at the same point, so a policy cloned from it
+//! learns one fixed path for the receiving arm and misses a cube held slightly off that point;
+//! with the meeting point varied, the demonstrations show the receiving arm going to wherever
+//! the other arm holds the object. Off (0) by default: ACT's trajectories exactly.
 
-use crate::error::Result;
+use crate::error::{Result, SimError};
+use crate::rng::NumpyRng;
 use crate::tasks::aloha::bimanual::{normalize_gripper, unnormalize_gripper, Bimanual, GRIPPER_CLOSE};
 use crate::tasks::aloha::AlohaTask;
 
@@ -26,10 +33,45 @@ const IDENTITY: [f64; 4] = [1.0, 0.0, 0.0, 0.0];
 /// Impedance of the mocap welds in the planning scene (dmin, dmax, width, midpoint, power).
 pub const WELD_SOLIMP: [f64; 5] = [0.9, 0.95, 0.001, 0.5, 2.0];
 
+/// How the expert departs from ACT's script (the default departs in nothing).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Variation {
+    /// Half-width in metres of the uniform per-axis offset added to the meeting point of both
+    /// arms, drawn per seed from `default_rng(seed)` (independent of the object poses, which
+    /// gym-aloha draws from `RandomState(seed)`).
+    pub meet_jitter: f64,
+}
+
+impl Variation {
+    /// Checks the values: the jitter is finite, non-negative and at most 5 cm (beyond that the
+    /// arms leave the region their grasps were scripted for).
+    pub fn validated(self) -> Result<Self> {
+        if !self.meet_jitter.is_finite() || !(0.0..=0.05).contains(&self.meet_jitter) {
+            return Err(SimError::Input(format!(
+                "handover jitter {} m: expected a value in [0, 0.05]",
+                self.meet_jitter
+            )));
+        }
+        Ok(self)
+    }
+
+    /// The meeting-point offset for `seed` (zero without jitter).
+    pub fn meet_offset(&self, seed: u32) -> [f64; 3] {
+        if self.meet_jitter == 0.0 {
+            return [0.0; 3];
+        }
+        let j = self.meet_jitter;
+        let v = NumpyRng::new(seed as u64).uniform(&[-j, -j, -j], &[j, j, j]);
+        [v[0], v[1], v[2]]
+    }
+}
+
 /// One expert episode planned for a seed.
 #[derive(Debug, Clone)]
 pub struct Plan {
     pub seed: u32,
+    /// The departure from ACT's script it was planned with.
+    pub variation: Variation,
     /// Joint-position action of each step (`horizon + 1` entries: ACT's trajectory includes the
     /// reset state).
     pub joint_actions: Vec<[f64; 14]>,
@@ -93,10 +135,10 @@ fn interpolate(wps: &[Waypoint], t: usize) -> ([f64; 3], [f64; 4], f64) {
 
 /// `PickAndTransferPolicy.generate_trajectory`: the right arm picks the cube and brings it to the
 /// meeting point, the left arm takes it there.
-fn transfer_cube(box_xyz: [f64; 3]) -> (Vec<Waypoint>, Vec<Waypoint>) {
+fn transfer_cube(box_xyz: [f64; 3], meet_offset: [f64; 3]) -> (Vec<Waypoint>, Vec<Waypoint>) {
     let pick = mul(IDENTITY, axis_angle([0.0, 1.0, 0.0], -60.0));
     let meet_left = axis_angle([1.0, 0.0, 0.0], 90.0);
-    let meet = [0.0, 0.5, 0.25];
+    let meet = add([0.0, 0.5, 0.25], meet_offset);
     let left = vec![
         wp(0, INIT_LEFT_XYZ, IDENTITY, 0.0),
         wp(100, add(meet, [-0.1, 0.0, -0.02]), meet_left, 1.0),
@@ -121,10 +163,10 @@ fn transfer_cube(box_xyz: [f64; 3]) -> (Vec<Waypoint>, Vec<Waypoint>) {
 
 /// `InsertionPolicy.generate_trajectory`: the left arm picks the socket, the right arm the peg,
 /// both meet and the peg slides in.
-fn insertion(peg_xyz: [f64; 3], socket_xyz: [f64; 3]) -> (Vec<Waypoint>, Vec<Waypoint>) {
+fn insertion(peg_xyz: [f64; 3], socket_xyz: [f64; 3], meet_offset: [f64; 3]) -> (Vec<Waypoint>, Vec<Waypoint>) {
     let pick_right = mul(IDENTITY, axis_angle([0.0, 1.0, 0.0], -60.0));
     let pick_left = mul(IDENTITY, axis_angle([0.0, 1.0, 0.0], 60.0));
-    let meet = [0.0, 0.5, 0.15];
+    let meet = add([0.0, 0.5, 0.15], meet_offset);
     let lift_right = 0.00715;
     let left = vec![
         wp(0, INIT_LEFT_XYZ, IDENTITY, 0.0),
@@ -159,8 +201,9 @@ fn joint_action(ee: &Bimanual) -> [f64; 14] {
 
 /// Plans the expert episode of `task` for `seed`: resets the end-effector scene `ee` as
 /// `initialize_robots` + gym-aloha's sampled object poses, runs the waypoint policy `horizon`
-/// steps, and returns the recorded joint trajectory.
-pub fn plan(task: AlohaTask, ee: &mut Bimanual, seed: u32, horizon: usize) -> Result<Plan> {
+/// steps, and returns the recorded joint trajectory. `variation` departs from ACT's script.
+pub fn plan(task: AlohaTask, ee: &mut Bimanual, seed: u32, horizon: usize, variation: Variation) -> Result<Plan> {
+    let meet_offset = variation.validated()?.meet_offset(seed);
     let objects = task.sample(seed);
     ee.physics.set_equality_solimp(WELD_SOLIMP);
     let closed = [GRIPPER_CLOSE, -GRIPPER_CLOSE, GRIPPER_CLOSE, -GRIPPER_CLOSE];
@@ -173,8 +216,8 @@ pub fn plan(task: AlohaTask, ee: &mut Bimanual, seed: u32, horizon: usize) -> Re
     // `generate_trajectory(ts_first)` reads the objects from the first observation
     let state = ee.object_qpos().to_vec();
     let (left, right) = match task {
-        AlohaTask::TransferCube => transfer_cube([state[0], state[1], state[2]]),
-        AlohaTask::Insertion => insertion([state[0], state[1], state[2]], [state[7], state[8], state[9]]),
+        AlohaTask::TransferCube => transfer_cube([state[0], state[1], state[2]], meet_offset),
+        AlohaTask::Insertion => insertion([state[0], state[1], state[2]], [state[7], state[8], state[9]], meet_offset),
     };
     let mut joint_actions = vec![joint_action(ee)];
     let mut ee_rewards = Vec::with_capacity(horizon);
@@ -192,7 +235,7 @@ pub fn plan(task: AlohaTask, ee: &mut Bimanual, seed: u32, horizon: usize) -> Re
         ee_rewards.push(ee.reward());
         joint_actions.push(joint_action(ee));
     }
-    Ok(Plan { seed, joint_actions, ee_rewards })
+    Ok(Plan { seed, variation, joint_actions, ee_rewards })
 }
 
 #[cfg(test)]
@@ -206,6 +249,27 @@ mod tests {
         assert_eq!((x, q, g), ([0.5, 1.0, 1.5], [0.5, 0.5, 0.0, 0.0], 0.5));
         assert_eq!(interpolate(&wps, 10).0, [1.0, 2.0, 3.0]);
         assert_eq!(interpolate(&wps, 19).2, 1.0);
+    }
+
+    #[test]
+    fn meet_jitter_is_per_seed_bounded_and_off_by_default() {
+        assert_eq!(Variation::default().meet_offset(3), [0.0; 3]);
+        let v = Variation { meet_jitter: 0.02 };
+        let (a, b) = (v.meet_offset(3), v.meet_offset(4));
+        assert_eq!(a, v.meet_offset(3), "same seed, same offset");
+        assert_ne!(a, b);
+        assert!(a.iter().chain(&b).all(|x| x.abs() <= 0.02 && *x != 0.0), "{a:?} {b:?}");
+        // both arms' meeting waypoints move by the offset
+        let (l0, r0) = transfer_cube([0.1, 0.5, 0.02], [0.0; 3]);
+        let (l1, r1) = transfer_cube([0.1, 0.5, 0.02], a);
+        for (w0, w1) in l0.iter().zip(&l1).skip(1).chain(r0.iter().zip(&r1).skip(4)) {
+            for k in 0..3 {
+                assert!((w1.xyz[k] - w0.xyz[k] - a[k]).abs() < 1e-15);
+            }
+        }
+        assert!(Variation { meet_jitter: -0.01 }.validated().is_err());
+        assert!(Variation { meet_jitter: f64::NAN }.validated().is_err());
+        assert!(Variation { meet_jitter: 0.2 }.validated().is_err());
     }
 
     #[test]

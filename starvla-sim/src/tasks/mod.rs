@@ -60,6 +60,17 @@ pub trait Env {
     fn expert_action(&mut self) -> Result<Vec<f32>>;
     /// The simulation.
     fn physics(&mut self) -> &mut Physics;
+    /// Moves the scripted expert's handover (meeting) point by a per-seed offset of up to
+    /// `meters` per axis (0: the expert as ported). Only bimanual tasks hand over.
+    fn set_handover_jitter(&mut self, meters: f64) -> Result<()> {
+        if meters == 0.0 {
+            return Ok(());
+        }
+        Err(crate::error::SimError::Input(format!(
+            "{}: its expert has no handover to jitter (--handover-jitter is for the ALOHA tasks)",
+            self.info().name
+        )))
+    }
     /// Turns a raw render of `info().camera` into the policy's image (e.g. LeRobot's 180 degree
     /// flip of MetaWorld's `corner2`).
     fn postprocess_image(&self, image: RgbImage) -> RgbImage {

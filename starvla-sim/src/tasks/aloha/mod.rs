@@ -119,6 +119,8 @@ pub struct AlohaEnv {
     plan: Option<expert::Plan>,
     /// The mocap scene the expert plans in (loaded on first use).
     ee_scene: Option<Bimanual>,
+    /// How the expert departs from ACT's script (none by default).
+    variation: expert::Variation,
 }
 
 impl AlohaEnv {
@@ -141,7 +143,7 @@ impl AlohaEnv {
             robot_tag: "aloha",
             fps: 1.0 / bimanual::DT,
         };
-        Ok(Self { def, scene, info, seed: 0, steps: 0, reward: 0, plan: None, ee_scene: None })
+        Ok(Self { def, scene, info, seed: 0, steps: 0, reward: 0, plan: None, ee_scene: None, variation: expert::Variation::default() })
     }
 
     pub fn def(&self) -> &'static AlohaDef {
@@ -171,13 +173,13 @@ impl AlohaEnv {
 
     /// The expert's plan for the current seed, computing it if needed.
     pub fn expert_plan(&mut self) -> Result<&expert::Plan> {
-        if self.plan.as_ref().map(|p| p.seed) != Some(self.seed) {
+        if self.plan.as_ref().map(|p| (p.seed, p.variation)) != Some((self.seed, self.variation)) {
             if self.ee_scene.is_none() {
                 let path = assets::aloha_dir()?.join("assets").join(self.def.ee_model);
                 self.ee_scene = Some(Bimanual::load(Physics::from_xml(path)?, self.def.task)?);
             }
             let ee = self.ee_scene.as_mut().expect("loaded above");
-            self.plan = Some(expert::plan(self.def.task, ee, self.seed, HORIZON)?);
+            self.plan = Some(expert::plan(self.def.task, ee, self.seed, HORIZON, self.variation)?);
         }
         Ok(self.plan.as_ref().expect("planned above"))
     }
@@ -256,6 +258,11 @@ impl Env for AlohaEnv {
 
     fn physics(&mut self) -> &mut Physics {
         &mut self.scene.physics
+    }
+
+    fn set_handover_jitter(&mut self, meters: f64) -> Result<()> {
+        self.variation = expert::Variation { meet_jitter: meters }.validated()?;
+        Ok(())
     }
 
     fn postprocess_image(&self, image: RgbImage) -> RgbImage {
