@@ -3,6 +3,10 @@
 # policies: demonstrations -> training -> closed-loop evaluation).
 # Usage (from dist/, packed by scripts/pack_gpu_dist.sh): gpu_sim_run.sh OUT train|eval|all
 # (eval on a fresh machine expects the ckpt_*.tar.gz the train stage returned, in dist/).
+# ALOHA_FULL (default 1): ALOHA demonstrations run to the 400-step horizon, as ACT's and LeRobot's
+# datasets do. ALOHA_FULL=0 ends them at the first success; a policy trained on those learns to
+# hold still at the moment of first contact (the chunk padding repeats the last action) and
+# freezes just short of the cube (starvla-sim/examples/aloha_handover_trace.rs).
 # ALOHA_JITTER: the ALOHA expert's per-seed handover-point jitter in metres (default 0: ACT's script).
 # ALOHA_SIZE: the ALOHA camera size for demonstrations and evaluation (default 112; the training
 # size comes from the config, e.g. TRAIN_ARGS_ALOHA='--framework.vit.image_size 224 ...').
@@ -100,7 +104,7 @@ done
 # ALOHA_PROCS processes of ALOHA_DEMOS episodes each, on seeds k*100.. (up to 10 processes of up to
 # 100 stay clear of the evaluation's seeds, which start at 1000).
 for k in $([ "${ALOHA:-1}" = 1 ] && [ -z "${ALOHA_DEMO_SKIP:-}" ] && seq 0 $(( ${ALOHA_PROCS:-4} - 1 ))); do
-  timeout $(( ${DEMO_S:-200} + 90 )) ./bin/starvla-sim demo --task AlohaTransferCube-v0 --episodes ${ALOHA_DEMOS:-25} --seed $((k * 100)) --size ${ALOHA_SIZE:-112} --codec png --max-seconds ${DEMO_S:-200} --handover-jitter ${ALOHA_JITTER:-0} --out data/aloha/tc$k > logs/demo_aloha$k.json 2>&1 &
+  timeout $(( ${DEMO_S:-200} + 90 )) ./bin/starvla-sim demo --task AlohaTransferCube-v0 --episodes ${ALOHA_DEMOS:-25} --seed $((k * 100)) --size ${ALOHA_SIZE:-112} --codec png --max-seconds ${DEMO_S:-200} --handover-jitter ${ALOHA_JITTER:-0} $([ "${ALOHA_FULL:-1}" = 1 ] && echo --full-horizon) --out data/aloha/tc$k > logs/demo_aloha$k.json 2>&1 &
   pids="$pids $!"
 done
 # (only these: an MT10_CKPT_TAR evaluation may still be running)

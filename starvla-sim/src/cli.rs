@@ -17,9 +17,11 @@ commands:
   bench-render --task T --frames N [--size 224]
                                                print rendering speed (frames/s, one physics step per frame)
   demo --task T --episodes N --out DIR [--seed S] [--size 224] [--codec av1|h264|png] [--max-seconds S]
-       [--handover-jitter M]                   record scripted-expert demonstrations (LeRobot v3.0;
+       [--handover-jitter M] [--full-horizon]  record scripted-expert demonstrations (LeRobot v3.0;
                                                png: frames in the parquet, no FFmpeg needed;
                                                --max-seconds: start no episode after S s, keep those recorded;
+                                               --full-horizon: record to the horizon, not to the first
+                                               success, as ACT's and LeRobot's ALOHA datasets do;
                                                --handover-jitter: ALOHA only, move the arms' meeting point
                                                per seed by up to M metres per axis, default 0 = ACT's script)
   expert-check --task T --episodes N [--seed S] [--handover-jitter M]
@@ -123,7 +125,7 @@ pub fn run(args: Vec<String>) -> Result<()> {
             Ok(())
         }
         "demo" => {
-            opts.check_known(&["task", "episodes", "out", "seed", "size", "codec", "max-seconds", "handover-jitter"])?;
+            opts.check_known(&["task", "episodes", "out", "seed", "size", "codec", "max-seconds", "handover-jitter", "full-horizon"])?;
             let default_codec = if cfg!(feature = "video") { "av1" } else { "png" };
             let codec = VideoCodec::parse(opts.get("codec").unwrap_or(default_codec)).map_err(|e| SimError::Input(format!("--codec: {e}")))?;
             let report = crate::demo::record(&crate::demo::DemoConfig {
@@ -135,6 +137,7 @@ pub fn run(args: Vec<String>) -> Result<()> {
                 codec,
                 max_seconds: opts.get("max-seconds").map(|v| v.parse::<f64>()).transpose().map_err(|_| SimError::Input("--max-seconds: not a number".into()))?,
                 handover_jitter: opts.number("handover-jitter", Some(0.0f64))?,
+                full_horizon: opts.flag("full-horizon"),
             })?;
             println!("{}", serde_json::to_string_pretty(&report).expect("json"));
             Ok(())

@@ -2,8 +2,10 @@
 //! writer: per frame the policy camera (`observation.image`, as LeRobot's MetaWorld features
 //! name it), the proprioceptive state (`observation.state`), the expert's action (`action`) and
 //! the task's instruction. An episode ends at the first success (LeRobot's env terminates
-//! there) or at the horizon; only successful episodes are kept, and the seed of each kept
-//! episode is written to `meta/starvla_sim.json` so it can be replayed.
+//! there) or at the horizon; with [`DemoConfig::full_horizon`] it always runs to the horizon,
+//! as ACT's `record_sim_episodes.py` and LeRobot's `aloha_sim_*` datasets record (400 frames:
+//! what the arms do after the handover is in the data). Only successful episodes are kept, and
+//! the seed of each kept episode is written to `meta/starvla_sim.json` so it can be replayed.
 
 use std::path::PathBuf;
 
@@ -31,6 +33,9 @@ pub struct DemoConfig {
     pub max_seconds: Option<f64>,
     /// The ALOHA experts' per-seed handover-point jitter in metres (0: ACT's script).
     pub handover_jitter: f64,
+    /// Record every episode to the task's horizon (kept if it succeeded at some step) instead
+    /// of ending it at the first success.
+    pub full_horizon: bool,
 }
 
 /// What was recorded.
@@ -50,6 +55,8 @@ pub struct DemoReport {
     pub stopped_by_time_limit: bool,
     /// The handover jitter the expert ran with (m).
     pub handover_jitter: f64,
+    /// Episodes ran to the horizon rather than to the first success.
+    pub full_horizon: bool,
 }
 
 fn data_err(e: starvla_core::Error) -> SimError {
@@ -57,24 +64,28 @@ fn data_err(e: starvla_core::Error) -> SimError {
 }
 
 /// One expert episode from `seed`: frames (image, state, action) and whether it succeeded.
+/// With `full_horizon` it runs to the horizon and succeeded if any step did.
 fn expert_episode(
     env: &mut dyn Env,
     cam: &mut crate::render::Renderer,
     seed: u64,
+    full_horizon: bool,
 ) -> Result<(Vec<(starvla_core::RgbImage, Vec<f32>, Vec<f32>)>, bool)> {
     env.reset(seed)?;
     let mut frames = Vec::new();
+    let mut succeeded = false;
     for _ in 0..env.info().horizon {
         let image = tasks::observe(env, cam)?;
         let state = env.state();
         let action = env.expert_action()?;
         let info = env.step(&action)?;
         frames.push((image, state, action));
-        if info.success {
-            return Ok((frames, true));
+        succeeded |= info.success;
+        if succeeded && !full_horizon {
+            break;
         }
     }
-    Ok((frames, false))
+    Ok((frames, succeeded))
 }
 
 /// Records `cfg.episodes` successful expert episodes.
@@ -111,6 +122,7 @@ pub fn record(cfg: &DemoConfig) -> Result<DemoReport> {
         image_size: cfg.size,
         stopped_by_time_limit: false,
         handover_jitter: cfg.handover_jitter,
+        full_horizon: cfg.full_horizon,
     };
     let started = std::time::Instant::now();
     let mut seed = cfg.first_seed;
@@ -134,7 +146,7 @@ pub fn record(cfg: &DemoConfig) -> Result<DemoReport> {
             )));
         }
         tries += 1;
-        let (frames, success) = expert_episode(env.as_mut(), &mut cam, seed)?;
+        let (frames, success) = expert_episode(env.as_mut(), &mut cam, seed, cfg.full_horizon)?;
         if success {
             for (image, state, action) in &frames {
                 writer

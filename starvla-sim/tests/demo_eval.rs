@@ -54,7 +54,7 @@ impl Policy for ReplayPolicy {
 fn demonstrations_replay_and_evaluate_to_success() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("demos");
-    let report = record(&DemoConfig { task: TASK.into(), episodes: 2, first_seed: 5, size: SIZE, out: data.clone(), codec: starvla_data::lerobot::writer::VideoCodec::Av1, max_seconds: None, handover_jitter: 0.0 }).unwrap();
+    let report = record(&DemoConfig { task: TASK.into(), episodes: 2, first_seed: 5, size: SIZE, out: data.clone(), codec: starvla_data::lerobot::writer::VideoCodec::Av1, max_seconds: None, handover_jitter: 0.0, full_horizon: false }).unwrap();
     assert_eq!(report.seeds, vec![5, 6]);
     assert!(report.failed_seeds.is_empty() && !report.stopped_by_time_limit);
 
@@ -209,10 +209,30 @@ fn a_time_limit_keeps_the_episodes_recorded_so_far() {
     let data = dir.path().join("demos");
     let codec = starvla_data::lerobot::writer::VideoCodec::Png;
     // A zero budget still records one episode, then stops and writes a readable dataset.
-    let report = record(&DemoConfig { task: TASK.into(), episodes: 3, first_seed: 5, size: 32, out: data.clone(), codec, max_seconds: Some(0.0), handover_jitter: 0.0 }).unwrap();
+    let report = record(&DemoConfig { task: TASK.into(), episodes: 3, first_seed: 5, size: 32, out: data.clone(), codec, max_seconds: Some(0.0), handover_jitter: 0.0, full_horizon: false }).unwrap();
     assert_eq!(report.seeds, vec![5]);
     assert!(report.stopped_by_time_limit);
     let ds = LeRobotDataset::open(&data).unwrap();
     assert_eq!((ds.episodes().len(), ds.len()), (1, report.frames));
     assert_eq!(read_report(&data).unwrap()["stopped_by_time_limit"], serde_json::json!(true));
+}
+
+#[test]
+fn full_horizon_records_past_the_first_success() {
+    let dir = tempfile::tempdir().unwrap();
+    let codec = starvla_data::lerobot::writer::VideoCodec::Png;
+    let cfg = |out, full_horizon| DemoConfig { task: TASK.into(), episodes: 1, first_seed: 5, size: 16, out, codec, max_seconds: None, handover_jitter: 0.0, full_horizon };
+    let short = record(&cfg(dir.path().join("short"), false)).unwrap();
+    let full = record(&cfg(dir.path().join("full"), true)).unwrap();
+    let horizon = tasks::make(TASK).unwrap().info().horizon;
+    assert!(short.frames < horizon, "the expert succeeds before the horizon ({} frames)", short.frames);
+    assert_eq!((full.seeds.clone(), full.frames), (vec![5], horizon));
+    assert!(full.full_horizon && !short.full_horizon);
+    let ds = LeRobotDataset::open(&dir.path().join("full")).unwrap();
+    assert_eq!(ds.len(), horizon);
+    // the first frames are the same episode
+    let (a, b) = (LeRobotDataset::open(&dir.path().join("short")).unwrap(), ds);
+    for i in [0, short.frames - 1] {
+        assert_eq!(a.action_chunk(i, 1, true).unwrap().row(0).to_vec(), b.action_chunk(i, 1, true).unwrap().row(0).to_vec());
+    }
 }

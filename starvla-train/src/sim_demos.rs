@@ -89,6 +89,7 @@ fn ensure(root: &Path, name: &str, task: &str, n: usize, first_seed: u64, size: 
         codec: VideoCodec::Png,
         max_seconds: None,
         handover_jitter: 0.0,
+        full_horizon: false,
     })
     .map_err(sim_error)?;
     std::fs::rename(&tmp, &dir).map_err(|e| Error::io(&dir, e))?;
