@@ -1,7 +1,9 @@
 # A VitOFT policy for ALOHA transfer cube, trained from random initialisation on starvla-sim's
 # scripted (mocap waypoint) demonstrations: 112x112 top camera, the 14 joint positions as state
 # text, 20-step chunks of 14-D joint targets. Sized for the GPU machine (`--backend cuda`):
-#   starvla-sim demo --task AlohaTransferCube-v0 --episodes 100 --size 112 --out data/aloha/transfer-cube
+#   starvla-sim demo --task AlohaTransferCube-v0 --episodes 100 --size 112 --full-horizon --out data/aloha/transfer-cube
+# (--full-horizon: all 400 steps, as ACT and LeRobot record them; episodes cut at the first success
+# teach the policy to stop at the first touch)
 #   echo '{"aloha": [["transfer-cube", 1.0, "aloha"]]}' > data/aloha/mixtures.json
 # then evaluate closed loop on unseen seeds (re-planning every 10 steps):
 #   starvla-sim eval --task AlohaTransferCube-v0 --ckpt runs/vit-oft-aloha --episodes 100 --seed 1000 --size 112 --chunk 10 --out eval/aloha
