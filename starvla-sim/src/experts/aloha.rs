@@ -16,10 +16,10 @@
 //! 2.3). The joint-position scene a policy is evaluated in is the package's, unchanged.
 //!
 //! One option beyond ACT: [`Variation::meet_jitter`] moves the meeting point of both arms by a
-//! per-seed offset. ACT's script always meets at the same point, so a policy cloned from it
-//! learns one fixed path for the receiving arm and misses a cube held slightly off that point;
-//! with the meeting point varied, the demonstrations show the receiving arm going to wherever
-//! the other arm holds the object. Off (0) by default: ACT's trajectories exactly.
+//! per-seed offset, so the demonstrations show the receiving arm going to wherever the other arm
+//! holds the object rather than to one fixed point. Off (0) by default: ACT's trajectories
+//! exactly. (Measured on transfer cube it did not raise a cloned policy's success; the policies'
+//! handover failures came from demonstrations cut at the first touch, see `demo`'s full horizon.)
 
 use crate::error::{Result, SimError};
 use crate::rng::NumpyRng;
