@@ -1,4 +1,4 @@
-//! Adds an rpath to libmujoco so that starvla-sim's binaries and tests run without
+//! Adds an rpath to libmujoco so that starvla-sim's binaries, tests and examples run without
 //! `LD_LIBRARY_PATH`: the folder `MUJOCO_DYNAMIC_LINK_DIR` (set by the workspace's
 //! `.cargo/config.toml` to `.mujoco/lib`, filled by `setup.sh`) and `$ORIGIN` (a binary shipped
 //! beside `libmujoco.so.3.17.0`, as on the GPU machine).
@@ -11,5 +11,6 @@ fn main() {
     for dir in dirs {
         println!("cargo::rustc-link-arg-bins=-Wl,-rpath,{dir}");
         println!("cargo::rustc-link-arg-tests=-Wl,-rpath,{dir}");
+        println!("cargo::rustc-link-arg-examples=-Wl,-rpath,{dir}");
     }
 }
