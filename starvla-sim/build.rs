@@ -1,4 +1,4 @@
-//! Adds an rpath to libmujoco so that starvla-sim's binaries, tests and examples run without
+//! Adds an rpath to libmujoco so that starvla-sim's binaries, tests (unit tests too) and examples run without
 //! `LD_LIBRARY_PATH`: the folder `MUJOCO_DYNAMIC_LINK_DIR` (set by the workspace's
 //! `.cargo/config.toml` to `.mujoco/lib`, filled by `setup.sh`) and `$ORIGIN` (a binary shipped
 //! beside `libmujoco.so.3.17.0`, as on the GPU machine).
@@ -9,8 +9,7 @@ fn main() {
         dirs.insert(0, dir);
     }
     for dir in dirs {
-        println!("cargo::rustc-link-arg-bins=-Wl,-rpath,{dir}");
-        println!("cargo::rustc-link-arg-tests=-Wl,-rpath,{dir}");
-        println!("cargo::rustc-link-arg-examples=-Wl,-rpath,{dir}");
+        // Every linked target: `-bins`/`-tests`/`-examples` leave out the library's unit tests.
+        println!("cargo::rustc-link-arg=-Wl,-rpath,{dir}");
     }
 }

@@ -10,7 +10,7 @@ fn main() {
         dirs.insert(0, dir);
     }
     for dir in dirs {
-        println!("cargo::rustc-link-arg-bins=-Wl,-rpath,{dir}");
-        println!("cargo::rustc-link-arg-tests=-Wl,-rpath,{dir}");
+        // Every linked target: `-bins`/`-tests` leave out the library's unit tests.
+        println!("cargo::rustc-link-arg=-Wl,-rpath,{dir}");
     }
 }
