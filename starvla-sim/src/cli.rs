@@ -17,11 +17,13 @@ commands:
   bench-render --task T --frames N [--size 224]
                                                print rendering speed (frames/s, one physics step per frame)
   demo --task T --episodes N --out DIR [--seed S] [--size 224] [--codec av1|h264|png] [--max-seconds S]
-       [--handover-jitter M] [--full-horizon]  record scripted-expert demonstrations (LeRobot v3.0;
+       [--handover-jitter M] [--full-horizon | --stop-at-success]
+                                               record scripted-expert demonstrations (LeRobot v3.0;
                                                png: frames in the parquet, no FFmpeg needed;
                                                --max-seconds: start no episode after S s, keep those recorded;
-                                               --full-horizon: record to the horizon, not to the first
-                                               success, as ACT's and LeRobot's ALOHA datasets do;
+                                               episodes run to the horizon for ALOHA (as ACT's and LeRobot's
+                                               ALOHA datasets do) and end at the first success for MetaWorld;
+                                               --full-horizon / --stop-at-success: the other way;
                                                --handover-jitter: ALOHA only, move the arms' meeting point
                                                per seed by up to M metres per axis, default 0 = ACT's script)
   expert-check --task T --episodes N [--seed S] [--handover-jitter M]
@@ -125,7 +127,13 @@ pub fn run(args: Vec<String>) -> Result<()> {
             Ok(())
         }
         "demo" => {
-            opts.check_known(&["task", "episodes", "out", "seed", "size", "codec", "max-seconds", "handover-jitter", "full-horizon"])?;
+            opts.check_known(&["task", "episodes", "out", "seed", "size", "codec", "max-seconds", "handover-jitter", "full-horizon", "stop-at-success"])?;
+            let full_horizon = match (opts.flag("full-horizon"), opts.flag("stop-at-success")) {
+                (true, true) => return Err(SimError::Input("--full-horizon and --stop-at-success: give one of them".into())),
+                (true, false) => Some(true),
+                (false, true) => Some(false),
+                (false, false) => None,
+            };
             let default_codec = if cfg!(feature = "video") { "av1" } else { "png" };
             let codec = VideoCodec::parse(opts.get("codec").unwrap_or(default_codec)).map_err(|e| SimError::Input(format!("--codec: {e}")))?;
             let report = crate::demo::record(&crate::demo::DemoConfig {
@@ -137,7 +145,7 @@ pub fn run(args: Vec<String>) -> Result<()> {
                 codec,
                 max_seconds: opts.get("max-seconds").map(|v| v.parse::<f64>()).transpose().map_err(|_| SimError::Input("--max-seconds: not a number".into()))?,
                 handover_jitter: opts.number("handover-jitter", Some(0.0f64))?,
-                full_horizon: opts.flag("full-horizon"),
+                full_horizon,
             })?;
             println!("{}", serde_json::to_string_pretty(&report).expect("json"));
             Ok(())
@@ -236,4 +244,24 @@ pub fn expert_check(env: &mut dyn Env, first: u64, n: usize) -> Result<serde_jso
         "mean_success_step": (successes > 0).then(|| steps as f64 / successes as f64),
         "wall_s": start.elapsed().as_secs_f64(),
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(a: &[&str]) -> Vec<String> {
+        a.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn demo_takes_one_episode_end() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("d");
+        let err = run(args(&["demo", "--task", "reach-v3", "--episodes", "1", "--out", out.to_str().unwrap(), "--full-horizon", "--stop-at-success"]))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("--full-horizon and --stop-at-success"), "{err}");
+        assert!(!out.exists(), "nothing is recorded");
+    }
 }

@@ -1,10 +1,14 @@
 //! Scripted-expert demonstrations recorded as a LeRobot v3.0 dataset through `starvla-data`'s
 //! writer: per frame the policy camera (`observation.image`, as LeRobot's MetaWorld features
 //! name it), the proprioceptive state (`observation.state`), the expert's action (`action`) and
-//! the task's instruction. An episode ends at the first success (LeRobot's env terminates
-//! there) or at the horizon; with [`DemoConfig::full_horizon`] it always runs to the horizon,
-//! as ACT's `record_sim_episodes.py` and LeRobot's `aloha_sim_*` datasets record (400 frames:
-//! what the arms do after the handover is in the data). Only successful episodes are kept, and
+//! the task's instruction. How long an episode runs is [`DemoConfig::full_horizon`]; by default
+//! ([`full_horizon_by_default`]) ALOHA episodes run to the horizon, as ACT's
+//! `record_sim_episodes.py` and LeRobot's `aloha_sim_*` datasets record (400 frames: what the
+//! arms do after the handover is in the data), and MetaWorld episodes end at the first success
+//! (LeRobot's MetaWorld env terminates there). A policy trained on ALOHA episodes cut at the
+//! first touch learns to hold still at that moment and freezes just short of the cube (75-77/100
+//! against 100/100 with full-horizon episodes, `benches/results/2026-12-14-aloha-full-horizon.txt`).
+//! Only successful episodes are kept, and
 //! the seed of each kept episode is written to `meta/starvla_sim.json` so it can be replayed.
 
 use std::path::PathBuf;
@@ -33,9 +37,16 @@ pub struct DemoConfig {
     pub max_seconds: Option<f64>,
     /// The ALOHA experts' per-seed handover-point jitter in metres (0: ACT's script).
     pub handover_jitter: f64,
-    /// Record every episode to the task's horizon (kept if it succeeded at some step) instead
-    /// of ending it at the first success.
-    pub full_horizon: bool,
+    /// `Some(true)`: record every episode to the task's horizon (kept if it succeeded at some
+    /// step); `Some(false)`: end it at the first success; `None`: the task's default
+    /// ([`full_horizon_by_default`]).
+    pub full_horizon: Option<bool>,
+}
+
+/// Whether `task`'s demonstrations run to the horizon unless asked otherwise: ALOHA's do (as ACT
+/// and LeRobot record them), MetaWorld's end at the first success.
+pub fn full_horizon_by_default(task: &str) -> bool {
+    tasks::aloha::find(task).is_some()
 }
 
 /// What was recorded.
@@ -95,6 +106,7 @@ pub fn record(cfg: &DemoConfig) -> Result<DemoReport> {
     }
     let mut env = tasks::make(&cfg.task)?;
     env.set_handover_jitter(cfg.handover_jitter)?;
+    let full_horizon = cfg.full_horizon.unwrap_or_else(|| full_horizon_by_default(&cfg.task));
     let info = env.info().clone();
     let fps = info.fps.round() as u32;
     let mut writer = LeRobotWriter::create(
@@ -122,7 +134,7 @@ pub fn record(cfg: &DemoConfig) -> Result<DemoReport> {
         image_size: cfg.size,
         stopped_by_time_limit: false,
         handover_jitter: cfg.handover_jitter,
-        full_horizon: cfg.full_horizon,
+        full_horizon,
     };
     let started = std::time::Instant::now();
     let mut seed = cfg.first_seed;
@@ -146,7 +158,7 @@ pub fn record(cfg: &DemoConfig) -> Result<DemoReport> {
             )));
         }
         tries += 1;
-        let (frames, success) = expert_episode(env.as_mut(), &mut cam, seed, cfg.full_horizon)?;
+        let (frames, success) = expert_episode(env.as_mut(), &mut cam, seed, full_horizon)?;
         if success {
             for (image, state, action) in &frames {
                 writer

@@ -9,7 +9,7 @@
 use std::collections::HashMap;
 
 use starvla_data::LeRobotDataset;
-use starvla_sim::demo::{DemoConfig, read_report, record};
+use starvla_sim::demo::{DemoConfig, full_horizon_by_default, read_report, record};
 use starvla_sim::eval::{EvalConfig, evaluate};
 use starvla_sim::policy::{Observation, Policy};
 use starvla_sim::tasks;
@@ -54,7 +54,7 @@ impl Policy for ReplayPolicy {
 fn demonstrations_replay_and_evaluate_to_success() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("demos");
-    let report = record(&DemoConfig { task: TASK.into(), episodes: 2, first_seed: 5, size: SIZE, out: data.clone(), codec: starvla_data::lerobot::writer::VideoCodec::Av1, max_seconds: None, handover_jitter: 0.0, full_horizon: false }).unwrap();
+    let report = record(&DemoConfig { task: TASK.into(), episodes: 2, first_seed: 5, size: SIZE, out: data.clone(), codec: starvla_data::lerobot::writer::VideoCodec::Av1, max_seconds: None, handover_jitter: 0.0, full_horizon: Some(false) }).unwrap();
     assert_eq!(report.seeds, vec![5, 6]);
     assert!(report.failed_seeds.is_empty() && !report.stopped_by_time_limit);
 
@@ -209,7 +209,7 @@ fn a_time_limit_keeps_the_episodes_recorded_so_far() {
     let data = dir.path().join("demos");
     let codec = starvla_data::lerobot::writer::VideoCodec::Png;
     // A zero budget still records one episode, then stops and writes a readable dataset.
-    let report = record(&DemoConfig { task: TASK.into(), episodes: 3, first_seed: 5, size: 32, out: data.clone(), codec, max_seconds: Some(0.0), handover_jitter: 0.0, full_horizon: false }).unwrap();
+    let report = record(&DemoConfig { task: TASK.into(), episodes: 3, first_seed: 5, size: 32, out: data.clone(), codec, max_seconds: Some(0.0), handover_jitter: 0.0, full_horizon: Some(false) }).unwrap();
     assert_eq!(report.seeds, vec![5]);
     assert!(report.stopped_by_time_limit);
     let ds = LeRobotDataset::open(&data).unwrap();
@@ -221,13 +221,20 @@ fn a_time_limit_keeps_the_episodes_recorded_so_far() {
 fn full_horizon_records_past_the_first_success() {
     let dir = tempfile::tempdir().unwrap();
     let codec = starvla_data::lerobot::writer::VideoCodec::Png;
-    let cfg = |out, full_horizon| DemoConfig { task: TASK.into(), episodes: 1, first_seed: 5, size: 16, out, codec, max_seconds: None, handover_jitter: 0.0, full_horizon };
+    let cfg = |out, full_horizon| DemoConfig { task: TASK.into(), episodes: 1, first_seed: 5, size: 16, out, codec, max_seconds: None, handover_jitter: 0.0, full_horizon: Some(full_horizon) };
     let short = record(&cfg(dir.path().join("short"), false)).unwrap();
     let full = record(&cfg(dir.path().join("full"), true)).unwrap();
     let horizon = tasks::make(TASK).unwrap().info().horizon;
     assert!(short.frames < horizon, "the expert succeeds before the horizon ({} frames)", short.frames);
     assert_eq!((full.seeds.clone(), full.frames), (vec![5], horizon));
     assert!(full.full_horizon && !short.full_horizon);
+    // MetaWorld's default is the first success; ALOHA's the horizon.
+    let default = record(&DemoConfig { full_horizon: None, ..cfg(dir.path().join("default"), true) }).unwrap();
+    assert_eq!((default.full_horizon, default.frames), (false, short.frames));
+    assert!(!full_horizon_by_default(TASK));
+    for aloha in ["AlohaTransferCube-v0", "gym_aloha/AlohaInsertion-v0", "insertion"] {
+        assert!(full_horizon_by_default(aloha), "{aloha}");
+    }
     let ds = LeRobotDataset::open(&dir.path().join("full")).unwrap();
     assert_eq!(ds.len(), horizon);
     // the first frames are the same episode

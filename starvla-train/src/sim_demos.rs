@@ -15,7 +15,7 @@ use std::time::Instant;
 use starvla_core::config::TrainConfig;
 use starvla_core::{Error, Result};
 use starvla_data::lerobot::writer::VideoCodec;
-use starvla_sim::demo::{DemoConfig, read_report, record};
+use starvla_sim::demo::{DemoConfig, full_horizon_by_default, read_report, record};
 
 /// Seeds of the training episodes start here (and go up past expert failures).
 pub const TRAIN_FIRST_SEED: u64 = 0;
@@ -51,18 +51,27 @@ fn ensure(root: &Path, name: &str, task: &str, n: usize, first_seed: u64, size: 
         let r = read_report(&dir).map_err(sim_error)?;
         let seeds = r["seeds"].as_array().map_or(0, Vec::len);
         let first = r["seeds"].get(0).and_then(|s| s.as_u64());
-        if seeds == n && r["image_size"].as_u64() == Some(size as u64) && r["task"].as_str() == Some(task) && first.is_some_and(|s| s >= first_seed) {
+        // Recordings from before the field existed ended at the first success.
+        let full = r["full_horizon"].as_bool().unwrap_or(false);
+        if seeds == n
+            && r["image_size"].as_u64() == Some(size as u64)
+            && r["task"].as_str() == Some(task)
+            && first.is_some_and(|s| s >= first_seed)
+            && full == full_horizon_by_default(task)
+        {
             if progress {
                 eprintln!("reusing {n} demonstrations of {task} in {}", dir.display());
             }
             return Ok((dir, 0));
         }
         return Err(Error::Input(format!(
-            "{}: holds other demonstrations ({} episodes of {} at {}px) than this run needs ({n} of {task} at {size}px); remove it or set another datasets.vla_data.data_root_dir",
+            "{}: holds other demonstrations ({} episodes of {} at {}px, {}) than this run needs ({n} of {task} at {size}px, {}); remove it or set another datasets.vla_data.data_root_dir",
             dir.display(),
             seeds,
             r["task"].as_str().unwrap_or("?"),
-            r["image_size"]
+            r["image_size"],
+            episode_end(full),
+            episode_end(full_horizon_by_default(task))
         )));
     }
     if dir.exists() {
@@ -89,7 +98,8 @@ fn ensure(root: &Path, name: &str, task: &str, n: usize, first_seed: u64, size: 
         codec: VideoCodec::Png,
         max_seconds: None,
         handover_jitter: 0.0,
-        full_horizon: false,
+        // The task's default: ALOHA to the horizon, MetaWorld to the first success.
+        full_horizon: None,
     })
     .map_err(sim_error)?;
     std::fs::rename(&tmp, &dir).map_err(|e| Error::io(&dir, e))?;
@@ -102,6 +112,10 @@ fn ensure(root: &Path, name: &str, task: &str, n: usize, first_seed: u64, size: 
         );
     }
     Ok((dir, report.frames))
+}
+
+fn episode_end(full_horizon: bool) -> &'static str {
+    if full_horizon { "episodes to the horizon" } else { "episodes ending at the first success" }
 }
 
 /// Sets mixture `name` to `entries` in `root/mixtures.json`, keeping the file's other mixtures.
@@ -168,4 +182,39 @@ pub fn prepare(cfg: &TrainConfig, request: DemoRequest, progress: bool) -> Resul
     };
     register(&root, &vla.data_mix, serde_json::json!([[train_name, 1.0, robot_tag]]))?;
     Ok(PreparedDemos { train, heldout, recorded_frames: frames })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A folder that looks like an earlier recording (only its report; `ensure` reads no frames
+    /// when it reuses or rejects one).
+    fn fake_recording(root: &Path, name: &str, report: serde_json::Value) {
+        let meta = root.join(name).join("meta");
+        std::fs::create_dir_all(&meta).unwrap();
+        std::fs::write(meta.join("starvla_sim.json"), report.to_string()).unwrap();
+    }
+
+    #[test]
+    fn aloha_recordings_cut_at_the_first_success_are_not_reused() {
+        let dir = tempfile::tempdir().unwrap();
+        let task = "AlohaTransferCube-v0";
+        // Written before `full_horizon` was recorded: those episodes ended at the first success.
+        fake_recording(dir.path(), "old", serde_json::json!({"task": task, "seeds": [0, 1], "image_size": 32}));
+        let err = ensure(dir.path(), "old", task, 2, 0, 32, false).unwrap_err().to_string();
+        assert!(err.contains("episodes ending at the first success") && err.contains("episodes to the horizon"), "{err}");
+        fake_recording(dir.path(), "new", serde_json::json!({"task": task, "seeds": [0, 1], "image_size": 32, "full_horizon": true}));
+        assert_eq!(ensure(dir.path(), "new", task, 2, 0, 32, false).unwrap(), (dir.path().join("new"), 0));
+    }
+
+    #[test]
+    fn metaworld_recordings_end_at_the_first_success() {
+        let dir = tempfile::tempdir().unwrap();
+        let task = "reach-v3";
+        fake_recording(dir.path(), "old", serde_json::json!({"task": task, "seeds": [0], "image_size": 32}));
+        assert_eq!(ensure(dir.path(), "old", task, 1, 0, 32, false).unwrap().1, 0);
+        fake_recording(dir.path(), "full", serde_json::json!({"task": task, "seeds": [0], "image_size": 32, "full_horizon": true}));
+        assert!(ensure(dir.path(), "full", task, 1, 0, 32, false).is_err());
+    }
 }
