@@ -54,6 +54,9 @@ MT10="reach-v3 push-v3 pick-place-v3 door-open-v3 drawer-open-v3 drawer-close-v3
 E=$D/eval
 mkdir -p $E/logs
 SNAP=""
+# The evaluation processes, for `wait` (a bare `wait` would also wait for the snapshot loop,
+# which never ends, and run the call into its time limit).
+EVAL_PIDS=""
 snapshot_eval() {
   [ -n "$SNAP" ] && return
   ( while sleep 15; do tar czf $OUT/.eval.tgz -C $D eval 2>/dev/null && mv $OUT/.eval.tgz $OUT/eval_results.tar.gz; done ) &
@@ -65,6 +68,7 @@ mt10_eval() {
   for t in ${EVAL_TASKS:-$MT10}; do
     for k in 0 1; do
       RAYON_NUM_THREADS=1 timeout ${EVAL_S:-420} ./bin/starvla-sim eval --task $t --ckpt $1 --episodes 25 --seed $((1000 + 25 * k)) --size 64 --out $E/$t-$k > $E/logs/eval_$t-$k.log 2>&1 &
+      EVAL_PIDS="$EVAL_PIDS $!"
     done
   done
 }
@@ -104,7 +108,7 @@ done
 # ALOHA_PROCS processes of ALOHA_DEMOS episodes each, on seeds k*100.. (up to 10 processes of up to
 # 100 stay clear of the evaluation's seeds, which start at 1000).
 for k in $([ "${ALOHA:-1}" = 1 ] && [ -z "${ALOHA_DEMO_SKIP:-}" ] && seq 0 $(( ${ALOHA_PROCS:-4} - 1 ))); do
-  timeout $(( ${DEMO_S:-200} + 90 )) ./bin/starvla-sim demo --task AlohaTransferCube-v0 --episodes ${ALOHA_DEMOS:-25} --seed $((k * 100)) --size ${ALOHA_SIZE:-112} --codec png --max-seconds ${DEMO_S:-200} --handover-jitter ${ALOHA_JITTER:-0} $([ "${ALOHA_FULL:-1}" = 1 ] && echo --full-horizon) --out data/aloha/tc$k > logs/demo_aloha$k.json 2>&1 &
+  timeout $(( ${DEMO_S:-200} + 90 )) ./bin/starvla-sim demo --task AlohaTransferCube-v0 --episodes ${ALOHA_DEMOS:-25} --seed $((k * 100)) --size ${ALOHA_SIZE:-112} --codec png --max-seconds ${DEMO_S:-200} --handover-jitter ${ALOHA_JITTER:-0} $([ "${ALOHA_FULL:-1}" = 1 ] && echo --full-horizon || echo --stop-at-success) --out data/aloha/tc$k > logs/demo_aloha$k.json 2>&1 &
   pids="$pids $!"
 done
 # (only these: an MT10_CKPT_TAR evaluation may still be running)
@@ -163,11 +167,13 @@ snapshot_eval
 [ "${EVAL_TASKS:-}" = none ] || [ "${MT10_RUN:-1}" = 0 ] || mt10_eval runs/vit-oft-mt10
 for k in $([ "${ALOHA:-1}" = 1 ] && echo 0 1 2 3 4 5 6 7 8 9); do
   timeout ${EVAL_S:-420} ./bin/starvla-sim eval --task AlohaTransferCube-v0 --ckpt runs/vit-oft-aloha --episodes 10 --seed $((1000 + 10 * k)) --size ${ALOHA_SIZE:-112} --chunk 10 --out $E/aloha-$k > $E/logs/eval_aloha-$k.log 2>&1 &
+  EVAL_PIDS="$EVAL_PIDS $!"
   if [ "${ALOHA_ENSEMBLE:-0}" = 1 ]; then
     timeout ${EVAL_S:-420} ./bin/starvla-sim eval --task AlohaTransferCube-v0 --ckpt runs/vit-oft-aloha --episodes 10 --seed $((1000 + 10 * k)) --size ${ALOHA_SIZE:-112} --ensemble --out $E/alohaensemble-$k > $E/logs/eval_alohaensemble-$k.log 2>&1 &
+    EVAL_PIDS="$EVAL_PIDS $!"
   fi
 done
-wait
+wait $EVAL_PIDS
 stamp "eval done"
 E=$E python3 - <<'PY'
 import json, glob, collections, os
