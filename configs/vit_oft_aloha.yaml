@@ -1,11 +1,13 @@
 # A VitOFT policy for ALOHA transfer cube, trained from random initialisation on starvla-sim's
 # scripted (mocap waypoint) demonstrations: 112x112 top camera, the 14 joint positions as state
 # text, 20-step chunks of 14-D joint targets. Sized for the GPU machine (`--backend cuda`):
-#   starvla-sim demo --task AlohaTransferCube-v0 --episodes 100 --size 112 --full-horizon --out data/aloha/transfer-cube
-# (--full-horizon: all 400 steps, as ACT and LeRobot record them; episodes cut at the first success
-# teach the policy to stop at the first touch)
+#   starvla-sim demo --task AlohaTransferCube-v0 --episodes 200 --size 112 --out data/aloha/transfer-cube
+# (ALOHA episodes run all 400 steps by default, as ACT and LeRobot record them; episodes cut at the
+# first success, `--stop-at-success`, teach the policy to stop at the first touch)
 #   echo '{"aloha": [["transfer-cube", 1.0, "aloha"]]}' > data/aloha/mixtures.json
-# then evaluate closed loop on unseen seeds (re-planning every 10 steps):
+# This config on 200 such episodes (H100, 4300 steps, ~6 min) succeeded on 100/100 unseen seeds
+# (benches/results/2026-12-14-aloha-full-horizon.txt). Then evaluate closed loop on unseen seeds
+# (re-planning every 10 steps):
 #   starvla-sim eval --task AlohaTransferCube-v0 --ckpt runs/vit-oft-aloha --episodes 100 --seed 1000 --size 112 --chunk 10 --out eval/aloha
 run_id: vit-oft-aloha
 run_root_dir: runs
@@ -23,7 +25,7 @@ datasets:
     obs_image_size: [112, 112]
     action_norm: min_max
 trainer:
-  max_train_steps: 3000
+  max_train_steps: 4300
   num_warmup_steps: 100
   save_interval: 500
   eval_interval: 1000
