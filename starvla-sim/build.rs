@@ -1,5 +1,5 @@
-//! Adds an rpath to libmujoco so that starvla-sim's binaries, tests (unit tests too) and examples run without
-//! `LD_LIBRARY_PATH`: the folder `MUJOCO_DYNAMIC_LINK_DIR` (set by the workspace's
+//! Adds an rpath to libmujoco so that starvla-sim's binaries, tests (unit tests too) and examples
+//! run without `LD_LIBRARY_PATH`: the folder `MUJOCO_DYNAMIC_LINK_DIR` (set by the workspace's
 //! `.cargo/config.toml` to `.mujoco/lib`, filled by `setup.sh`) and `$ORIGIN` (a binary shipped
 //! beside `libmujoco.so.3.17.0`, as on the GPU machine).
 fn main() {

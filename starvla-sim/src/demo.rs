@@ -8,8 +8,8 @@
 //! (LeRobot's MetaWorld env terminates there). A policy trained on ALOHA episodes cut at the
 //! first touch learns to hold still at that moment and freezes just short of the cube (75-77/100
 //! against 100/100 with full-horizon episodes, `benches/results/2026-12-14-aloha-full-horizon.txt`).
-//! Only successful episodes are kept, and
-//! the seed of each kept episode is written to `meta/starvla_sim.json` so it can be replayed.
+//! Only successful episodes are kept, and the seed of each kept episode is written to
+//! `meta/starvla_sim.json` so it can be replayed.
 
 use std::path::PathBuf;
 

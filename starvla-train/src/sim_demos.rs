@@ -53,11 +53,12 @@ fn ensure(root: &Path, name: &str, task: &str, n: usize, first_seed: u64, size: 
         let first = r["seeds"].get(0).and_then(|s| s.as_u64());
         // Recordings from before the field existed ended at the first success.
         let full = r["full_horizon"].as_bool().unwrap_or(false);
+        let wanted_full = full_horizon_by_default(task);
         if seeds == n
             && r["image_size"].as_u64() == Some(size as u64)
             && r["task"].as_str() == Some(task)
             && first.is_some_and(|s| s >= first_seed)
-            && full == full_horizon_by_default(task)
+            && full == wanted_full
         {
             if progress {
                 eprintln!("reusing {n} demonstrations of {task} in {}", dir.display());
@@ -71,7 +72,7 @@ fn ensure(root: &Path, name: &str, task: &str, n: usize, first_seed: u64, size: 
             r["task"].as_str().unwrap_or("?"),
             r["image_size"],
             episode_end(full),
-            episode_end(full_horizon_by_default(task))
+            episode_end(wanted_full)
         )));
     }
     if dir.exists() {
