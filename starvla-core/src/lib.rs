@@ -32,6 +32,7 @@ pub mod conversation;
 pub mod error;
 pub mod example;
 pub mod framework;
+pub mod gpu;
 pub mod head;
 pub mod nn;
 pub mod normalize;

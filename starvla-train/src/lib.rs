@@ -15,6 +15,7 @@ pub mod default_job;
 #[cfg(feature = "lerobot")]
 pub mod lerobot_job;
 pub mod init;
+pub mod metrics;
 pub mod plot;
 pub mod progress;
 #[cfg(feature = "sim")]

@@ -17,7 +17,7 @@ use burn::tensor::{DType, Tensor, TensorData};
 use starvla_core::config::{LoraConfig, TrainerConfig};
 use starvla_core::nn::is_lora_param;
 use starvla_core::tensor_io::{HostTensor, ModulePath};
-use starvla_core::{Error, Result};
+use starvla_core::{Error, Result, gpu};
 
 /// Where each parameter goes: a group index, or frozen.
 #[derive(Debug, Clone)]
@@ -186,13 +186,27 @@ struct Moments<B: Backend> {
     master: Option<Tensor<B, 1>>,
 }
 
-/// What a step did.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StepStats {
-    /// Global L2 norm of the trained gradients before clipping.
-    pub grad_norm: f64,
-    /// The factor gradients were scaled by (1 when not clipped).
-    pub clip_coef: f64,
+/// What a step did, on the device: reading it is a host synchronisation, so the trainer does so
+/// only at logging steps.
+#[derive(Debug, Clone)]
+pub struct StepStats<B: Backend> {
+    /// Global L2 norm of the trained gradients before clipping, `[1]`.
+    pub grad_norm: Tensor<B, 1>,
+    /// The factor gradients were scaled by (1 when not clipped), `[1]`; non-finite when the
+    /// norm was, and the step was then skipped.
+    pub clip_coef: Tensor<B, 1>,
+}
+
+impl<B: Backend> StepStats<B> {
+    /// `(grad_norm, clip_coef)` on the host.
+    pub fn read(&self) -> (f64, f64) {
+        let v = Tensor::cat(vec![self.grad_norm.clone(), self.clip_coef.clone()], 0)
+            .into_data()
+            .convert::<f64>()
+            .to_vec::<f64>()
+            .unwrap_or_default();
+        (v.first().copied().unwrap_or(f64::NAN), v.get(1).copied().unwrap_or(f64::NAN))
+    }
 }
 
 /// AdamW over parameter groups; see the module docs.
@@ -220,8 +234,10 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
         })
     }
 
-    /// One update with the learning rate of each group multiplied by `lr_factor`.
-    pub fn step<M: AutodiffModule<B>>(&mut self, model: M, mut grads: GradientsParams, lr_factor: f64) -> Result<(M, StepStats)> {
+    /// One update with the learning rate of each group multiplied by `lr_factor`. Nothing is read
+    /// back to the host: the norm and the clipping factor stay on the device ([`StepStats`]), and
+    /// a non-finite gradient norm leaves every parameter and moment as it was.
+    pub fn step<M: AutodiffModule<B>>(&mut self, model: M, mut grads: GradientsParams, lr_factor: f64) -> Result<(M, StepStats<B::InnerBackend>)> {
         // Pass 1: the global norm over the gradients that will be applied.
         struct Norm<'a, B: AutodiffBackend> {
             stack: ModulePath,
@@ -242,7 +258,8 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
                     return;
                 }
                 if let Some(g) = self.grads.get::<B::InnerBackend, D>(param.id) {
-                    let sq = g.square().sum();
+                    // Squares in the gradient's dtype, the sum accumulated and kept in f32.
+                    let sq = g.square().sum().cast(DType::F32);
                     self.sum = Some(match self.sum.take() {
                         Some(s) => s + sq,
                         None => sq,
@@ -257,16 +274,28 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
             sum: None,
         };
         model.visit(&mut norm);
+        let device = model.devices().into_iter().next().unwrap_or_default();
         let grad_norm = norm
             .sum
-            .map(|s| s.into_data().convert::<f64>().to_vec::<f64>().unwrap()[0].sqrt())
-            .unwrap_or(0.0);
-        if !grad_norm.is_finite() {
-            return Err(Error::Input(format!("gradient norm is {grad_norm}")));
-        }
+            .map(|s| s.sqrt())
+            .unwrap_or_else(|| Tensor::<B::InnerBackend, 1>::zeros([1], &device).cast(DType::F32));
+        // torch's clip_grad_norm_: max_norm / (norm + 1e-6), at most 1 (NaN stays NaN).
         let clip_coef = match self.clip_norm {
-            Some(max) => (max / (grad_norm + 1e-6)).min(1.0),
-            None => 1.0,
+            Some(max) => grad_norm.clone().add_scalar(1e-6).recip().mul_scalar(max).clamp_max(1.0),
+            None => grad_norm.clone().mul_scalar(0.0).add_scalar(1.0),
+        };
+        // A NaN or infinite norm must give a non-finite factor whatever `clamp_max` does with NaN.
+        let clip_coef = clip_coef + grad_norm.clone().mul_scalar(0.0);
+        // Backends without the fused kernel (the CPU) take the host path: there a read costs
+        // nothing, and a non-finite norm stops the run at once.
+        let host_coef = if gpu::fused_adamw_available::<B::InnerBackend>() {
+            None
+        } else {
+            let (n, c) = StepStats { grad_norm: grad_norm.clone(), clip_coef: clip_coef.clone() }.read();
+            if !n.is_finite() {
+                return Err(Error::Input(format!("gradient norm is {n}")));
+            }
+            Some(c)
         };
 
         // Pass 2: the update.
@@ -275,7 +304,8 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
             opt: &'a mut GroupedAdamW<B>,
             grads: &'a mut GradientsParams,
             lr_factor: f64,
-            clip_coef: f64,
+            clip: &'a Tensor<B::InnerBackend, 1>,
+            host_coef: Option<f64>,
         }
         impl<B: AutodiffBackend> ModuleMapper<B> for Update<'_, B> {
             fn enter_module(&mut self, name: &str, container_type: &str) {
@@ -294,7 +324,7 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
                 };
                 let (id, tensor, mapper) = param.consume();
                 let lr = self.opt.groups.lrs[group] * self.lr_factor;
-                let updated = self.opt.update(&path, tensor.inner(), grad.mul_scalar(self.clip_coef), lr);
+                let updated = self.opt.update(&path, tensor.inner(), grad, self.clip, self.host_coef, lr);
                 Param::from_mapped_value(id, Tensor::from_inner(updated).require_grad(), mapper)
             }
         }
@@ -303,18 +333,22 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
             opt: self,
             grads: &mut grads,
             lr_factor,
-            clip_coef,
+            clip: &clip_coef,
+            host_coef,
         };
         let model = model.map(&mut update);
         Ok((model, StepStats { grad_norm, clip_coef }))
     }
 
-    /// `torch.optim.AdamW` for one tensor.
+    /// `torch.optim.AdamW` for one tensor: the fused kernel on CubeCL backends, tensor ops with
+    /// the host's clipping factor elsewhere.
     fn update<const D: usize>(
         &mut self,
         path: &str,
         p: Tensor<B::InnerBackend, D>,
         g: Tensor<B::InnerBackend, D>,
+        clip: &Tensor<B::InnerBackend, 1>,
+        host_coef: Option<f64>,
         lr: f64,
     ) -> Tensor<B::InnerBackend, D> {
         let shape = p.dims();
@@ -322,32 +356,42 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
         // Moments and the update in f32 whatever the parameter's dtype (mixed precision).
         let dtype = p.dtype();
         let low_precision = dtype != DType::F32;
-        let g = g.reshape([n]).cast(DType::F32);
+        let device = p.device();
+        let p = p.reshape([n]);
+        let g = g.reshape([n]);
         let (b1, b2) = (self.beta1, self.beta2);
-        let prev = self.state.remove(path);
-        let master = prev.as_ref().and_then(|s| s.master.clone());
-        let st = match prev {
-            Some(s) => Moments {
-                m: s.m.mul_scalar(b1) + g.clone().mul_scalar(1.0 - b1),
-                v: s.v.mul_scalar(b2) + g.square().mul_scalar(1.0 - b2),
-                t: s.t + 1,
-                master: None,
-            },
-            None => Moments {
-                m: g.clone().mul_scalar(1.0 - b1),
-                v: g.square().mul_scalar(1.0 - b2),
-                t: 1,
-                master: None,
-            },
+        let st = self.state.remove(path).unwrap_or_else(|| Moments {
+            m: Tensor::<B::InnerBackend, 1>::zeros([n], &device).cast(DType::F32),
+            v: Tensor::<B::InnerBackend, 1>::zeros([n], &device).cast(DType::F32),
+            t: 0,
+            master: low_precision.then(|| p.clone().cast(DType::F32)),
+        });
+        let t = st.t + 1;
+        let Some(coef) = host_coef else {
+            let step = gpu::AdamWStep {
+                lr: lr as f32,
+                beta1: b1 as f32,
+                beta2: b2 as f32,
+                eps: self.eps as f32,
+                weight_decay: self.weight_decay as f32,
+                t,
+            };
+            let out = gpu::fused_adamw(&g, clip, &st.m, &st.v, st.master.as_ref(), &p, step)
+                .expect("fused_adamw_available said this backend has the kernel");
+            self.state.insert(path.to_string(), Moments { t, ..st });
+            return out.reshape(shape);
         };
-        let bc1 = 1.0 - b1.powi(st.t as i32);
-        let bc2 = 1.0 - b2.powi(st.t as i32);
-        let denom = st.v.clone().sqrt().div_scalar(bc2.sqrt()).add_scalar(self.eps);
-        let p = master.unwrap_or_else(|| p.reshape([n]).cast(DType::F32));
+        let g = g.cast(DType::F32).mul_scalar(coef);
+        let m = st.m.mul_scalar(b1) + g.clone().mul_scalar(1.0 - b1);
+        let v = st.v.mul_scalar(b2) + g.square().mul_scalar(1.0 - b2);
+        let bc1 = 1.0 - b1.powi(t as i32);
+        let bc2 = 1.0 - b2.powi(t as i32);
+        let denom = v.clone().sqrt().div_scalar(bc2.sqrt()).add_scalar(self.eps);
+        let p = st.master.unwrap_or_else(|| p.cast(DType::F32));
         let p = if self.weight_decay != 0.0 { p.mul_scalar(1.0 - lr * self.weight_decay) } else { p };
-        let p = p - (st.m.clone() / denom).mul_scalar(lr / bc1);
+        let p = p - (m.clone() / denom).mul_scalar(lr / bc1);
         let out = p.clone().cast(dtype).reshape(shape);
-        self.state.insert(path.to_string(), Moments { master: low_precision.then_some(p), ..st });
+        self.state.insert(path.to_string(), Moments { m, v, t, master: low_precision.then_some(p) });
         out
     }
 

@@ -51,7 +51,8 @@ fn grouped_adamw_with_global_clipping_matches_torch() {
         let (n, stats) = opt.step(net, grads, factor).unwrap();
         net = n;
         let torch_norm = src.get(&format!("norm{k}")).unwrap().data.to_vec::<f32>().unwrap()[0] as f64;
-        assert!((stats.grad_norm - torch_norm).abs() < 1e-4 * torch_norm.max(1.0), "step {k}: norm {} vs {torch_norm}", stats.grad_norm);
+        let (norm, _) = stats.read();
+        assert!((norm - torch_norm).abs() < 1e-4 * torch_norm.max(1.0), "step {k}: norm {norm} vs {torch_norm}");
     }
     let ours = collect_params::<NdArray<f32>, _>(&burn::module::AutodiffModule::valid(&net), None);
     for (ours_name, theirs) in [("lin.weight", "w3"), ("lin.bias", "b3")] {

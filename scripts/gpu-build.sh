@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# Builds CUDA binaries with the two small dependency patches in patches/ applied to the crates as
+# fetched from crates.io (never vendored):
+#   cubecl-cuda 0.10.0: a cubecl memory resource tells its CUDA stream, so cuBLASLt runs on
+#                       burn's own stream with no host synchronisation;
+#   burn-cubecl 0.21.0: `float_matmul` asks a registered hook first (starvla's cuBLASLt GEMMs),
+#                       and the Linear weight gradient folds the batch into the contraction.
+# Usage: scripts/gpu-build.sh [cargo args...]
+#   default: build --release -p starvla-bench --features cuda   (binaries in target-gpu/release/)
+#   CI:      scripts/gpu-build.sh check -p starvla-bench --features cuda
+# The build runs in a copy of the working tree (target-gpu/ws: tracked and untracked files that git
+# does not ignore), so the repository's Cargo.lock never sees the patched paths.
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+cd "$root"
+export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-$root/target-gpu}
+export CUDARC_CUDA_VERSION=${CUDARC_CUDA_VERSION:-13000}
+mkdir -p "$CARGO_TARGET_DIR"
+cargo fetch --locked >/dev/null
+manifest=$(cargo metadata --format-version 1 --locked \
+  | python3 -c 'import json,sys; print(next(p["manifest_path"] for p in json.load(sys.stdin)["packages"] if p["name"]=="cubecl-cuda"))')
+registry=$(dirname "$(dirname "$manifest")")
+out=$CARGO_TARGET_DIR/patched
+mkdir -p "$out"
+config=$CARGO_TARGET_DIR/patch.toml
+echo "[patch.crates-io]" > "$config.new"
+for p in patches/*.patch; do
+  name=$(basename "$p" .patch)            # e.g. cubecl-cuda-0.10.0
+  stamp="$out/$name/.starvla-patch-$(sha256sum "$p" | cut -c1-16)"
+  if [ ! -f "$stamp" ]; then
+    rm -rf "${out:?}/$name"
+    cp -r "$registry/$name" "$out/$name"
+    patch -s -p2 -d "$out/$name" < "$p"
+    touch "$stamp"
+  fi
+  echo "${name%-*} = { path = \"$out/$name\" }" >> "$config.new"
+done
+mv "$config.new" "$config"
+# A fresh copy of the sources each time; tar keeps mtimes, so unchanged crates are not rebuilt.
+ws=$CARGO_TARGET_DIR/ws
+rm -rf "$ws.new" && mkdir -p "$ws.new"
+git ls-files -z -co --exclude-standard | tar --null -T - -cf - | tar -xf - -C "$ws.new"
+[ -d .mujoco ] && ln -s "$root/.mujoco" "$ws.new/.mujoco"
+rm -rf "$ws" && mv "$ws.new" "$ws"
+cd "$ws"
+[ $# -gt 0 ] || set -- build --release -p starvla-bench --features cuda
+cargo --config "$config" "$@"

@@ -1,0 +1,249 @@
+//! `starvla-bench [all|vla|gemm|check|table] [options]`: the performance benchmark. One JSON line
+//! per measurement on stdout (and in `--out FILE`), progress on stderr; `table` sets a run beside
+//! the PyTorch reference (`benches/torch_vla_bench.py`) and prints the ratios. See
+//! `benches/PERF-NOTES.md` and `benches/gpu_bench.sh` (the whole measurement in one device call).
+
+mod check_dispatch {
+    #[cfg(feature = "cublas")]
+    pub use crate::check::run;
+    #[cfg(not(feature = "cublas"))]
+    pub fn run() -> starvla_core::Result<Vec<serde_json::Value>> {
+        Err(starvla_core::Error::Unsupported(
+            "`check` compares cuBLASLt with burn's kernels: build with `--features cublas` (scripts/gpu-build.sh)".into(),
+        ))
+    }
+}
+#[cfg(feature = "cublas")]
+mod check;
+mod gemm;
+mod memory;
+mod table;
+mod vla;
+mod workload;
+
+use std::io::Write;
+
+use burn::tensor::DType;
+use burn::tensor::backend::AutodiffBackend;
+use serde_json::Value;
+use starvla_core::{Error, Result};
+use workload::Size;
+
+const USAGE: &str = "usage: starvla-bench [all|vla|gemm|check|table] [options]
+  all (default)       check (cuBLASLt builds), gemm, then vla for each framework
+  vla                 training samples/s, peak GPU memory and predict_action latency per framework
+  gemm                the model's GEMMs (forward, grad input, grad weight) at batch 1 and --batch
+  check               cuBLASLt against burn's kernels (CUDA, `cublas` feature)
+  table --ours F --torch F   our JSON lines beside the PyTorch reference's, with the ratios
+options:
+  --backend cpu|cuda|wgpu   (default: cuda when compiled in, else cpu)
+  --size 4b|2b|tiny         (default: 4b on a GPU, tiny on the CPU)
+  --frameworks A,B          QwenGR00T,QwenOFT,QwenPI,QwenFast (default); NAME:frozen freezes the VLM
+  --batch N (8)  --views N (2)  --side PX (224)  --steps N (10)  --warmup N (3)
+  --infer-batches 1,8  --infer-runs N (10)  --gemm-reps N (20)  --out FILE (append JSON lines)";
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum BackendChoice {
+    Cpu,
+    Cuda,
+    Wgpu,
+}
+
+struct Cli {
+    command: String,
+    backend: BackendChoice,
+    size: Option<Size>,
+    frameworks: Vec<String>,
+    batch: usize,
+    views: usize,
+    side: usize,
+    steps: usize,
+    warmup: usize,
+    infer_batches: Vec<usize>,
+    infer_runs: usize,
+    gemm_reps: usize,
+    out: Option<std::path::PathBuf>,
+    ours: Option<String>,
+    torch: Option<String>,
+}
+
+fn parse_num(flag: &str, v: &str) -> Result<usize> {
+    v.parse().map_err(|_| Error::config("command line", flag, format!("not a count: `{v}`")))
+}
+
+fn parse(args: &[String]) -> Result<Cli> {
+    let mut cli = Cli {
+        command: "all".into(),
+        backend: if cfg!(feature = "cuda") { BackendChoice::Cuda } else { BackendChoice::Cpu },
+        size: None,
+        frameworks: workload::FRAMEWORK_CONFIGS.iter().map(|(n, _)| n.to_string()).collect(),
+        batch: 8,
+        views: 2,
+        side: 224,
+        steps: 10,
+        warmup: 3,
+        infer_batches: vec![1, 8],
+        infer_runs: 10,
+        gemm_reps: 20,
+        out: None,
+        ours: None,
+        torch: None,
+    };
+    let mut i = 0;
+    if let Some(first) = args.first()
+        && !first.starts_with("--")
+    {
+        cli.command = first.clone();
+        i = 1;
+    }
+    while i < args.len() {
+        let flag = args[i].as_str();
+        if flag == "-h" || flag == "--help" {
+            println!("{USAGE}");
+            std::process::exit(0);
+        }
+        let v = args.get(i + 1).cloned().ok_or_else(|| Error::config("command line", flag, "needs a value"))?;
+        match flag {
+            "--backend" => {
+                cli.backend = match v.as_str() {
+                    "cpu" | "ndarray" => BackendChoice::Cpu,
+                    "cuda" => BackendChoice::Cuda,
+                    "wgpu" => BackendChoice::Wgpu,
+                    other => return Err(Error::Unknown { kind: "backend", name: other.into(), known: "cpu, cuda, wgpu".into() }),
+                }
+            }
+            "--size" => cli.size = Some(Size::parse(&v)?),
+            "--frameworks" => cli.frameworks = v.split(',').map(str::to_string).filter(|s| !s.is_empty()).collect(),
+            "--batch" => cli.batch = parse_num(flag, &v)?,
+            "--views" => cli.views = parse_num(flag, &v)?,
+            "--side" => cli.side = parse_num(flag, &v)?,
+            "--steps" => cli.steps = parse_num(flag, &v)?,
+            "--warmup" => cli.warmup = parse_num(flag, &v)?,
+            "--infer-batches" => cli.infer_batches = v.split(',').map(|b| parse_num(flag, b)).collect::<Result<_>>()?,
+            "--infer-runs" => cli.infer_runs = parse_num(flag, &v)?,
+            "--gemm-reps" => cli.gemm_reps = parse_num(flag, &v)?,
+            "--out" => cli.out = Some(v.into()),
+            "--ours" => cli.ours = Some(v),
+            "--torch" => cli.torch = Some(v),
+            other => return Err(Error::config("command line", other, format!("unknown option\n{USAGE}"))),
+        }
+        i += 2;
+    }
+    Ok(cli)
+}
+
+fn emit(cli: &Cli, v: &Value) -> Result<()> {
+    let line = serde_json::to_string(v).expect("json");
+    println!("{line}");
+    if let Some(path) = &cli.out {
+        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(|e| Error::io(path, e))?;
+        writeln!(f, "{line}").map_err(|e| Error::io(path, e))?;
+    }
+    Ok(())
+}
+
+fn run_on<AB: AutodiffBackend>(cli: &Cli, bf16: bool) -> Result<()>
+where
+    starvla_models::frameworks::AnyFramework<AB>:
+        burn::module::AutodiffModule<AB, InnerModule = starvla_models::frameworks::AnyFramework<AB::InnerBackend>>,
+{
+    let device = AB::Device::default();
+    let size = cli.size.unwrap_or(if cli.backend == BackendChoice::Cpu { Size::Tiny } else { Size::B4 });
+    let gpu = memory::gpu_name();
+    emit(cli, &serde_json::json!({"bench": "env", "gpu": gpu, "backend": std::any::type_name::<AB>(), "size": size.name(),
+        "commit": option_env!("STARVLA_COMMIT"), "cublas": cfg!(feature = "cublas"), "bf16": bf16,
+        "qwen_config": size.config_json()}))?;
+    let all = cli.command == "all";
+    if all || cli.command == "check" {
+        if cli.command == "check" || cfg!(feature = "cublas") {
+            for v in check_dispatch::run()? {
+                emit(cli, &v)?;
+            }
+        }
+    }
+    if all || cli.command == "gemm" {
+        let c = size.config_json();
+        let (t, v) = (&c["text_config"], &c["vision_config"]);
+        let n = |x: &Value| x.as_u64().unwrap_or(0) as usize;
+        let (h, i, heads, kvh, hd) = (n(&t["hidden_size"]), n(&t["intermediate_size"]), n(&t["num_attention_heads"]), n(&t["num_key_value_heads"]), n(&t["head_dim"]));
+        let shapes = gemm::projections(h, i, heads * hd, kvh * hd, n(&v["hidden_size"]), n(&v["intermediate_size"]));
+        // Text tokens of a batch of 1 and of `--batch` (two 224x224 views + ~40 text tokens each).
+        let per = 2 * (cli.side / 32) * (cli.side / 32) + 40;
+        let dtype = if bf16 { DType::BF16 } else { DType::F32 };
+        for v in gemm::run::<AB::InnerBackend>(&device, dtype, &shapes, &[per, per * cli.batch], cli.gemm_reps)? {
+            emit(cli, &v)?;
+        }
+    }
+    if all || cli.command == "vla" {
+        let snapshot = workload::Snapshot::new(size)?;
+        let sampler = memory::MemorySampler::start();
+        for spec in &cli.frameworks {
+            let (name, variant) = match spec.split_once(':') {
+                Some((n, v)) => (n, Some(v.to_string())),
+                None => (spec.as_str(), None),
+            };
+            let mut overrides = match variant.as_deref() {
+                None => Vec::new(),
+                Some("frozen") => vec!["--trainer.freeze_modules".into(), "qwen_vl_interface".into()],
+                Some(other) => return Err(Error::config("command line", "--frameworks", format!("unknown variant `{other}` (known: frozen)"))),
+            };
+            if size == Size::Tiny {
+                overrides.extend(workload::tiny_head_overrides(name));
+            }
+            let args = vla::VlaArgs {
+                size,
+                batch: cli.batch,
+                views: cli.views,
+                side: cli.side,
+                steps: cli.steps,
+                warmup: cli.warmup,
+                infer_batches: cli.infer_batches.clone(),
+                infer_runs: cli.infer_runs,
+                bf16,
+                overrides,
+                variant,
+            };
+            let v = vla::run::<AB>(name, &args, &snapshot.path, &device, sampler.as_ref())?;
+            emit(cli, &v)?;
+        }
+    }
+    Ok(())
+}
+
+fn run(args: &[String]) -> Result<()> {
+    let cli = parse(args)?;
+    if cli.command == "table" {
+        let (ours, torch) = (cli.ours.as_deref(), cli.torch.as_deref());
+        let (Some(o), Some(t)) = (ours, torch) else {
+            return Err(Error::config("command line", "table", "needs --ours FILE and --torch FILE"));
+        };
+        print!("{}", table::render(std::path::Path::new(o), std::path::Path::new(t))?);
+        return Ok(());
+    }
+    if !["all", "vla", "gemm", "check"].contains(&cli.command.as_str()) {
+        return Err(Error::config("command line", cli.command.clone(), format!("unknown command\n{USAGE}")));
+    }
+    match cli.backend {
+        #[cfg(feature = "ndarray")]
+        BackendChoice::Cpu => run_on::<burn::backend::Autodiff<burn::backend::NdArray<f32>>>(&cli, false),
+        #[cfg(feature = "cuda")]
+        BackendChoice::Cuda => {
+            #[cfg(feature = "cublas")]
+            eprintln!("cuBLASLt GEMMs: {}", if starvla_core::gpu::cublas::install() { "on" } else { "off (STARVLA_CUBLAS=0)" });
+            run_on::<burn::backend::Autodiff<burn::backend::Cuda>>(&cli, true)
+        }
+        // burn's wgpu backend has no bf16: f32 there.
+        #[cfg(feature = "wgpu")]
+        BackendChoice::Wgpu => run_on::<burn::backend::Autodiff<burn::backend::Wgpu>>(&cli, false),
+        #[allow(unreachable_patterns)]
+        other => Err(Error::Unsupported(format!("backend {other:?} was not compiled into this binary"))),
+    }
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if let Err(e) = run(&args) {
+        eprintln!("starvla-bench: error: {e}");
+        std::process::exit(1);
+    }
+}

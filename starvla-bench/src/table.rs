@@ -1,0 +1,82 @@
+//! One table from our JSON lines and the PyTorch reference's (`benches/torch_vla_bench.py`), with
+//! the ratios the performance goals are stated in.
+
+use std::fmt::Write;
+use std::path::Path;
+
+use serde_json::Value;
+use starvla_core::{Error, Result};
+
+fn lines(path: &Path) -> Result<Vec<Value>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    text.lines()
+        .filter(|l| l.trim_start().starts_with('{'))
+        .map(|l| serde_json::from_str(l).map_err(|e| Error::Input(format!("{}: {e}", path.display()))))
+        .collect()
+}
+
+fn f(v: &Value) -> Option<f64> {
+    v.as_f64()
+}
+
+fn cell(x: Option<f64>, digits: usize) -> String {
+    x.map_or("-".into(), |v| format!("{v:.digits$}"))
+}
+
+/// The markdown table.
+pub fn render(ours: &Path, torch: &Path) -> Result<String> {
+    let (ours, torch) = (lines(ours)?, lines(torch)?);
+    let env = |rows: &[Value]| rows.iter().find(|r| r["bench"] == "env").cloned().unwrap_or(Value::Null);
+    let mut s = String::new();
+    let _ = writeln!(s, "ours: {} ({}); torch: {} ({})", env(&ours)["gpu"], env(&ours)["backend"], env(&torch)["gpu"], env(&torch)["torch"]);
+    let _ = writeln!(s, "\n| framework | batch | ours samples/s | torch samples/s | ratio | ours peak MiB | torch peak MiB | ours predict ms (b1/b8) | torch predict ms (b1/b8) | ratio b1 |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+    for o in ours.iter().filter(|r| r["bench"] == "vla_train") {
+        let t = torch.iter().find(|r| r["bench"] == "vla_train" && r["framework"] == o["framework"] && r["variant"] == o["variant"]);
+        let tv = |k: &str| t.and_then(|t| f(&t[k]));
+        let name = match o["variant"].as_str() {
+            Some(v) => format!("{} ({v})", o["framework"].as_str().unwrap_or("?")),
+            None => o["framework"].as_str().unwrap_or("?").to_string(),
+        };
+        let ratio = |a: Option<f64>, b: Option<f64>| a.zip(b).map(|(a, b)| a / b);
+        let _ = writeln!(
+            s,
+            "| {name} | {} | {} | {} | {} | {} | {} | {}/{} | {}/{} | {} |",
+            o["batch"],
+            cell(f(&o["samples_per_s"]), 2),
+            cell(tv("samples_per_s"), 2),
+            cell(ratio(f(&o["samples_per_s"]), tv("samples_per_s")), 2),
+            cell(f(&o["peak_gpu_mib"]), 0),
+            cell(tv("peak_gpu_mib"), 0),
+            cell(f(&o["predict_ms_bs1"]), 1),
+            cell(f(&o["predict_ms_bs8"]), 1),
+            cell(tv("predict_ms_bs1"), 1),
+            cell(tv("predict_ms_bs8"), 1),
+            cell(ratio(f(&o["predict_ms_bs1"]), tv("predict_ms_bs1")), 2),
+        );
+    }
+    let gemms: Vec<&Value> = ours.iter().filter(|r| r["bench"] == "gemm").collect();
+    if !gemms.is_empty() {
+        let _ = writeln!(s, "\n| GEMM | M x K x N | product | ours TFLOP/s | torch TFLOP/s | ratio |");
+        let _ = writeln!(s, "|---|---|---|---|---|---|");
+        for o in gemms {
+            let t = torch.iter().find(|r| {
+                r["bench"] == "gemm" && r["name"] == o["name"] && r["m"] == o["m"] && r["k"] == o["k"] && r["n"] == o["n"] && r["product"] == o["product"]
+            });
+            let tt = t.and_then(|t| f(&t["tflops"]));
+            let _ = writeln!(
+                s,
+                "| {} | {}x{}x{} | {} | {} | {} | {} |",
+                o["name"].as_str().unwrap_or("?"),
+                o["m"],
+                o["k"],
+                o["n"],
+                o["product"].as_str().unwrap_or("?"),
+                cell(f(&o["tflops"]), 0),
+                cell(tt, 0),
+                cell(f(&o["tflops"]).zip(tt).map(|(a, b)| a / b), 2)
+            );
+        }
+    }
+    Ok(s)
+}

@@ -1,0 +1,246 @@
+//! Training throughput and `predict_action` latency of one framework, built from its shipped
+//! config exactly as `starvla-train` builds it, stepped by the trainer's own `train_step`.
+
+use std::path::Path;
+use std::time::Instant;
+
+use burn::module::{AutodiffModule, Module};
+use burn::tensor::backend::{AutodiffBackend, Backend};
+use serde_json::{Value, json};
+use starvla_core::{ActionHead, BackboneRequest, Error, Example, Framework, Result};
+use starvla_models::frameworks::{AnyFramework, build};
+use starvla_models::qwen3_vl::{MultimodalBatch, named_positions};
+use starvla_train::data::BatchSource;
+use starvla_train::optim::{GroupedAdamW, ParamGroups};
+use starvla_train::trainer::train_step;
+
+use crate::memory::MemorySampler;
+use crate::workload::{self, Size};
+
+/// What one framework run measures.
+#[derive(Debug, Clone)]
+pub struct VlaArgs {
+    pub size: Size,
+    pub batch: usize,
+    pub views: usize,
+    pub side: usize,
+    pub steps: usize,
+    pub warmup: usize,
+    pub infer_batches: Vec<usize>,
+    pub infer_runs: usize,
+    pub bf16: bool,
+    /// Extra `--a.b value` overrides for this run (e.g. freezing the VLM).
+    pub overrides: Vec<String>,
+    /// A label for the variant (e.g. `vlm-frozen`).
+    pub variant: Option<String>,
+}
+
+/// The same micro-batch every step (its content does not change the cost).
+struct Repeat(Vec<Example>, u64);
+
+impl BatchSource for Repeat {
+    fn next_batch(&mut self) -> Result<Vec<Example>> {
+        self.1 += 1;
+        Ok(self.0.clone())
+    }
+    fn cursor(&self) -> u64 {
+        self.1
+    }
+    fn seek(&mut self, c: u64) {
+        self.1 = c;
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn sync<B: Backend>(device: &B::Device) -> Result<()> {
+    B::sync(device).map_err(|e| Error::Input(format!("device synchronisation failed: {e:?}")))
+}
+
+fn count_params<B: Backend, M: Module<B>>(m: &M) -> usize {
+    m.num_params()
+}
+
+/// The tokenised prompt batch a Qwen framework's backbone builds for `examples`, with the
+/// positions of the head's named tokens (what the PyTorch reference is fed). `None` for
+/// QwenFast, whose answer tokens follow the prompt.
+pub fn prompt_batch<B: Backend>(model: &AnyFramework<B>, examples: &[Example]) -> Result<Option<(MultimodalBatch, Value)>> {
+    macro_rules! from_vla {
+        ($v:expr) => {{
+            let suffixes = examples.iter().map(|e| $v.action_model.prompt_suffix(e)).collect::<Result<Vec<_>>>()?;
+            let request = BackboneRequest { examples, prompt_suffixes: suffixes, named_tokens: $v.action_model.named_tokens() };
+            let bb = &$v.qwen_vl_interface;
+            let batch = bb.prepare_rendered(&bb.user_turns(&request)?)?;
+            let named = named_positions(&bb.tokenizer, &batch, &request.named_tokens)?;
+            Some((batch, json!(named)))
+        }};
+    }
+    Ok(match model {
+        AnyFramework::QwenOft(v) => from_vla!(v),
+        AnyFramework::QwenGr00t(v) => from_vla!(v),
+        AnyFramework::QwenPi(v) => from_vla!(v),
+        _ => None,
+    })
+}
+
+/// The workload as the PyTorch reference reads it: token ids, masks, image grids, positions.
+fn workload_json(batch: &MultimodalBatch, named: &Value) -> Value {
+    let (_, row, grids) = batch.pixel_values();
+    json!({
+        "input_ids": batch.input_ids,
+        "attention_mask": batch.attention_mask,
+        "image_grid_thw": grids,
+        "pixel_row": row,
+        "named_positions": named,
+    })
+}
+
+/// The head's sizes for the PyTorch twin (counted parameters are compared, not trusted).
+fn head_json(cfg: &starvla_core::config::TrainConfig, hidden: usize, layers: usize) -> Result<Value> {
+    use starvla_models::heads::{PiVariant, gr00t_head_config, pi_head_config};
+    let am = &cfg.framework.action_model;
+    Ok(match cfg.framework.name.as_str() {
+        "QwenOFT" => json!({"type": "oft", "input_dim": hidden, "hidden_dim": am.action_hidden_dim.unwrap_or(2 * hidden),
+                           "action_dim": am.padded_action_dim(), "horizon": am.horizon_or(8), "num_blocks": 2}),
+        "QwenGR00T" | "QwenPI" => {
+            let h = if cfg.framework.name == "QwenGR00T" { gr00t_head_config(cfg, hidden)? } else { pi_head_config(cfg, hidden, layers, PiVariant::Layerwise)? };
+            json!({"type": if cfg.framework.name == "QwenGR00T" { "gr00t" } else { "pi" },
+                   "heads": h.dit.num_attention_heads, "head_dim": h.dit.attention_head_dim, "layers": h.dit.num_layers,
+                   "output_dim": h.dit.output_dim, "cross_attention_dim": h.dit.cross_attention_dim,
+                   "interleaved": h.dit.attention_mode == starvla_core::config::AttentionMode::Interleaved,
+                   "dropout": h.dit.dropout, "pre_output": h.pre_output, "action_dim": h.action_dim, "horizon": h.action_horizon,
+                   "state_dim": h.state_dim, "hidden_size": h.hidden_size, "future_tokens": h.num_target_vision_tokens,
+                   "max_seq_len": h.max_seq_len, "repeat": h.repeated_diffusion_steps, "inference_steps": h.num_inference_timesteps,
+                   "beta": [h.noise_beta_alpha, h.noise_beta_beta], "noise_s": h.noise_s, "buckets": h.num_timestep_buckets})
+        }
+        other => json!({"type": other}),
+    })
+}
+
+/// Trains `framework` for `warmup + steps` steps and times `predict_action`; one JSON object.
+pub fn run<AB: AutodiffBackend>(framework: &str, args: &VlaArgs, snapshot: &Path, device: &AB::Device, sampler: Option<&MemorySampler>) -> Result<Value>
+where
+    AnyFramework<AB>: AutodiffModule<AB, InnerModule = AnyFramework<AB::InnerBackend>>,
+{
+    let cfg = workload::framework_config(framework, snapshot, args.batch, args.bf16, &args.overrides)?;
+    let t0 = Instant::now();
+    let model = build::<AB>(&cfg, device)?;
+    let (horizon, action_dim) = (model.action_horizon(), model.action_dim());
+    let state_dim = cfg.framework.action_model.state_dim().unwrap_or(7);
+    let examples = workload::examples(args.batch, args.views, args.side, state_dim, horizon, action_dim, 7)?;
+    let scratch = tempfile::tempdir().map_err(|e| Error::io("temporary directory", e))?;
+    let model = model.fit_to_data(&examples, scratch.path())?;
+    let prompt = prompt_batch(&model, &examples)?;
+    let seq_len = prompt.as_ref().map(|(b, _)| b.seq_len());
+    let (hidden, layers) = match &model {
+        AnyFramework::QwenOft(v) => (v.qwen_vl_interface.model.hidden_size(), v.qwen_vl_interface.model.num_layers()),
+        AnyFramework::QwenGr00t(v) | AnyFramework::QwenPi(v) => (v.qwen_vl_interface.model.hidden_size(), v.qwen_vl_interface.model.num_layers()),
+        AnyFramework::QwenFast(f) => (f.qwen_vl_interface.model.hidden_size(), f.qwen_vl_interface.model.num_layers()),
+        _ => (0, 0),
+    };
+    let groups = ParamGroups::with_lora::<AB, _>(&model, &cfg.trainer, cfg.lora.as_ref())?;
+    let (trainable, frozen) = (groups.trainable(), groups.frozen_count);
+    let mut model = groups.stop_frozen_gradients::<AB, _>(model);
+    let mut opt = GroupedAdamW::<AB>::new(groups, &cfg.trainer)?;
+    sync::<AB>(device)?;
+    let init_s = t0.elapsed().as_secs_f64();
+    eprintln!("[{framework}] {} built in {init_s:.1} s: {trainable} trainable, {frozen} frozen parameters, prompt {seq_len:?} tokens", args.size.name());
+
+    let mut source = Repeat(examples.clone(), 0);
+    let mut first_step_s = None;
+    let mut losses = Vec::new();
+    let mut times = Vec::new();
+    let total = args.warmup + args.steps;
+    let mut out = None;
+    for i in 0..total {
+        if i == args.warmup
+            && let Some(s) = sampler
+        {
+            s.reset();
+        }
+        let t = Instant::now();
+        let (m, o) = train_step::<AB, _>(&cfg, model, &mut opt, &mut source, 1.0)?;
+        model = m;
+        sync::<AB>(device)?;
+        let dt = t.elapsed().as_secs_f64();
+        if i == 0 {
+            first_step_s = Some(dt);
+            losses.push(o.read().objective);
+            eprintln!("[{framework}] first step {dt:.1} s (kernel compilation)");
+        }
+        if i >= args.warmup {
+            times.push(dt);
+        }
+        out = Some(o);
+    }
+    if let Some(o) = &out {
+        losses.push(o.read().objective);
+    }
+    // The same steps without a synchronisation between them (the trainer's steady state).
+    let pipelined = {
+        let t = Instant::now();
+        for _ in 0..args.steps {
+            let (m, _) = train_step::<AB, _>(&cfg, model, &mut opt, &mut source, 1.0)?;
+            model = m;
+        }
+        sync::<AB>(device)?;
+        t.elapsed().as_secs_f64() / args.steps.max(1) as f64
+    };
+    let train_peak = sampler.map(MemorySampler::peak_mib);
+    let step_s = median(times.clone());
+    eprintln!(
+        "[{framework}] step {:.3} s median ({:.1} samples/s), pipelined {:.3} s, peak {train_peak:?} MiB, loss {losses:?}",
+        step_s,
+        args.batch as f64 / step_s,
+        pipelined
+    );
+    drop(opt);
+
+    let valid = model.valid();
+    drop(model);
+    let inner_device = device.clone();
+    let mut infer = serde_json::Map::new();
+    // A FAST answer from random weights is no action chunk (decoding it is an error, by design).
+    let infer_batches: &[usize] = if framework == "QwenFast" { &[] } else { &args.infer_batches };
+    for &b in infer_batches {
+        let ex = workload::examples(b, args.views, args.side, state_dim, horizon, action_dim, 11)?;
+        let mut ts = Vec::new();
+        for i in 0..args.infer_runs + 2 {
+            let t = Instant::now();
+            let y = valid.predict_action(&ex)?;
+            AB::InnerBackend::sync(&inner_device).map_err(|e| Error::Input(format!("{e:?}")))?;
+            let dt = t.elapsed().as_secs_f64();
+            if i >= 2 {
+                ts.push(dt * 1e3);
+            }
+            drop(y);
+        }
+        let ms = median(ts);
+        eprintln!("[{framework}] predict_action batch {b}: {ms:.1} ms median");
+        infer.insert(format!("predict_ms_bs{b}"), json!(ms));
+    }
+    let mut v = json!({
+        "bench": "vla_train", "framework": framework, "variant": args.variant, "size": args.size.name(),
+        "backend": std::any::type_name::<AB>(), "batch": args.batch, "views": args.views, "image_side": args.side,
+        "seq_len": seq_len, "trainable_params": trainable, "frozen_params": frozen,
+        "params": count_params::<AB::InnerBackend, _>(&valid),
+        "init_s": init_s, "first_step_s": first_step_s, "step_s_median": step_s, "samples_per_s": args.batch as f64 / step_s,
+        "step_s_pipelined": pipelined, "samples_per_s_pipelined": args.batch as f64 / pipelined,
+        "steps": args.steps, "warmup": args.warmup, "loss_first_last": losses, "peak_gpu_mib": train_peak,
+        "head": head_json(&cfg, hidden, layers)?,
+        "overrides": args.overrides,
+    });
+    for (k, x) in infer {
+        v[k] = x;
+    }
+    if let Some((batch, named)) = &prompt {
+        v["workload"] = workload_json(batch, named);
+    }
+    Ok(v)
+}
