@@ -3,7 +3,8 @@
 # button box is placed at random, so the policy must find it in the 64x64 `corner2` image; 4-D
 # state; PNG frames, kept in data/default-job and reused by later runs) and 2 held-out ones; a
 # small VitOFT policy (ViT + byte-level text, OFT head) learns them from random initialisation;
-# then it drives the simulator closed loop from 20 unseen seeds. About 10 minutes on 2 CPU cores.
+# then it drives the simulator closed loop from 20 unseen seeds (the first episode saved as a
+# rollout video). About 7 minutes on 2 CPU cores.
 # The same job from a file: `starvla-train --config configs/default_job.yaml --make-demos 16`.
 # Every key is a StarVLA key except framework.vit (the small backbone's sizes),
 # datasets.vla_data.action_norm and trainer.sim_eval (the closed-loop evaluation).
@@ -66,3 +67,5 @@ trainer:
     max_steps: 150
     # re-plan after half of each 8-step chunk
     execute: 4
+    # one rollout video of the final policy: runs/default-job/sim_eval/steps_1500/episode_000_seed1000.mp4
+    videos: 1

@@ -7,14 +7,13 @@ open loop, a query every `action_chunk_size` steps.
 
 Real episodes need OmniGibson and the BEHAVIOR-1K challenge assets."""
 
-import argparse
 import os
 import sys
 
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "common"))
-from starvla_client import ChunkExecutor, PolicyClient, resize_rgb  # noqa: E402
+from starvla_client import ChunkExecutor, connect, resize_rgb, server_arguments  # noqa: E402
 
 CAMERAS = ["head", "left_wrist", "right_wrist"]
 
@@ -50,19 +49,14 @@ def run_episode(client, env, instruction, steps, use_state):
 
 
 def main():
-    p = argparse.ArgumentParser()
-    p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--port", type=int, default=10093)
-    p.add_argument("--api-key")
-    p.add_argument("--unnorm-key")
+    p = server_arguments(__doc__)
     p.add_argument("--task", default="turning_on_radio")
     p.add_argument("--instruction", default="turn on the radio")
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--use-state", action="store_true")
-    p.add_argument("--fake-env", action="store_true")
     args = p.parse_args()
-    client = PolicyClient(args.host, args.port, args.api_key, args.unnorm_key)
+    client = connect(args)
     if args.fake_env:
         ok, q = run_episode(client, FakeEnv(), args.instruction, args.steps, args.use_state)
         print(f"fake episode: success={ok} queries={q}")

@@ -1,9 +1,10 @@
-"""Thin client side of the starvla policy server (contracts §7 and §8), shared by the benchmark
+"""Thin client side of the starvla policy server (protocol: starvla-serve/README.md), shared by the benchmark
 adapters in this folder. Needs numpy, msgpack, websockets and pillow only (see
 starvla-serve/PYTHON_REQUIREMENTS.txt); the model runs in the Rust server.
 
 - `PolicyClient`: StarVLA's envelope over websocket + msgpack-numpy, metadata on connect,
   `predict(images_per_example, instruction, state=None)` -> un-normalised actions [B, T, D].
+- `server_arguments`, `connect`: the command-line options every client shares.
 - Adapters: `rotate180`, `resize_rgb` (Pillow bicubic, as StarVLA's clients), `ChunkExecutor`
   (open-loop chunk execution), `AdaptiveEnsembler`, gripper conventions, Euler -> axis-angle.
 """
@@ -91,6 +92,26 @@ class PolicyClient:
 
 
 # ---- image adapters -----------------------------------------------------------------------------
+
+def server_arguments(description: Optional[str] = None) -> "argparse.ArgumentParser":
+    """The options every benchmark client shares: where the server is (`--host`, `--port`,
+    `--api-key`), which embodiment's statistics un-normalise (`--unnorm-key`) and `--fake-env`
+    (a stand-in environment, so a client runs without its simulator)."""
+    import argparse
+
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=10093)
+    p.add_argument("--api-key")
+    p.add_argument("--unnorm-key")
+    p.add_argument("--fake-env", action="store_true")
+    return p
+
+
+def connect(args) -> PolicyClient:
+    """A client for the server `server_arguments` describes."""
+    return PolicyClient(args.host, args.port, args.api_key, args.unnorm_key)
+
 
 def rotate180(img: np.ndarray) -> np.ndarray:
     """LIBERO renders upside down: flip both axes."""

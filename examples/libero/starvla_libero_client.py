@@ -1,4 +1,4 @@
-"""LIBERO evaluation against starvla-serve (contracts §8): agentview + wrist images rotated 180
+"""LIBERO evaluation against starvla-serve (LIBERO's published protocol): agentview + wrist images rotated 180
 degrees and resized to 224, order [primary, wrist]; a new chunk every `action_chunk_size` steps,
 executed open loop; gripper open > 0.5 -> -1 else +1; 10 settle steps at the start.
 
@@ -8,14 +8,13 @@ executed open loop; gripper open > 0.5 -> -1 else +1; 10 settle steps at the sta
 The official LIBERO package (`libero`) is needed for real episodes; `--fake-env` feeds random
 observations of the same layout, to check the connection and the adapter."""
 
-import argparse
 import os
 import sys
 
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "common"))
-from starvla_client import ChunkExecutor, PolicyClient, gripper_libero, resize_rgb, rotate180  # noqa: E402
+from starvla_client import ChunkExecutor, connect, gripper_libero, resize_rgb, rotate180, server_arguments  # noqa: E402
 
 SETTLE_STEPS = 10
 DUMMY_ACTION = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]
@@ -66,17 +65,12 @@ def run_episode(client, env, instruction, max_steps):
 
 
 def main():
-    p = argparse.ArgumentParser()
-    p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--port", type=int, default=10093)
-    p.add_argument("--api-key")
-    p.add_argument("--unnorm-key")
+    p = server_arguments(__doc__)
     p.add_argument("--task-suite", default="libero_spatial")
     p.add_argument("--episodes", type=int, default=50)
-    p.add_argument("--fake-env", action="store_true")
     p.add_argument("--steps", type=int, default=None)
     args = p.parse_args()
-    client = PolicyClient(args.host, args.port, args.api_key, args.unnorm_key)
+    client = connect(args)
     if args.fake_env:
         done, queries = run_episode(client, FakeEnv(), "pick up the black bowl", args.steps or 20)
         print(f"fake episode: success={done} queries={queries}")

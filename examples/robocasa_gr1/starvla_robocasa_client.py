@@ -1,20 +1,19 @@
 """RoboCasa GR1 tabletop evaluation against starvla-serve: the GR1 ego-view camera resized to
 224, optional state, action chunks executed open loop (a query every `action_chunk_size` steps).
-Protocol (contracts §8): 24 tasks x 50 rollouts.
+Evaluation protocol (RoboCasa GR1's published one): 24 tasks x 50 rollouts.
 
     python examples/robocasa_gr1/starvla_robocasa_client.py --port 10093 --env-name gr1_unified/PnPCupToDrawerClose_GR1ArmsAndWaistFourierHands_Env
     python examples/robocasa_gr1/starvla_robocasa_client.py --port 10093 --fake-env --steps 20
 
 Real rollouts need robocasa (GR1 tabletop tasks) and gymnasium."""
 
-import argparse
 import os
 import sys
 
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "common"))
-from starvla_client import ChunkExecutor, PolicyClient, resize_rgb  # noqa: E402
+from starvla_client import ChunkExecutor, connect, resize_rgb, server_arguments  # noqa: E402
 
 IMAGE_KEY = "video.ego_view"
 
@@ -55,18 +54,13 @@ class FakeEnv:
 
 
 def main():
-    p = argparse.ArgumentParser()
-    p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--port", type=int, default=10093)
-    p.add_argument("--api-key")
-    p.add_argument("--unnorm-key")
+    p = server_arguments(__doc__)
     p.add_argument("--env-name", default="gr1_unified/PnPCupToDrawerClose_GR1ArmsAndWaistFourierHands_Env")
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--steps", type=int, default=720)
     p.add_argument("--use-state", action="store_true")
-    p.add_argument("--fake-env", action="store_true")
     args = p.parse_args()
-    client = PolicyClient(args.host, args.port, args.api_key, args.unnorm_key)
+    client = connect(args)
     if args.fake_env:
         ok, q = run_episode(client, FakeEnv(), args.steps, args.use_state)
         print(f"fake episode: success={ok} queries={q}")

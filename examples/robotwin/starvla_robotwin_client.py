@@ -1,6 +1,6 @@
 """RoboTwin 2.0 evaluation against starvla-serve: head, left-wrist and right-wrist cameras
 resized to 224 (primary first, wrists last), the 14-dim dual-arm joint chunk executed open loop,
-a new query every `action_chunk_size` steps. Protocol (contracts §8): 50 tasks x 100 episodes x
+a new query every `action_chunk_size` steps. Evaluation protocol (the benchmark's published one): 50 tasks x 100 episodes x
 {clean, randomized}.
 
     python examples/robotwin/starvla_robotwin_client.py --port 10093 --task beat_block_hammer
@@ -8,14 +8,13 @@ a new query every `action_chunk_size` steps. Protocol (contracts §8): 50 tasks 
 
 Real episodes need RoboTwin's `envs` package (run from the RoboTwin checkout)."""
 
-import argparse
 import os
 import sys
 
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "common"))
-from starvla_client import ChunkExecutor, PolicyClient, resize_rgb  # noqa: E402
+from starvla_client import ChunkExecutor, connect, resize_rgb, server_arguments  # noqa: E402
 
 CAMERAS = ["head_camera", "left_camera", "right_camera"]
 
@@ -53,19 +52,14 @@ def run_episode(client, env, instruction, steps, use_state):
 
 
 def main():
-    p = argparse.ArgumentParser()
-    p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--port", type=int, default=10093)
-    p.add_argument("--api-key")
-    p.add_argument("--unnorm-key")
+    p = server_arguments(__doc__)
     p.add_argument("--task", default="beat_block_hammer")
     p.add_argument("--setting", choices=["clean", "randomized"], default="clean")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--steps", type=int, default=400)
     p.add_argument("--use-state", action="store_true")
-    p.add_argument("--fake-env", action="store_true")
     args = p.parse_args()
-    client = PolicyClient(args.host, args.port, args.api_key, args.unnorm_key)
+    client = connect(args)
     if args.fake_env:
         ok, q = run_episode(client, FakeEnv(), "beat the block with the hammer", args.steps, args.use_state)
         print(f"fake episode: success={ok} queries={q}")

@@ -1,4 +1,4 @@
-"""SimplerEnv evaluation against starvla-serve (contracts §8): query every step, ensemble the
+"""SimplerEnv evaluation against starvla-serve (SimplerEnv's published protocol): query every step, ensemble the
 overlapping chunks with `AdaptiveEnsembler` (alpha 0.1; horizon 7 for bridge/WidowX, 2 for the
 Google robot), rotation deltas Euler -> axis-angle, gripper `2 * (open > 0.5) - 1` on bridge and a
 relative, sticky (10 steps) gripper on the Google robot.
@@ -8,14 +8,13 @@ relative, sticky (10 steps) gripper on the Google robot.
 
 Real episodes need SimplerEnv (`simpler_env`, ManiSkill2 real2sim) installed."""
 
-import argparse
 import os
 import sys
 
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "common"))
-from starvla_client import AdaptiveEnsembler, PolicyClient, StickyGripper, euler_to_axis_angle, gripper_bridge, resize_rgb  # noqa: E402
+from starvla_client import AdaptiveEnsembler, StickyGripper, connect, euler_to_axis_angle, gripper_bridge, resize_rgb, server_arguments  # noqa: E402
 
 HORIZON = {"widowx": 7, "google_robot": 2}
 
@@ -55,18 +54,13 @@ class FakeEnv:
 
 
 def main():
-    p = argparse.ArgumentParser()
-    p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--port", type=int, default=10093)
-    p.add_argument("--api-key")
-    p.add_argument("--unnorm-key")
+    p = server_arguments(__doc__)
     p.add_argument("--robot", choices=sorted(HORIZON), default="widowx")
     p.add_argument("--task", default="widowx_spoon_on_towel")
     p.add_argument("--episodes", type=int, default=24)
     p.add_argument("--steps", type=int, default=120)
-    p.add_argument("--fake-env", action="store_true")
     args = p.parse_args()
-    adapter = SimplerAdapter(PolicyClient(args.host, args.port, args.api_key, args.unnorm_key), args.robot)
+    adapter = SimplerAdapter(connect(args), args.robot)
     if args.fake_env:
         env, instruction = FakeEnv(), "put the spoon on the towel"
         img = env.reset()

@@ -4,7 +4,7 @@
 use crate::example::RgbImage;
 
 /// One span of the conversation's text.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Segment {
     pub text: String,
     /// Whether its tokens are predicted (HF `labels` != -100).

@@ -125,3 +125,26 @@ pub trait Framework<B: Backend> {
         )))
     }
 }
+
+/// A borrowed framework is one too: a [`crate::Framework`] user that takes its model by value
+/// (a policy, an evaluator) can run the model a trainer still holds.
+impl<B: Backend, F: Framework<B> + ?Sized> Framework<B> for &F {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn action_horizon(&self) -> usize {
+        (**self).action_horizon()
+    }
+    fn action_dim(&self) -> usize {
+        (**self).action_dim()
+    }
+    fn forward(&self, examples: &[Example]) -> Result<Losses<B>> {
+        (**self).forward(examples)
+    }
+    fn predict_action(&self, examples: &[Example]) -> Result<Tensor<B, 3>> {
+        (**self).predict_action(examples)
+    }
+    fn vlm_loss(&self, conversations: &[crate::conversation::Conversation]) -> Result<Tensor<B, 1>> {
+        (**self).vlm_loss(conversations)
+    }
+}

@@ -15,6 +15,7 @@
 //!   state, atomic writes.
 //! - [`resize`]: Pillow's `Image.resize` bit for bit (what StarVLA's loader and HF's Qwen
 //!   processor call), shared by the data loader and the image processors.
+//! - [`rng`]: SplitMix64, the one host-side generator (mixture draws, flow times, batch hashes).
 //! - [`nn`]: HF-compatible tensor modules (RMSNorm, rotate-half RoPE incl. multimodal sections,
 //!   attention, GELU-tanh, SwiGLU, sinusoidal timesteps) reused by every model.
 //!
@@ -38,6 +39,7 @@ pub mod nn;
 pub mod normalize;
 pub mod registry;
 pub mod resize;
+pub mod rng;
 pub mod statistics;
 pub mod tensor_io;
 

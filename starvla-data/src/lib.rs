@@ -13,12 +13,14 @@
 //! - [`lerobot::writer`]: record episodes as LeRobot v3.0;
 //! - [`verify`]: every frame decoded, index and timestamp consistency, every problem listed.
 //!
-//! One dataset, one sample:
-//! ```no_run
+//! One dataset, one sample (the v3.0 fixture in the tree):
+//! ```
 //! use starvla_data::{lerobot::LeRobotDataset, sample::{sample, SampleOptions}};
-//! let ds = LeRobotDataset::open("/data/libero_spatial").unwrap();
-//! let ex = sample(&ds, 0, &SampleOptions { action_horizon: 8, ..Default::default() }).unwrap();
+//! let ds = LeRobotDataset::open(concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/lerobot/v30"))?;
+//! let ex = sample(&ds, 0, &SampleOptions { action_horizon: 8, ..Default::default() })?;
 //! assert_eq!(ex.action.unwrap().rows(), 8);
+//! assert!(!ex.images.is_empty() && !ex.instruction.is_empty());
+//! # Ok::<(), starvla_core::Error>(())
 //! ```
 //!
 //! Training: the config's mixture, its statistics for the checkpoint, batches from the loader:

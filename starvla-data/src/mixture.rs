@@ -134,40 +134,7 @@ pub fn lookup(registry: &IndexMap<String, Vec<MixtureEntry>>, name: &str) -> Res
     })
 }
 
-/// SplitMix64: a tiny, portable, well-mixed generator (the same stream on every platform).
-#[derive(Debug, Clone)]
-pub struct SplitMix64(u64);
-
-impl SplitMix64 {
-    pub fn new(seed: u64) -> Self {
-        Self(seed)
-    }
-
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `[0, 1)`.
-    pub fn next_f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    /// Uniform in `0..n` (n > 0).
-    pub fn below(&mut self, n: usize) -> usize {
-        ((self.next_u64() as u128 * n as u128) >> 64) as usize
-    }
-
-    /// An index drawn by cumulative weights (last entry = total).
-    pub fn choose_cumulative(&mut self, cumulative: &[f64]) -> usize {
-        let total = *cumulative.last().unwrap();
-        let x = self.next_f64() * total;
-        cumulative.partition_point(|&c| c <= x).min(cumulative.len() - 1)
-    }
-}
+pub use starvla_core::rng::SplitMix64;
 
 /// The seed of item `(epoch, index)` under `seed`.
 pub fn item_seed(epoch: u64, index: u64, seed: u64) -> u64 {

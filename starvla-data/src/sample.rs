@@ -93,7 +93,7 @@ impl SampleOptions {
             action_mode_apply_keys: cfg.action_mode_apply_keys.clone(),
             action_mode_state_map: cfg.action_mode_state_map.clone().unwrap_or_default(),
             include_state: cfg.include_state,
-            image_size: Some(cfg.obs_image_size.unwrap_or([224, 224])),
+            image_size: Some(cfg.image_size()),
             robot_tag: robot_tag.to_string(),
             ..Default::default()
         })

@@ -297,8 +297,9 @@ pub fn write_dataset_statistics(parts: &[(String, EmbodimentStats)], out: &Path)
     Ok(all)
 }
 
-/// The normaliser the config names: `action_norm` (default `q99`) and `state_norm` (default
-/// `min_max`); dimensions whose statistics mask is false pass through.
+/// The normaliser the config names ([`VlaDataConfig::norm_modes`]: `action_norm`, default `q99`;
+/// `state_norm`, default `min_max`); dimensions whose statistics mask is false pass through.
 pub fn normalizer_for(stats: &EmbodimentStats, cfg: &VlaDataConfig) -> Result<Normalizer> {
-    Normalizer::new(stats, cfg.action_norm.unwrap_or(NormMode::Q99), cfg.state_norm.unwrap_or(NormMode::MinMax))
+    let (action, state) = cfg.norm_modes();
+    Normalizer::new(stats, action, state)
 }

@@ -142,7 +142,7 @@ impl VideoReader {
         }
     }
 
-    fn to_rgb(&mut self, frame: &ff::frame::Video) -> Result<RgbImage> {
+    fn convert_rgb(&mut self, frame: &ff::frame::Video) -> Result<RgbImage> {
         // PyAV's default conversion (what LeRobot's readers return).
         frame_to_rgb(frame, &mut self.scaler, ff::software::scaling::Flags::BILINEAR).map_err(|m| verr(&self.path, m))
     }
@@ -167,7 +167,7 @@ impl VideoReader {
                 let d = (t - q).abs();
                 if d < tolerance_s && best[i].as_ref().is_none_or(|(bd, _)| d < *bd) {
                     if rgb.is_none() {
-                        rgb = Some(self.to_rgb(&frame)?);
+                        rgb = Some(self.convert_rgb(&frame)?);
                     }
                     best[i] = Some((d, rgb.clone().unwrap()));
                 }
@@ -197,7 +197,7 @@ impl VideoReader {
         self.seek(0.0)?;
         let mut out = Vec::new();
         while let Some((t, frame)) = self.next_frame()? {
-            self.to_rgb(&frame)?;
+            self.convert_rgb(&frame)?;
             out.push(t);
         }
         Ok(out)

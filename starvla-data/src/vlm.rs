@@ -11,20 +11,16 @@
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
-use starvla_core::{Error, Result};
+use starvla_core::{Conversation, Error, Result};
 
 /// The placeholder the processor expands per image.
 pub const IMAGE_TOKENS: &str = "<|vision_start|><|image_pad|><|vision_end|>";
 
-/// One text span of the rendered conversation.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Segment {
-    pub text: String,
-    /// Whether its tokens carry the loss (assistant content).
-    pub loss: bool,
-}
+/// One text span of the rendered conversation (starvla-core's, the one conversation type).
+pub use starvla_core::conversation::Segment;
 
-/// One LLaVA record, rendered.
+/// One LLaVA record, rendered; [`VlmSample::load`] makes it the [`Conversation`] a framework
+/// trains on.
 #[derive(Debug, Clone, PartialEq)]
 pub struct VlmSample {
     /// Image files, in `<image>` order.
@@ -60,6 +56,11 @@ impl VlmSample {
                 crate::image::decode(&bytes).map_err(|m| Error::Parse { file: p.display().to_string(), message: m })
             })
             .collect()
+    }
+
+    /// The conversation with its images read: what `Framework::vlm_loss` takes.
+    pub fn load(&self) -> Result<Conversation> {
+        Ok(Conversation { images: self.load_images()?, segments: self.segments.clone() })
     }
 
     /// Labels for token ids produced per segment: `-100` outside the loss spans.

@@ -2,9 +2,9 @@
 //! LLaVA data and the CLI.
 
 mod common;
+use common::written::{picture, write_demo};
 use common::*;
 
-use std::path::Path;
 use std::sync::Arc;
 
 use starvla_core::config::VlaDataConfig;
@@ -23,38 +23,6 @@ fn vla_cfg(extra: serde_json::Value) -> VlaDataConfig {
     let mut v = serde_json::json!({"data_root_dir": "x", "data_mix": "m"});
     v.as_object_mut().unwrap().extend(extra.as_object().unwrap().clone());
     serde_json::from_value(v).unwrap()
-}
-
-fn picture(w: usize, h: usize, t: usize) -> RgbImage {
-    let data = (0..w * h)
-        .flat_map(|i| {
-            let (x, y) = (i % w, i / w);
-            [(x * 4 + t * 9) as u8, (y * 5) as u8, (128 + t * 3) as u8]
-        })
-        .collect();
-    RgbImage::new(w, h, data).unwrap()
-}
-
-fn write_demo(root: &Path, codec: VideoCodec) {
-    let cfg = WriterConfig {
-        fps: 10,
-        robot_type: Some("sim_arm".into()),
-        cameras: vec![("observation.images.top".into(), 32, 48), ("observation.images.side".into(), 64, 64)],
-        state_dim: Some(3),
-        action_dim: 2,
-        codec,
-        crf: 20,
-    };
-    let mut w = LeRobotWriter::create(root, cfg).unwrap();
-    for (ep, len) in [5usize, 7].into_iter().enumerate() {
-        for t in 0..len {
-            let s = [ep as f32, t as f32, 0.5];
-            let a = [t as f32 * 0.1, -(ep as f32)];
-            w.add_frame(&[picture(48, 32, t), picture(64, 64, t)], Some(&s), &a, if ep == 0 { "reach" } else { "push" }).unwrap();
-        }
-        w.save_episode().unwrap();
-    }
-    w.finalize().unwrap();
 }
 
 #[test]
@@ -126,7 +94,8 @@ fn stats_merge_and_normalise_per_config() {
     let st = m.state.as_ref().unwrap();
     let want = 2.0 * (rs.get(0, 0) as f64 - st.min[0]) / (st.max[0] - st.min[0]) - 1.0;
     assert!((ns.get(0, 0) as f64 - want).abs() < 1e-5);
-    let _ = NormMode::Q99;
+    // The defaults every user of the config shares (training, serving, evaluation).
+    assert_eq!(vla_cfg(serde_json::json!({})).norm_modes(), (NormMode::Q99, NormMode::MinMax));
 }
 
 fn mixture_fixture() -> (tempfile::TempDir, Arc<Mixture>) {
@@ -344,7 +313,7 @@ fn cli_info_stats_verify_sample() {
     let (code, out) = run(&["stats", &dir, "--binary-dims", "6"]);
     assert_eq!(code, 0);
     let s = DatasetStatistics::from_json_str(&out, "stdout").unwrap();
-    assert_eq!(s.tags["panda"].action.mask.as_ref().unwrap()[6], false);
+    assert!(!s.tags["panda"].action.mask.as_ref().unwrap()[6]);
     let v21 = fixtures().join("v21").display().to_string();
     let tmp0 = tempfile::tempdir().unwrap();
     let out_file = tmp0.path().join("dataset_statistics.json");
@@ -368,23 +337,19 @@ fn cli_info_stats_verify_sample() {
 }
 
 /// The dataset `fixtures/lerobot/written` is what this writer produced (regenerate with
-/// `STARVLA_WRITE_FIXTURES=1 cargo test -p starvla-data --test pipeline lerobot_reads_what_we_write`,
-/// then `python fixtures/lerobot/make_fixtures.py --written`); `ref/written.json` is lerobot
+/// `cargo run -p starvla-data --example write_fixtures`, then
+/// `python fixtures/lerobot/make_fixtures.py --written`); `ref/written.json` is lerobot
 /// 0.6.1's `LeRobotDataset[i]` of it.
 /// `written_png` is the same recording with PNG cameras, read back by lerobot bit for bit.
 #[test]
 fn lerobot_reads_what_we_write() {
-    for (name, codec, tolerance) in [("written", VideoCodec::Av1, 2.0), ("written_png", VideoCodec::Png, 0.0)] {
-        lerobot_reads(name, codec, tolerance);
+    for (name, tolerance) in [("written", 2.0), ("written_png", 0.0)] {
+        lerobot_reads(name, tolerance);
     }
 }
 
-fn lerobot_reads(name: &str, codec: VideoCodec, tolerance: f64) {
+fn lerobot_reads(name: &str, tolerance: f64) {
     let root = fixtures().join(name);
-    if std::env::var_os("STARVLA_WRITE_FIXTURES").is_some() {
-        let _ = std::fs::remove_dir_all(&root);
-        write_demo(&root, codec);
-    }
     let text = std::fs::read_to_string(fixtures().join(format!("ref/{name}.json"))).unwrap();
     let r: serde_json::Value = serde_json::from_str(&text).unwrap();
     assert_eq!(r["num_frames"], 12);

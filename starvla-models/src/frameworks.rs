@@ -246,7 +246,7 @@ pub fn qwen_backbone<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Resul
     let dir = q.base_vlm.as_ref().ok_or_else(|| {
         starvla_core::Error::config(file, "framework.qwenvl.base_vlm", "is missing: set it to a local HF snapshot directory")
     })?;
-    let precision = if q.use_bf16.unwrap_or(false) { Precision::Bf16 } else { Precision::F32 };
+    let precision = backbone_precision::<B>(q.use_bf16.unwrap_or(false), device);
     let dir = std::path::Path::new(dir);
     let backbone = if q.random_init.unwrap_or(false) {
         QwenBackbone::random_from_dir(dir, precision, device)?
@@ -267,6 +267,25 @@ pub fn qwen_backbone<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Resul
     }
     let cot = cfg.datasets.vla_data.as_ref().and_then(|v| v.cot_prompt.clone());
     Ok(backbone.with_cot_prompt(cot))
+}
+
+/// `framework.qwenvl.use_bf16` on a backend that has bf16 (CUDA); f32 elsewhere. Every shipped
+/// Qwen config and StarVLA's own keep `use_bf16: true`, so the CPU backend (burn-ndarray has no
+/// bf16 tensors) runs them in f32 and says so once per process rather than failing.
+pub fn backbone_precision<B: Backend>(use_bf16: bool, device: &B::Device) -> Precision {
+    if !use_bf16 {
+        return Precision::F32;
+    }
+    if B::supports_dtype(device, burn::tensor::DType::BF16) {
+        return Precision::Bf16;
+    }
+    static SAID: std::sync::Once = std::sync::Once::new();
+    SAID.call_once(|| {
+        eprintln!(
+            "starvla: note: framework.qwenvl.use_bf16 is true, but this backend has no bf16 tensors; the Qwen-VL backbone runs in f32"
+        )
+    });
+    Precision::F32
 }
 
 fn build_qwen_oft<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {

@@ -9,10 +9,32 @@
 //!   processor, chat template, greedy generation with a KV cache.
 //! - [`vit`]: a small real ViT image encoder + byte-level text embedding (the default job's
 //!   backbone, and the second backbone every head is tested on).
-//! - [`heads`]: action heads (OFT so far).
-//! - [`frameworks`]: compositions and their registry.
+//! - [`heads`]: action heads: OFT (parallel decoding, L1), GR00T and PI flow matching (DiT,
+//!   Euler sampling, real-time chunking), FAST action tokens.
+//! - [`frameworks`]: compositions and their registry (`VitOFT`, `VitGR00T`, `VitPI`, `VitPI_v3`,
+//!   `QwenOFT`, `QwenFast`, `QwenGR00T`, `QwenPI`, `QwenPI_v3`).
+//! - [`policy`]: the one [`policy::Policy`]: a run directory's model with its statistics, raw
+//!   examples in, actions in robot units out (the server, the simulator and the trainer's
+//!   closed loop all use it).
+//!
+//! A framework from YAML, asked for an action chunk:
+//! ```
+//! use burn::backend::NdArray;
+//! use starvla_core::{config::TrainConfig, Example, Framework, RgbImage};
+//!
+//! let cfg = TrainConfig::from_yaml_str(
+//!     "framework: {name: VitOFT, vit: {image_size: 16, patch_size: 8, hidden_size: 16, num_layers: 1, \
+//!      num_heads: 2, intermediate_size: 32}, action_model: {action_dim: 7, action_horizon: 8}}",
+//!     "inline.yaml",
+//! )?;
+//! let model = starvla_models::frameworks::build::<NdArray<f32>>(&cfg, &Default::default())?;
+//! let ex = Example::new(vec![RgbImage::filled(32, 32, [200, 40, 40])], "pick up the red block");
+//! assert_eq!(model.predict_action(&[ex])?.dims(), [1, 8, 7]); // normalised [B, T, D]
+//! # Ok::<(), starvla_core::Error>(())
+//! ```
 
 pub mod frameworks;
 pub mod heads;
+pub mod policy;
 pub mod qwen3_vl;
 pub mod vit;

@@ -15,7 +15,7 @@ use burn::module::{AutodiffModule, Module};
 use burn::optim::{AdamWConfig, GradientsParams, Optimizer};
 use starvla_core::config::TrainConfig;
 use starvla_core::framework::IntoScalarF64;
-use starvla_core::{Example, Framework, Matrix, RgbImage};
+use starvla_core::{Backbone, Example, Framework, Matrix, RgbImage};
 use starvla_models::frameworks::{AnyFramework, build};
 use starvla_models::heads::OftHeadConfig;
 
@@ -138,6 +138,7 @@ fn max_error(pred: burn::tensor::Tensor<NdArray<f32>, 3>, examples: &[Example]) 
 }
 
 #[test]
+#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
 fn qwen_oft_learns_the_image_and_instruction_task() {
     let _rng = rng_lock();
     let model = seeded_build(&cfg("QwenOFT", ""), 5);
@@ -154,6 +155,7 @@ fn qwen_oft_learns_the_image_and_instruction_task() {
 }
 
 #[test]
+#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
 fn qwen_fast_learns_the_task_and_decodes_its_answers() {
     let _rng = rng_lock();
     let mut model = seeded_build(&cfg("QwenFast", ""), 6);
@@ -224,6 +226,7 @@ fn qwen_fast_learns_the_task_and_decodes_its_answers() {
 /// (+-0.5, written into the prompt as bins 64 / 192) sets y and the instruction the x direction,
 /// so only a model that reads the state text can fit it.
 #[test]
+#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
 fn qwen_oft_reads_the_state_written_as_text() {
     let _rng = rng_lock();
     let text = format!(
@@ -349,6 +352,7 @@ fn check_flow_learns(label: &str, cfg: &TrainConfig, seed: u64, lr: f64, max_ste
 }
 
 #[test]
+#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
 fn qwen_gr00t_learns_the_image_and_instruction_task() {
     let head = "    action_model_type: DiT-B\n    diffusion_model_cfg: {num_layers: 4, attention_mode: interleaved, \
                 num_attention_heads: 2, attention_head_dim: 16, output_dim: 32, dropout: 0.0}";
@@ -356,6 +360,7 @@ fn qwen_gr00t_learns_the_image_and_instruction_task() {
 }
 
 #[test]
+#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
 fn qwen_pi_learns_the_image_and_instruction_task() {
     // Width = the LLM's 64, one DiT block per LLM layer (3).
     let head = "    action_model_type: LayerwiseFM\n    diffusion_model_cfg: {attention_head_dim: 16, output_dim: 32, dropout: 0.0}";
@@ -363,6 +368,7 @@ fn qwen_pi_learns_the_image_and_instruction_task() {
 }
 
 #[test]
+#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
 fn qwen_pi_v3_learns_the_image_and_instruction_task() {
     // Projectors 64 -> 32 per LLM layer, all-cross-attention DiT.
     let head = "    action_model_type: LayerwiseFM\n    diffusion_model_cfg: {action_dit_hidden_dim: 32, attention_head_dim: 16, output_dim: 32, dropout: 0.0}";
@@ -386,14 +392,21 @@ fn head_parameter_counts_at_starvla_default_sizes() {
         + 2 * 2 * h
         + (2 * h * 7 + 7);
     assert_eq!(n_oft, expected);
-    // FAST adds 2048 action tokens at ids 151669..153716: the tied embedding grows to 153717 rows.
-    let first = 151669usize;
-    let rows = c.text_config.vocab_size.max(first + 2048);
-    let tied = c.tied_embeddings();
-    let added = (rows - c.text_config.vocab_size) * h * if tied { 1 } else { 2 };
-    println!(
-        "FAST on Qwen3-VL-4B (tied: {tied}): embedding {} -> {rows} rows, {added} new parameters, {} rows drawn N(0, 0.02)",
-        c.text_config.vocab_size, 2048
-    );
-    assert_eq!(rows, 153717);
+    // FAST, built: QwenFast on the tiny snapshot (untied embeddings) adds its 2048 action tokens
+    // after the tokenizer's last id; the embedding and the LM head each grow by the rows past the
+    // snapshot's vocabulary, and nothing else is added.
+    let fast_cfg = cfg("QwenFast", "");
+    let plain = starvla_models::frameworks::qwen_backbone::<NdArray<f32>>(&fast_cfg, &Default::default()).unwrap();
+    let (vocab, hidden, tied) = (plain.config.text_config.vocab_size, plain.hidden_size(), plain.config.tied_embeddings());
+    let AnyFramework::QwenFast(fast) = build::<NdArray<f32>>(&fast_cfg, &Default::default()).unwrap() else { panic!("QwenFast") };
+    let first = fast.action_token_base as usize;
+    assert_eq!(fast.qwen_vl_interface.tokenizer.tokenizer.token_to_id("<robot_action_0>"), Some(first as u32));
+    let rows = fast.qwen_vl_interface.config.text_config.vocab_size;
+    assert_eq!(rows, vocab.max(first + 2048), "the vocabulary ends after the last action token");
+    let added = fast.num_params() - plain.num_params();
+    println!("FAST on the tiny snapshot: vocabulary {vocab} -> {rows} rows (first action id {first}), {added} new parameters");
+    assert!(rows > vocab && !tied);
+    assert_eq!(added, 2 * (rows - vocab) * hidden, "embedding + LM head rows, nothing else");
+    // At Qwen3-VL-4B (tied, hidden 2560, vocabulary 151936, tokenizer 151669 ids) the same rule
+    // gives 153717 rows: (153717 - 151936) x 2560 = 4,559,360 parameters (README).
 }

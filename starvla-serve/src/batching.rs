@@ -18,7 +18,7 @@ use starvla_core::example::{Example, Matrix};
 use tokio::sync::{Notify, OwnedSemaphorePermit, Semaphore, oneshot};
 
 use crate::error::{Error, Result};
-use crate::policy::Policy;
+use crate::predictor::Predictor;
 
 /// Micro-batching settings.
 #[derive(Debug, Clone, Copy)]
@@ -74,7 +74,7 @@ struct Inner {
 }
 
 struct Model {
-    policy: Box<dyn Policy>,
+    policy: Box<dyn Predictor>,
     /// Duration of the last call (`None` before the first).
     last: Option<Duration>,
 }
@@ -101,7 +101,7 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 impl ModelQueue {
     /// Wraps `policy`; calls run on the tasks that submit requests (meant for a multi-thread
     /// tokio runtime, where slow calls leave the worker's other tasks to another thread).
-    pub fn start<P: Policy>(policy: P, cfg: BatchConfig) -> Self {
+    pub fn start<P: Predictor>(policy: P, cfg: BatchConfig) -> Self {
         let cap = cfg.queue_capacity.max(1);
         Self {
             inner: Arc::new(Inner {

@@ -9,7 +9,7 @@ use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
 use starvla_serve::batching::BatchConfig;
-use starvla_serve::policy::{CheckpointFiles, FrameworkPolicy};
+use starvla_models::policy::Policy;
 use starvla_serve::server::{ServerConfig, serve};
 use starvla_serve::{Error, Result};
 
@@ -92,7 +92,6 @@ fn main() {
 
 fn run() -> Result<()> {
     let args = parse_args()?;
-    let files = CheckpointFiles::locate(&args.ckpt, args.step)?;
     let bf16 = args.dtype == "bf16";
     match args.backend.as_str() {
         "cpu" | "ndarray" => {
@@ -100,7 +99,7 @@ fn run() -> Result<()> {
                 return Err(Error::Request("--dtype bf16 is not available on the cpu (ndarray) backend; use --dtype f32 or --backend cuda".into()));
             }
             #[cfg(feature = "ndarray")]
-            return start::<burn::backend::NdArray<f32>>(&args, &files, Default::default());
+            return start::<burn::backend::NdArray<f32>>(&args, Default::default());
             #[cfg(not(feature = "ndarray"))]
             return Err(not_compiled("cpu", "ndarray"));
         }
@@ -109,7 +108,7 @@ fn run() -> Result<()> {
                 return Err(Error::Request("burn's wgpu backend has no bf16; use --dtype f32".into()));
             }
             #[cfg(feature = "wgpu")]
-            return start::<burn::backend::Wgpu>(&args, &files, Default::default());
+            return start::<burn::backend::Wgpu>(&args, Default::default());
             #[cfg(not(feature = "wgpu"))]
             return Err(not_compiled("wgpu", "wgpu"));
         }
@@ -117,9 +116,9 @@ fn run() -> Result<()> {
             #[cfg(feature = "cuda")]
             {
                 if bf16 {
-                    return start::<burn::backend::Cuda<half::bf16>>(&args, &files, Default::default());
+                    return start::<burn::backend::Cuda<half::bf16>>(&args, Default::default());
                 }
-                return start::<burn::backend::Cuda>(&args, &files, Default::default());
+                return start::<burn::backend::Cuda>(&args, Default::default());
             }
             #[cfg(not(feature = "cuda"))]
             return Err(not_compiled("cuda", "cuda"));
@@ -129,12 +128,13 @@ fn run() -> Result<()> {
 }
 
 #[allow(dead_code)]
-fn start<B: burn::tensor::backend::Backend>(args: &Args, files: &CheckpointFiles, device: B::Device) -> Result<()>
+fn start<B: burn::tensor::backend::Backend>(args: &Args, device: B::Device) -> Result<()>
 where
     starvla_models::frameworks::AnyFramework<B>: Send,
 {
     let t0 = Instant::now();
-    let policy = FrameworkPolicy::<B>::load(files, &device)?;
+    let policy = Policy::<B>::load(&args.ckpt, args.step, &device)?;
+    let step = policy.info().checkpoint.as_ref().map_or(0, |c| c.1);
     let addr: SocketAddr = format!("{}:{}", args.host, args.port)
         .parse()
         .or_else(|_| std::net::ToSocketAddrs::to_socket_addrs(&(args.host.as_str(), args.port)).map_err(|e| e.to_string()).and_then(|mut a| a.next().ok_or_else(|| "no address".to_string())))
@@ -148,8 +148,8 @@ where
         let listener = tokio::net::TcpListener::bind(addr).await.map_err(|e| Error::Transport(format!("binding {addr}: {e}")))?;
         eprintln!(
             "starvla-serve: {} step {} loaded in {:.2} s; listening on ws://{} (GET /healthz){}",
-            files.run_dir.display(),
-            files.step,
+            args.ckpt.display(),
+            step,
             t0.elapsed().as_secs_f64(),
             listener.local_addr().map_err(|e| Error::Transport(e.to_string()))?,
             if args.cfg.api_key.is_some() { ", api key required" } else { "" }

@@ -1,4 +1,4 @@
-//! The wire protocol (contracts §7): one msgpack document per binary websocket frame.
+//! The wire protocol (described in `starvla-serve/README.md`): one msgpack document per binary websocket frame.
 //!
 //! Requests are either StarVLA's envelope `{"type", "request_id", "payload": {"examples": [..],
 //! "unnorm_key"}}` (or the same keys flat, as StarVLA's own server accepts them), or an
@@ -228,11 +228,11 @@ fn build(b: &[u8], pos: &mut usize) -> Value {
         0xc0 => Value::Nil,
         0xc2 => Value::Boolean(false),
         0xc3 => Value::Boolean(true),
-        0xc4 | 0xc5 | 0xc6 => {
+        0xc4..=0xc6 => {
             let n = be(pos, 1 << (m - 0xc4));
             Value::Binary(take(pos, n).to_vec())
         }
-        0xc7 | 0xc8 | 0xc9 => {
+        0xc7..=0xc9 => {
             let n = be(pos, 1 << (m - 0xc7));
             ext(pos, n)
         }
@@ -251,7 +251,7 @@ fn build(b: &[u8], pos: &mut usize) -> Value {
         0xd6 => ext(pos, 4),
         0xd7 => ext(pos, 8),
         0xd8 => ext(pos, 16),
-        0xd9 | 0xda | 0xdb => {
+        0xd9..=0xdb => {
             let n = be(pos, 1 << (m - 0xd9));
             str_at(pos, n)
         }
@@ -459,9 +459,9 @@ fn parse_image(v: &mut Value, what: &str) -> Result<Vec<RgbImage>> {
         return Err(Error::Request(format!("{what}: images must be uint8 (`|u1`), got dtype `{}`", arr.dtype.as_str())));
     }
     let bad_shape = || Error::Request(format!("{what}: image shape {:?}; expected [H, W, 3] (RGB, channels last)", arr.shape));
-    match arr.shape.as_slice() {
-        &[h, w, 3] => Ok(vec![RgbImage::new(w, h, arr.data).map_err(|e| Error::Request(format!("{what}: {e}")))?]),
-        &[n, h, w, 3] => {
+    match *arr.shape.as_slice() {
+        [h, w, 3] => Ok(vec![RgbImage::new(w, h, arr.data).map_err(|e| Error::Request(format!("{what}: {e}")))?]),
+        [n, h, w, 3] => {
             let per = h * w * 3;
             (0..n)
                 .map(|j| RgbImage::new(w, h, arr.data[j * per..(j + 1) * per].to_vec()).map_err(|e| Error::Request(format!("{what}[{j}]: {e}"))))

@@ -22,7 +22,7 @@ use tokio::sync::Semaphore;
 
 use crate::batching::{BatchConfig, ModelQueue};
 use crate::error::{Error, Result};
-use crate::policy::{Policy, PolicyInfo};
+use crate::predictor::{Predictor, PredictorInfo};
 use crate::protocol::{self, Request, Timing, encode_value, encode_value_into, error_reply, json_to_value};
 use crate::ws::{self, FrameReader, Kind, Role, WsError};
 
@@ -45,7 +45,7 @@ impl Default for ServerConfig {
 }
 
 /// The metadata message sent on connect (StarVLA's keys).
-pub fn metadata(info: &PolicyInfo) -> Value {
+pub fn metadata(info: &PredictorInfo) -> Value {
     let mut m = serde_json::Map::new();
     m.insert("env".into(), "starvla_policy_server".into());
     m.insert("server".into(), format!("starvla-serve {}", env!("CARGO_PKG_VERSION")).into());
@@ -69,14 +69,14 @@ pub fn metadata(info: &PolicyInfo) -> Value {
 
 struct Shared {
     queue: ModelQueue,
-    info: PolicyInfo,
+    info: PredictorInfo,
     metadata: Vec<u8>,
     cfg: ServerConfig,
     connections: Arc<Semaphore>,
 }
 
 /// Serves `policy` on `listener` until the future is dropped. Must run inside a tokio runtime.
-pub async fn serve<P: Policy>(listener: TcpListener, policy: P, cfg: ServerConfig) -> Result<()> {
+pub async fn serve<P: Predictor>(listener: TcpListener, policy: P, cfg: ServerConfig) -> Result<()> {
     crate::alloc::keep_freed_memory();
     let info = policy.info();
     let shared = Arc::new(Shared {
@@ -200,10 +200,10 @@ async fn connection(mut stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>
     let Some(key) = head.key.as_deref().filter(|k| !k.is_empty()) else {
         return http_reply(stream, "400 Bad Request", &bad("no Sec-WebSocket-Key header")).await;
     };
-    if let Some(k) = &shared.cfg.api_key {
-        if head.authorization.as_deref() != Some(format!("Api-Key {k}").as_str()) {
-            return http_reply(stream, "401 Unauthorized", "missing or wrong `Authorization: Api-Key <key>` header\n").await;
-        }
+    if let Some(k) = &shared.cfg.api_key
+        && head.authorization.as_deref() != Some(format!("Api-Key {k}").as_str())
+    {
+        return http_reply(stream, "401 Unauthorized", "missing or wrong `Authorization: Api-Key <key>` header\n").await;
     }
     let accept = tokio_tungstenite::tungstenite::handshake::derive_accept_key(key.as_bytes());
     // Consume exactly the head: frames a client sends behind it stay in the socket.
@@ -313,7 +313,7 @@ async fn answer(bytes: &[u8], shared: &Shared) -> Value {
 }
 
 /// The embodiment key of a request: the one it names (which must exist) or the default.
-pub fn resolve_key(asked: Option<&str>, info: &PolicyInfo) -> Result<String> {
+pub fn resolve_key(asked: Option<&str>, info: &PredictorInfo) -> Result<String> {
     match asked {
         Some(k) if info.unnorm_keys.iter().any(|x| x == k) => Ok(k.to_string()),
         Some(k) => Err(Error::UnknownUnnormKey { name: k.to_string(), known: info.unnorm_keys.join(", ") }),
@@ -332,7 +332,7 @@ pub struct RunningServer {
 
 impl RunningServer {
     /// Binds `addr` (port 0 picks a free one) and serves `policy` on `worker_threads` threads.
-    pub fn spawn<P: Policy>(policy: P, cfg: ServerConfig, addr: SocketAddr, worker_threads: usize) -> Result<Self> {
+    pub fn spawn<P: Predictor>(policy: P, cfg: ServerConfig, addr: SocketAddr, worker_threads: usize) -> Result<Self> {
         let rt = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(worker_threads.max(1))
             .enable_all()

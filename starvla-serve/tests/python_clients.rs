@@ -172,7 +172,7 @@ fn example_adapters_and_every_example_on_a_fake_env() {
     assert!(out.status.success(), "adapters_check.py:\n{}", String::from_utf8_lossy(&out.stderr));
     // The stand-in accepts any camera count, so every benchmark's camera layout runs.
     let server = starvla_serve::server::RunningServer::spawn(
-        starvla_serve::policy::StandInPolicy::new(8, 7, &["any"]),
+        starvla_serve::predictor::StandIn::new(8, 7, &["any"]),
         Default::default(),
         "127.0.0.1:0".parse().unwrap(),
         2,

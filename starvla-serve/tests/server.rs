@@ -16,7 +16,8 @@ use starvla_core::normalize::{KeyNormalizer, NormMode};
 use starvla_serve::batching::BatchConfig;
 use starvla_serve::client::PolicyClient;
 use starvla_serve::numpy::{NdArray, map_get};
-use starvla_serve::policy::{CheckpointFiles, FrameworkPolicy, StandInPolicy};
+use starvla_models::policy::Policy;
+use starvla_serve::predictor::StandIn;
 use starvla_serve::protocol::{encode_value, encode_infer};
 use starvla_serve::server::{RunningServer, ServerConfig};
 use tokio_tungstenite::tungstenite::{self, Message};
@@ -39,9 +40,8 @@ fn error_message(reply: &Value) -> String {
 fn checkpoint_served_unnormalised_per_embodiment() {
     let dir = tempfile::tempdir().unwrap();
     let (_cfg, model) = write_checkpoint(dir.path());
-    let files = CheckpointFiles::locate(dir.path(), None).unwrap();
-    assert_eq!(files.step, 5);
-    let policy = FrameworkPolicy::<B>::load(&files, &Default::default()).unwrap();
+    let policy = Policy::<B>::load(dir.path(), None, &Default::default()).unwrap();
+    assert_eq!(policy.info().checkpoint.as_ref().map(|c| c.1), Some(5), "the latest step");
     let server = RunningServer::spawn(policy, ServerConfig::default(), local(), 2).unwrap();
     let mut client = PolicyClient::connect(&server.url(), None).unwrap();
 
@@ -119,7 +119,7 @@ impl Raw {
 }
 
 fn standin_server(cfg: ServerConfig) -> RunningServer {
-    RunningServer::spawn(StandInPolicy::new(HORIZON, ACTION_DIM, &["franka"]), cfg, local(), 2).unwrap()
+    RunningServer::spawn(StandIn::new(HORIZON, ACTION_DIM, &["franka"]), cfg, local(), 2).unwrap()
 }
 
 fn good_request(id: u64) -> Vec<u8> {
@@ -180,7 +180,7 @@ fn malformed_inputs_get_error_replies_and_others_keep_working() {
         assert!(m.contains(want), "{name}: `{m}` does not mention `{want}`");
         // The bystander is unaffected, and so is the offender's connection.
         let p = bystander.predict(&[example(3)], None).unwrap();
-        assert_eq!(p.actions[0].get(0, 0), StandInPolicy::expected(&example(3), 0, 0, ACTION_DIM), "{name}");
+        assert_eq!(p.actions[0].get(0, 0), StandIn::expected(&example(3), 0, 0, ACTION_DIM), "{name}");
         let Value::Map(ok) = bad.send(Message::Binary(good.clone().into())) else { panic!() };
         assert_eq!(map_get(&ok, "ok"), Some(&Value::Boolean(true)), "{name}: connection unusable afterwards");
     }
@@ -261,7 +261,7 @@ fn many_clients(batch: BatchConfig) -> usize {
                 for r in 0..200u64 {
                     let ex = small(c * 1000 + r);
                     let p = client.predict(std::slice::from_ref(&ex), None).unwrap();
-                    let want = StandInPolicy::expected(&ex, 3, 2, ACTION_DIM);
+                    let want = StandIn::expected(&ex, 3, 2, ACTION_DIM);
                     assert_eq!(p.actions[0].get(3, 2), want, "client {c} request {r}");
                     batched += (p.timing.batch_size > 1) as usize;
                 }
@@ -275,9 +275,9 @@ fn many_clients(batch: BatchConfig) -> usize {
 #[test]
 fn model_panic_is_an_error_reply() {
     struct Panics;
-    impl starvla_serve::policy::Policy for Panics {
-        fn info(&self) -> starvla_serve::policy::PolicyInfo {
-            StandInPolicy::new(2, 2, &["x"]).info
+    impl starvla_serve::predictor::Predictor for Panics {
+        fn info(&self) -> starvla_serve::predictor::PredictorInfo {
+            StandIn::new(2, 2, &["x"]).info
         }
         fn predict(&mut self, ex: &[starvla_core::Example], _: &[String]) -> starvla_serve::Result<Vec<Matrix>> {
             if ex[0].instruction == "boom" {
@@ -307,7 +307,7 @@ fn client_frames_of_every_length_form() {
         let img = RgbImage::new(side, side, (0..side * side * 3).map(|k| (k * 13 + i) as u8).collect()).unwrap();
         let ex = Example::new(vec![img.clone(), img], "a");
         let p = client.predict(std::slice::from_ref(&ex), None).unwrap();
-        assert_eq!(p.actions[0].get(2, 3), StandInPolicy::expected(&ex, 2, 3, ACTION_DIM), "side {side}");
+        assert_eq!(p.actions[0].get(2, 3), StandIn::expected(&ex, 2, 3, ACTION_DIM), "side {side}");
         client.ping().unwrap();
     }
 }

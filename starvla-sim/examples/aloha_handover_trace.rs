@@ -10,7 +10,7 @@
 use std::collections::VecDeque;
 use std::path::PathBuf;
 
-use starvla_sim::policy::{CheckpointPolicy, Observation, Policy};
+use starvla_sim::policy::{Controller, InProcess, Observation};
 use starvla_sim::tasks::aloha::AlohaEnv;
 use starvla_sim::tasks::{self, Env};
 use starvla_sim::{Kind, Result, SimError};
@@ -37,7 +37,7 @@ fn main() -> Result<()> {
     let chunk: usize = number(&args, "--chunk", 10)?;
     let mut env = AlohaEnv::new("AlohaTransferCube-v0")?;
     let steps: usize = number(&args, "--steps", env.info().horizon)?;
-    let mut policy = arg(&args, "--ckpt").map(|d| CheckpointPolicy::load(&PathBuf::from(d))).transpose()?;
+    let mut policy = arg(&args, "--ckpt").map(|d| InProcess::load(&PathBuf::from(d))).transpose()?;
     env.reset(seed)?;
     let mut cam = tasks::camera(&mut env, size, size)?;
     let info = env.info().clone();

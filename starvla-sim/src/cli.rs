@@ -89,104 +89,122 @@ pub fn run(args: Vec<String>) -> Result<()> {
             println!("{USAGE}");
             Ok(())
         }
-        "tasks" => {
-            opts.check_known(&[])?;
-            let mut suite = "";
-            for (s, name, instruction) in tasks::list() {
-                if s != suite {
-                    println!("{s}:");
-                    suite = s;
-                }
-                println!("  {name:<28} {instruction}");
-            }
-            Ok(())
-        }
-        "render" => {
-            opts.check_known(&["task", "seed", "out", "size"])?;
-            let mut env = tasks::make(opts.required("task")?)?;
-            let size = opts.number("size", Some(224usize))?;
-            env.reset(opts.number("seed", Some(0u64))?)?;
-            let mut cam = tasks::camera(env.as_mut(), size, size)?;
-            let image = tasks::observe(env.as_mut(), &mut cam)?;
-            let out = PathBuf::from(opts.required("out")?);
-            save_png(&image, &out)?;
-            println!("wrote {} ({size}x{size}, camera {})", out.display(), env.info().camera);
-            Ok(())
-        }
-        "bench-render" => {
-            opts.check_known(&["task", "frames", "size"])?;
-            let mut env = tasks::make(opts.required("task")?)?;
-            let size = opts.number("size", Some(224usize))?;
-            let frames = opts.number("frames", Some(100usize))?;
-            let fps = bench_render(env.as_mut(), size, frames)?;
-            println!(
-                "{}: {frames} frames at {size}x{size}: {fps:.1} frames/s ({:.2} ms/frame, incl. one control step each)",
-                env.info().name,
-                1000.0 / fps
-            );
-            Ok(())
-        }
-        "demo" => {
-            opts.check_known(&["task", "episodes", "out", "seed", "size", "codec", "max-seconds", "handover-jitter", "full-horizon", "stop-at-success"])?;
-            let full_horizon = match (opts.flag("full-horizon"), opts.flag("stop-at-success")) {
-                (true, true) => return Err(SimError::Input("--full-horizon and --stop-at-success: give one of them".into())),
-                (true, false) => Some(true),
-                (false, true) => Some(false),
-                (false, false) => None,
-            };
-            let default_codec = if cfg!(feature = "video") { "av1" } else { "png" };
-            let codec = VideoCodec::parse(opts.get("codec").unwrap_or(default_codec)).map_err(|e| SimError::Input(format!("--codec: {e}")))?;
-            let report = crate::demo::record(&crate::demo::DemoConfig {
-                task: opts.required("task")?.to_string(),
-                episodes: opts.number("episodes", None)?,
-                first_seed: opts.number("seed", Some(0u64))?,
-                size: opts.number("size", Some(224usize))?,
-                out: PathBuf::from(opts.required("out")?),
-                codec,
-                max_seconds: opts.get("max-seconds").map(|v| v.parse::<f64>()).transpose().map_err(|_| SimError::Input("--max-seconds: not a number".into()))?,
-                handover_jitter: opts.number("handover-jitter", Some(0.0f64))?,
-                full_horizon,
-            })?;
-            println!("{}", serde_json::to_string_pretty(&report).expect("json"));
-            Ok(())
-        }
-        "expert-check" => {
-            opts.check_known(&["task", "episodes", "seed", "handover-jitter"])?;
-            let mut env = tasks::make(opts.required("task")?)?;
-            env.set_handover_jitter(opts.number("handover-jitter", Some(0.0f64))?)?;
-            let report = expert_check(env.as_mut(), opts.number("seed", Some(0u64))?, opts.number("episodes", None)?)?;
-            println!("{}", serde_json::to_string_pretty(&report).expect("json"));
-            Ok(())
-        }
-        "eval" => {
-            opts.check_known(&["task", "ckpt", "server", "api-key", "episodes", "out", "seed", "size", "videos", "ensemble", "chunk", "backend", "max-steps"])?;
-            let (ckpt, server) = (opts.get("ckpt"), opts.get("server"));
-            let config = crate::eval::EvalConfig {
-                task: opts.required("task")?.to_string(),
-                episodes: opts.number("episodes", None)?,
-                first_seed: opts.number("seed", Some(1000u64))?,
-                size: opts.number("size", Some(224usize))?,
-                videos: opts.number("videos", Some(0usize))?,
-                ensemble: opts.flag("ensemble"),
-                execute: opts.get("chunk").map(|c| c.parse()).transpose().map_err(|_| SimError::Input("--chunk: not a number".into()))?,
-                out: PathBuf::from(opts.required("out")?),
-                checkpoint: ckpt.map(PathBuf::from),
-                max_steps: opts.get("max-steps").map(|c| c.parse()).transpose().map_err(|_| SimError::Input("--max-steps: not a number".into()))?,
-            };
-            // Options this build cannot honour fail before a checkpoint loads or a server is dialled.
-            crate::eval::check_options(&config)?;
-            let mut policy: Box<dyn crate::policy::Policy> = match (ckpt, server) {
-                (Some(_), Some(_)) => return Err(SimError::Input(format!("give either --ckpt or --server, not both\n{USAGE}"))),
-                (None, None) => return Err(SimError::Input(format!("missing --ckpt DIR or --server ws://HOST:PORT\n{USAGE}"))),
-                (Some(dir), None) => Box::new(crate::policy::CheckpointPolicy::load(std::path::Path::new(dir))?),
-                (None, Some(url)) => Box::new(crate::remote::RemotePolicy::connect(url, opts.get("api-key"))?),
-            };
-            let report = crate::eval::evaluate(&config, policy.as_mut())?;
-            println!("{}", serde_json::to_string_pretty(&report).expect("json"));
-            Ok(())
-        }
+        "tasks" => cmd_tasks(&opts),
+        "render" => cmd_render(&opts),
+        "bench-render" => cmd_bench_render(&opts),
+        "demo" => cmd_demo(&opts),
+        "expert-check" => cmd_expert_check(&opts),
+        "eval" => cmd_eval(&opts),
         other => Err(SimError::Input(format!("unknown command `{other}`\n{USAGE}"))),
     }
+}
+
+/// `starvla-sim tasks`: list the suites, tasks and instructions.
+fn cmd_tasks(opts: &Options) -> Result<()> {
+    opts.check_known(&[])?;
+    let mut suite = "";
+    for (s, name, instruction) in tasks::list() {
+        if s != suite {
+            println!("{s}:");
+            suite = s;
+        }
+        println!("  {name:<28} {instruction}");
+    }
+    Ok(())
+}
+
+/// `starvla-sim render`: render the policy camera after a seeded reset.
+fn cmd_render(opts: &Options) -> Result<()> {
+    opts.check_known(&["task", "seed", "out", "size"])?;
+    let mut env = tasks::make(opts.required("task")?)?;
+    let size = opts.number("size", Some(224usize))?;
+    env.reset(opts.number("seed", Some(0u64))?)?;
+    let mut cam = tasks::camera(env.as_mut(), size, size)?;
+    let image = tasks::observe(env.as_mut(), &mut cam)?;
+    let out = PathBuf::from(opts.required("out")?);
+    save_png(&image, &out)?;
+    println!("wrote {} ({size}x{size}, camera {})", out.display(), env.info().camera);
+    Ok(())
+}
+
+/// `starvla-sim bench-render`: print the rendering speed.
+fn cmd_bench_render(opts: &Options) -> Result<()> {
+    opts.check_known(&["task", "frames", "size"])?;
+    let mut env = tasks::make(opts.required("task")?)?;
+    let size = opts.number("size", Some(224usize))?;
+    let frames = opts.number("frames", Some(100usize))?;
+    let fps = bench_render(env.as_mut(), size, frames)?;
+    println!(
+        "{}: {frames} frames at {size}x{size}: {fps:.1} frames/s ({:.2} ms/frame, incl. one control step each)",
+        env.info().name,
+        1000.0 / fps
+    );
+    Ok(())
+}
+
+/// `starvla-sim demo`: record scripted-expert demonstrations.
+fn cmd_demo(opts: &Options) -> Result<()> {
+    opts.check_known(&["task", "episodes", "out", "seed", "size", "codec", "max-seconds", "handover-jitter", "full-horizon", "stop-at-success"])?;
+    let full_horizon = match (opts.flag("full-horizon"), opts.flag("stop-at-success")) {
+        (true, true) => return Err(SimError::Input("--full-horizon and --stop-at-success: give one of them".into())),
+        (true, false) => Some(true),
+        (false, true) => Some(false),
+        (false, false) => None,
+    };
+    let default_codec = if cfg!(feature = "video") { "av1" } else { "png" };
+    let codec = VideoCodec::parse(opts.get("codec").unwrap_or(default_codec)).map_err(|e| SimError::Input(format!("--codec: {e}")))?;
+    let report = crate::demo::record(&crate::demo::DemoConfig {
+        task: opts.required("task")?.to_string(),
+        episodes: opts.number("episodes", None)?,
+        first_seed: opts.number("seed", Some(0u64))?,
+        size: opts.number("size", Some(224usize))?,
+        out: PathBuf::from(opts.required("out")?),
+        codec,
+        max_seconds: opts.get("max-seconds").map(|v| v.parse::<f64>()).transpose().map_err(|_| SimError::Input("--max-seconds: not a number".into()))?,
+        handover_jitter: opts.number("handover-jitter", Some(0.0f64))?,
+        full_horizon,
+    })?;
+    println!("{}", serde_json::to_string_pretty(&report).expect("json"));
+    Ok(())
+}
+
+/// `starvla-sim expert-check`: the scripted expert's success over seeds.
+fn cmd_expert_check(opts: &Options) -> Result<()> {
+    opts.check_known(&["task", "episodes", "seed", "handover-jitter"])?;
+    let mut env = tasks::make(opts.required("task")?)?;
+    env.set_handover_jitter(opts.number("handover-jitter", Some(0.0f64))?)?;
+    let report = expert_check(env.as_mut(), opts.number("seed", Some(0u64))?, opts.number("episodes", None)?)?;
+    println!("{}", serde_json::to_string_pretty(&report).expect("json"));
+    Ok(())
+}
+
+/// `starvla-sim eval`: closed-loop evaluation from a checkpoint or a policy server.
+fn cmd_eval(opts: &Options) -> Result<()> {
+    opts.check_known(&["task", "ckpt", "server", "api-key", "episodes", "out", "seed", "size", "videos", "ensemble", "chunk", "backend", "max-steps"])?;
+    let (ckpt, server) = (opts.get("ckpt"), opts.get("server"));
+    let config = crate::eval::EvalConfig {
+        task: opts.required("task")?.to_string(),
+        episodes: opts.number("episodes", None)?,
+        first_seed: opts.number("seed", Some(1000u64))?,
+        size: opts.number("size", Some(224usize))?,
+        videos: opts.number("videos", Some(0usize))?,
+        ensemble: opts.flag("ensemble"),
+        execute: opts.get("chunk").map(|c| c.parse()).transpose().map_err(|_| SimError::Input("--chunk: not a number".into()))?,
+        out: PathBuf::from(opts.required("out")?),
+        checkpoint: ckpt.map(PathBuf::from),
+        max_steps: opts.get("max-steps").map(|c| c.parse()).transpose().map_err(|_| SimError::Input("--max-steps: not a number".into()))?,
+    };
+    // Options this build cannot honour fail before a checkpoint loads or a server is dialled.
+    crate::eval::check_options(&config)?;
+    let mut policy: Box<dyn crate::policy::Controller> = match (ckpt, server) {
+        (Some(_), Some(_)) => return Err(SimError::Input(format!("give either --ckpt or --server, not both\n{USAGE}"))),
+        (None, None) => return Err(SimError::Input(format!("missing --ckpt DIR or --server ws://HOST:PORT\n{USAGE}"))),
+        (Some(dir), None) => Box::new(crate::policy::InProcess::load(std::path::Path::new(dir))?),
+        (None, Some(url)) => Box::new(crate::remote::RemotePolicy::connect(url, opts.get("api-key"))?),
+    };
+    let report = crate::eval::evaluate(&config, policy.as_mut())?;
+    println!("{}", serde_json::to_string_pretty(&report).expect("json"));
+    Ok(())
 }
 
 /// Frames per second of reset-free rendering: each frame one control step (the expert's action)

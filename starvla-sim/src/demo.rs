@@ -74,6 +74,9 @@ fn data_err(e: starvla_core::Error) -> SimError {
     SimError::Data(e.to_string())
 }
 
+/// One recorded step: the camera image, the state and the action taken.
+type Frame = (starvla_core::RgbImage, Vec<f32>, Vec<f32>);
+
 /// One expert episode from `seed`: frames (image, state, action) and whether it succeeded.
 /// With `full_horizon` it runs to the horizon and succeeded if any step did.
 fn expert_episode(
@@ -81,7 +84,7 @@ fn expert_episode(
     cam: &mut crate::render::Renderer,
     seed: u64,
     full_horizon: bool,
-) -> Result<(Vec<(starvla_core::RgbImage, Vec<f32>, Vec<f32>)>, bool)> {
+) -> Result<(Vec<Frame>, bool)> {
     env.reset(seed)?;
     let mut frames = Vec::new();
     let mut succeeded = false;

@@ -1,4 +1,4 @@
-//! Closed-loop evaluation: N seeded episodes of a task driven by a [`Policy`], chunked
+//! Closed-loop evaluation: N seeded episodes of a task driven by a [`Controller`], chunked
 //! execution (a new chunk every `execute` steps, open loop in between) or ACT's temporal
 //! ensembling (a chunk every step, the actions predicted for a step averaged with weights
 //! `exp(-0.01 i)`, oldest first), success rate with a 95% Wilson interval, and one JSON file
@@ -13,7 +13,7 @@ use starvla_core::RgbImage;
 use starvla_data::lerobot::writer::{LeRobotWriter, VideoCodec, WriterConfig};
 
 use crate::error::{Result, SimError};
-use crate::policy::{Observation, Policy};
+use crate::policy::{Controller, Observation};
 use crate::tasks::{self, Env};
 
 /// ACT's ensembling weight decay.
@@ -161,7 +161,7 @@ impl Executor {
 fn episode(
     env: &mut dyn Env,
     cam: &mut crate::render::Renderer,
-    policy: &mut dyn Policy,
+    policy: &mut dyn Controller,
     cfg: &EvalConfig,
     seed: u64,
     mut frames: Option<&mut Vec<RgbImage>>,
@@ -259,7 +259,7 @@ pub fn check_options(cfg: &EvalConfig) -> Result<()> {
 }
 
 /// Evaluates `policy` on `cfg.task`; writes `cfg.out/results.json` and the videos.
-pub fn evaluate(cfg: &EvalConfig, policy: &mut dyn Policy) -> Result<EvalReport> {
+pub fn evaluate(cfg: &EvalConfig, policy: &mut dyn Controller) -> Result<EvalReport> {
     if cfg.episodes == 0 {
         return Err(SimError::Input("--episodes must be at least 1".into()));
     }

@@ -16,6 +16,41 @@
 //!
 //! MuJoCo itself comes from the PyPI wheel `mujoco==3.17.0`: run `starvla-sim/setup.sh` once; the
 //! workspace's `.cargo/config.toml` points `mujoco-rs` at it and `build.rs` adds the rpath.
+//!
+//! A task driven by its scripted expert, then a trained run evaluated closed loop (compiled here,
+//! not run: it needs `setup.sh`'s MuJoCo and a run directory):
+//! ```no_run
+//! use starvla_sim::eval::{EvalConfig, evaluate};
+//! use starvla_sim::policy::InProcess;
+//! use starvla_sim::tasks;
+//!
+//! let mut env = tasks::make("button-press-topdown-v3")?;
+//! env.reset(1000)?;
+//! for _ in 0..env.info().horizon {
+//!     let action = env.expert_action()?;
+//!     if env.step(&action)?.success {
+//!         break;
+//!     }
+//! }
+//! let mut policy = InProcess::load("runs/default-job".as_ref())?;
+//! let report = evaluate(
+//!     &EvalConfig {
+//!         task: "button-press-topdown-v3".into(),
+//!         episodes: 20,
+//!         first_seed: 1000,
+//!         size: 64,
+//!         videos: 1,
+//!         ensemble: false,
+//!         execute: Some(4),
+//!         out: "eval/button".into(),
+//!         checkpoint: Some("runs/default-job".into()),
+//!         max_steps: Some(150),
+//!     },
+//!     &mut policy,
+//! )?;
+//! println!("{}/{} (95% CI {:?})", report.successes, report.episodes.len(), report.ci95);
+//! # Ok::<(), starvla_sim::SimError>(())
+//! ```
 
 pub mod assets;
 pub mod cli;

@@ -1,16 +1,17 @@
 //! [`RemotePolicy`]: a policy served by `starvla-serve`, reached through its websocket client.
-//! The request carries what [`crate::policy::CheckpointPolicy`] gives the model in process (the
-//! image resized to the training resolution the same way, the instruction, the raw state when the
-//! model takes one); the server normalises the state and un-normalises the actions with the
-//! checkpoint's statistics, so both paths execute the same actions.
+//! The request carries the example [`crate::policy::InProcess`] gives the policy in process
+//! ([`observation_example`]; the image already resized to the training resolution the same way,
+//! to send fewer bytes); the server runs the same `starvla_models::policy::Policy`, so both paths
+//! execute the same actions.
 
 use rmpv::Value;
-use starvla_core::Example;
 use starvla_serve::client::PolicyClient;
 use starvla_serve::numpy::map_get;
 
 use crate::error::{Result, SimError};
-use crate::policy::{Observation, Policy, policy_image};
+use starvla_models::policy::training_image;
+
+use crate::policy::{Controller, Observation, observation_example};
 
 /// A connection to a policy server and what its metadata says about the model.
 pub struct RemotePolicy {
@@ -19,7 +20,8 @@ pub struct RemotePolicy {
     chunk: usize,
     action_dim: usize,
     state_dim: usize,
-    image_size: [usize; 2],
+    /// The training resolution the server resizes to (`None`: images go as they are).
+    image_size: Option<[usize; 2]>,
     unnorm_keys: Vec<String>,
     default_unnorm_key: Option<String>,
     framework: Option<String>,
@@ -54,13 +56,12 @@ impl RemotePolicy {
             Some(Value::Array(a)) => a.iter().filter_map(|v| v.as_str().map(str::to_string)).collect(),
             _ => Vec::new(),
         };
-        // CheckpointPolicy's default when the run has no obs_image_size.
         let image_size = match map_get(m, "training_obs_image_size") {
             Some(Value::Array(a)) if a.len() == 2 => {
                 let side = |i: usize| a[i].as_u64().map(|v| v as usize).ok_or_else(|| rerr(url, "`training_obs_image_size` holds a non-integer"));
-                [side(0)?, side(1)?]
+                Some([side(0)?, side(1)?])
             }
-            Some(Value::Nil) | None => [224, 224],
+            Some(Value::Nil) | None => None,
             Some(other) => return Err(rerr(url, format!("`training_obs_image_size` is {other}, expected [H, W]"))),
         };
         let default_unnorm_key = meta_str(m, "default_unnorm_key");
@@ -85,7 +86,7 @@ impl RemotePolicy {
     }
 }
 
-impl Policy for RemotePolicy {
+impl Controller for RemotePolicy {
     fn describe(&self) -> serde_json::Value {
         serde_json::json!({
             "kind": "server",
@@ -100,12 +101,8 @@ impl Policy for RemotePolicy {
     }
 
     fn predict(&mut self, obs: &Observation) -> Result<Vec<Vec<f32>>> {
-        let image = policy_image(obs.image, Some(self.image_size));
-        let mut ex = Example::new(vec![image], obs.instruction);
-        if self.state_dim > 0 {
-            // raw: the server normalises with the checkpoint's statistics
-            ex = ex.with_state(starvla_core::Matrix::new(1, obs.state.len(), obs.state.to_vec()).map_err(|e| rerr(&self.url, e))?);
-        }
+        let mut ex = observation_example(obs, self.state_dim > 0)?;
+        ex.images[0] = training_image(&ex.images[0], self.image_size);
         let key = self.unnorm_key(obs.robot_tag)?;
         let pred = self.client.predict(std::slice::from_ref(&ex), key.as_deref()).map_err(|e| rerr(&self.url, e))?;
         let chunk = pred.actions.into_iter().next().ok_or_else(|| rerr(&self.url, "the reply holds no action chunk"))?;

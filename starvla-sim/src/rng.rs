@@ -46,9 +46,9 @@ fn seed_sequence_state(seed: u64, n_words: usize) -> Vec<u32> {
         }
     }
     for &word in entropy.iter().skip(POOL) {
-        for dst in 0..POOL {
+        for slot in pool.iter_mut().take(POOL) {
             let h = hashmix(word);
-            pool[dst] = mix(pool[dst], h);
+            *slot = mix(*slot, h);
         }
     }
     let mut hash_const = INIT_B;

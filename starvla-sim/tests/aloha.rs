@@ -191,7 +191,7 @@ fn bad_inputs_are_named() {
 /// initial pose held still).
 struct FixedChunk(Vec<Vec<f32>>);
 
-impl starvla_sim::policy::Policy for FixedChunk {
+impl starvla_sim::policy::Controller for FixedChunk {
     fn describe(&self) -> serde_json::Value {
         serde_json::json!({"kind": "fixed chunk"})
     }

@@ -11,7 +11,7 @@ use std::collections::HashMap;
 use starvla_data::LeRobotDataset;
 use starvla_sim::demo::{DemoConfig, full_horizon_by_default, read_report, record};
 use starvla_sim::eval::{EvalConfig, evaluate};
-use starvla_sim::policy::{Observation, Policy};
+use starvla_sim::policy::{Controller, Observation};
 use starvla_sim::tasks;
 use starvla_sim::Result;
 
@@ -28,7 +28,7 @@ struct ReplayPolicy {
     ensemble: bool,
 }
 
-impl Policy for ReplayPolicy {
+impl Controller for ReplayPolicy {
     fn describe(&self) -> serde_json::Value {
         serde_json::json!({"kind": "replay of recorded demonstrations"})
     }
@@ -158,7 +158,7 @@ struct FailingPolicy {
     fail_at: usize,
 }
 
-impl Policy for FailingPolicy {
+impl Controller for FailingPolicy {
     fn describe(&self) -> serde_json::Value {
         serde_json::json!({"kind": "fails on a later episode"})
     }
@@ -235,10 +235,10 @@ fn full_horizon_records_past_the_first_success() {
     for aloha in ["AlohaTransferCube-v0", "gym_aloha/AlohaInsertion-v0", "insertion"] {
         assert!(full_horizon_by_default(aloha), "{aloha}");
     }
-    let ds = LeRobotDataset::open(&dir.path().join("full")).unwrap();
+    let ds = LeRobotDataset::open(dir.path().join("full")).unwrap();
     assert_eq!(ds.len(), horizon);
     // the first frames are the same episode
-    let (a, b) = (LeRobotDataset::open(&dir.path().join("short")).unwrap(), ds);
+    let (a, b) = (LeRobotDataset::open(dir.path().join("short")).unwrap(), ds);
     for i in [0, short.frames - 1] {
         assert_eq!(a.action_chunk(i, 1, true).unwrap().row(0).to_vec(), b.action_chunk(i, 1, true).unwrap().row(0).to_vec());
     }

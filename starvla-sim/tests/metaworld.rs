@@ -8,6 +8,7 @@
 //!   those 3.3.0 actions on MuJoCo 3.17.0 (`replay_of_published`), drifts from them after the first
 //!   success (door-open, peg-insert-side: contact after the goal), our flags and states equal that
 //!   replay exactly.
+//!
 //! And our ported scripted policy succeeds as often as the Python one over 50 seeds (2 points).
 
 use starvla_sim::tasks::metaworld::SawyerEnv;

@@ -11,7 +11,7 @@ fn sawyer_scene_matches_python_mujoco_after_500_steps() {
     )
     .unwrap();
     assert_eq!(fixture["mujoco_version"], "3.17.0");
-    let model = assets::file("the metaworld 3.1.1 package", &format!("{}", fixture["model"].as_str().unwrap())).unwrap();
+    let model = assets::file("the metaworld 3.1.1 package", fixture["model"].as_str().unwrap()).unwrap();
     let mut physics = Physics::from_xml(model).unwrap();
     physics.set_weld_data(&[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 5.0]);
     physics.forward();

@@ -1,7 +1,7 @@
 //! `starvla-sim eval --server ws://...` against a starvla-serve server started in this process
 //! on 127.0.0.1 with a small random-init VitOFT checkpoint (4-D actions, 4-D state, one `sawyer`
 //! embodiment): the CLI writes results.json, and the remote path executes bit for bit the
-//! actions the in-process [`CheckpointPolicy`] executes on the same checkpoint and seeds.
+//! actions the in-process [`InProcess`] controller executes on the same checkpoint and seeds.
 
 use std::path::Path;
 
@@ -11,10 +11,10 @@ use starvla_core::config::TrainConfig;
 use starvla_core::statistics::{DatasetStatistics, EmbodimentStats, KeyStats};
 use starvla_core::tensor_io::collect_params;
 use starvla_models::frameworks::build;
-use starvla_serve::policy::{CheckpointFiles, FrameworkPolicy};
+use starvla_models::policy::Policy;
 use starvla_serve::server::{RunningServer, ServerConfig};
 use starvla_sim::eval::{EvalConfig, evaluate};
-use starvla_sim::policy::{CheckpointPolicy, Observation, Policy};
+use starvla_sim::policy::{Controller, InProcess, Observation};
 use starvla_sim::remote::RemotePolicy;
 
 type B = NdArray<f32>;
@@ -76,12 +76,12 @@ fn write_checkpoint(root: &Path) {
 
 /// Passes through to `inner`, keeping every chunk it returned (the executed actions are their
 /// rows under chunked execution).
-struct Recorder<P: Policy> {
+struct Recorder<P: Controller> {
     inner: P,
     chunks: Vec<Vec<Vec<f32>>>,
 }
 
-impl<P: Policy> Policy for Recorder<P> {
+impl<P: Controller> Controller for Recorder<P> {
     fn describe(&self) -> serde_json::Value {
         self.inner.describe()
     }
@@ -120,7 +120,7 @@ fn server_eval_equals_in_process_eval() {
     let ckpt = dir.path().join("run");
     write_checkpoint(&ckpt);
 
-    let policy = FrameworkPolicy::<B>::load(&CheckpointFiles::locate(&ckpt, None).unwrap(), &Default::default()).unwrap();
+    let policy = Policy::<B>::load(&ckpt, None, &Default::default()).unwrap();
     let server = RunningServer::spawn(policy, ServerConfig::default(), "127.0.0.1:0".parse().unwrap(), 1).unwrap();
     let url = server.url();
 
@@ -136,7 +136,7 @@ fn server_eval_equals_in_process_eval() {
 
     // In process and through the server, recording what each policy returned.
     let local_out = dir.path().join("eval-local");
-    let mut local = Recorder { inner: CheckpointPolicy::load(&ckpt).unwrap(), chunks: Vec::new() };
+    let mut local = Recorder { inner: InProcess::load(&ckpt).unwrap(), chunks: Vec::new() };
     let local_report = evaluate(&config(&local_out, Some(&ckpt)), &mut local).unwrap();
     let remote_out = dir.path().join("eval-remote");
     let mut remote = Recorder { inner: RemotePolicy::connect(&url, None).unwrap(), chunks: Vec::new() };

@@ -15,10 +15,11 @@ use burn::module::AutodiffModule;
 use burn::tensor::backend::AutodiffBackend;
 use starvla_core::checkpoint::RunDir;
 use starvla_core::config::TrainConfig;
-use starvla_core::normalize::{KeyNormalizer, NormMode};
+use starvla_core::normalize::KeyNormalizer;
 use starvla_core::statistics::{DatasetStatistics, EmbodimentStats, KeyStats};
 use starvla_core::{Error, Example, Framework, Matrix, Result, RgbImage};
 use starvla_models::frameworks::{AnyFramework, build};
+use starvla_models::policy::Policy;
 
 use crate::data::{InMemorySource, mix};
 use crate::trainer::{TrainOptions, action_mse, train};
@@ -145,13 +146,18 @@ pub struct JobReport {
     pub gripper_accuracy: f64,
 }
 
-/// Trains and evaluates on the built-in task (`datasets.vla_data.data_mix: builtin_reach`).
-pub fn run_builtin<AB>(cfg: &TrainConfig, device: &AB::Device, options: &TrainOptions) -> Result<JobReport>
-where
-    AB: AutodiffBackend,
-{
+/// The task's data for one run: normalised training examples, the held-out scenes (raw and
+/// normalised) and the statistics a checkpoint carries.
+struct BuiltinData {
+    train_set: Vec<Example>,
+    heldout_raw: Vec<Example>,
+    heldout: Vec<Example>,
+    statistics: DatasetStatistics,
+}
+
+/// The settings the built-in task can honour: 3-D actions, no state.
+fn check_config(cfg: &TrainConfig) -> Result<&starvla_core::config::VlaDataConfig> {
     let am = &cfg.framework.action_model;
-    let horizon = am.horizon_or(4);
     if am.action_dim != 3 {
         return Err(Error::config(
             "config",
@@ -167,31 +173,47 @@ where
     if vla.include_state {
         return Err(Error::config("config", "datasets.vla_data.include_state", "the builtin_reach task has no state"));
     }
-    let mode = vla.action_norm.unwrap_or(NormMode::MinMax);
-    let train_n = 512;
-    let mut train_set: Vec<Example> = (0..train_n).map(|i| reach_example(mix(cfg.seed) ^ i, horizon)).collect();
-    let heldout_raw: Vec<Example> = (0..64).map(|i| reach_example(mix(cfg.seed ^ 0xE7A1) ^ (i + 1_000_000), horizon)).collect();
+    Ok(vla)
+}
 
-    let stats = action_statistics(&train_set, &[2])?;
-    let mut all = DatasetStatistics::default();
-    all.tags.insert(
-        ROBOT_TAG.to_string(),
-        EmbodimentStats {
-            action: stats.clone(),
-            state: None,
-            num_transitions: train_n,
-            num_trajectories: train_n,
-            extra: Default::default(),
-        },
-    );
-    let norm = KeyNormalizer::new(mode, &stats)?;
-    normalize_all(&mut train_set, &norm)?;
-    let mut heldout = heldout_raw.clone();
-    normalize_all(&mut heldout, &norm)?;
+impl BuiltinData {
+    /// 512 training scenes and 64 held-out ones from other seeds, normalised with the training
+    /// statistics (`datasets.vla_data.action_norm`; the gripper is binary and passes through).
+    fn generate(cfg: &TrainConfig, vla: &starvla_core::config::VlaDataConfig, horizon: usize) -> Result<Self> {
+        let (mode, _) = vla.norm_modes();
+        let train_n = 512;
+        let mut train_set: Vec<Example> = (0..train_n).map(|i| reach_example(mix(cfg.seed) ^ i, horizon)).collect();
+        let heldout_raw: Vec<Example> = (0..64).map(|i| reach_example(mix(cfg.seed ^ 0xE7A1) ^ (i + 1_000_000), horizon)).collect();
+        let stats = action_statistics(&train_set, &[2])?;
+        let norm = KeyNormalizer::new(mode, &stats)?;
+        normalize_all(&mut train_set, &norm)?;
+        let mut heldout = heldout_raw.clone();
+        normalize_all(&mut heldout, &norm)?;
+        let mut statistics = DatasetStatistics::default();
+        statistics.tags.insert(
+            ROBOT_TAG.to_string(),
+            EmbodimentStats {
+                action: stats,
+                state: None,
+                num_transitions: train_n,
+                num_trajectories: train_n,
+                extra: Default::default(),
+            },
+        );
+        Ok(Self { train_set, heldout_raw, heldout, statistics })
+    }
+}
 
+/// Trains and evaluates on the built-in task (`datasets.vla_data.data_mix: builtin_reach`).
+pub fn run_builtin<AB>(cfg: &TrainConfig, device: &AB::Device, options: &TrainOptions) -> Result<JobReport>
+where
+    AB: AutodiffBackend,
+{
+    let vla = check_config(cfg)?;
+    let data = BuiltinData::generate(cfg, vla, cfg.framework.action_model.horizon_or(4))?;
     let run = RunDir::create(cfg.run_dir())?;
     run.write_config(cfg)?;
-    run.write_statistics(&all)?;
+    run.write_statistics(&data.statistics)?;
     for line in cfg.ignored_report() {
         eprintln!("note: {line}");
     }
@@ -199,29 +221,54 @@ where
     AB::seed(device, cfg.seed);
     let model: AnyFramework<AB> = build(cfg, device)?;
     // QwenFast fits its action BPE on the training chunks (saved in the run directory).
-    let model = model.fit_to_data(&train_set, run.root())?;
-    let data = InMemorySource::new(train_set, vla.per_device_batch_size, cfg.seed);
+    let model = model.fit_to_data(&data.train_set, run.root())?;
+    let eval_batch = &data.heldout[..32];
+    let source = InMemorySource::new(data.train_set.clone(), vla.per_device_batch_size, cfg.seed);
     let outcome = match crate::data::conversation_source(cfg)? {
-        Some(vlm) => train::<AB, _>(cfg, model, &mut crate::data::CoTrainSource::new(data, vlm), Some(&heldout[..32]), &run, options)?,
-        None => train::<AB, _>(cfg, model, &mut { data }, Some(&heldout[..32]), &run, options)?,
+        Some(vlm) => train::<AB, _>(cfg, model, &mut crate::data::CoTrainSource::new(source, vlm), Some(eval_batch), &run, options)?,
+        None => train::<AB, _>(cfg, model, &mut { source }, Some(eval_batch), &run, options)?,
     };
+    let scores = evaluate_in_task_units(outcome.model.valid(), cfg, &data)?;
+    let report = JobReport {
+        run_dir: run.root().to_path_buf(),
+        steps: outcome.steps,
+        first_loss: outcome.history.first().map_or(f64::NAN, |l| l.loss),
+        final_loss: outcome.history.last().map_or(f64::NAN, |l| l.loss),
+        heldout_mse: scores.heldout_mse,
+        mean_baseline_mse: scores.mean_baseline_mse,
+        heldout_mse_normalized: action_mse(&outcome.model.valid(), &data.heldout)?,
+        reach_accuracy: scores.reach_accuracy,
+        gripper_accuracy: scores.gripper_accuracy,
+    };
+    let path = run.root().join("report.json");
+    starvla_core::atomic::write_atomic(&path, serde_json::to_string_pretty(&report).expect("json").as_bytes())?;
+    Ok(report)
+}
 
-    // Evaluation on all held-out scenes, in the task's units.
-    let model = outcome.model.valid();
-    let heldout_mse_normalized = action_mse(&model, &heldout)?;
-    let pred = model.predict_action(&heldout)?;
-    let [b, t, d] = pred.dims();
-    let values = pred.into_data().convert::<f32>().to_vec::<f32>().map_err(|e| Error::Input(format!("{e:?}")))?;
-    let mean: Vec<f64> = stats.mean.clone();
+/// The held-out scenes in the task's units.
+struct TaskUnitScores {
+    heldout_mse: f64,
+    mean_baseline_mse: f64,
+    reach_accuracy: f64,
+    gripper_accuracy: f64,
+}
+
+/// The held-out scenes through the policy (the checkpoint's statistics un-normalise, as when
+/// served): action MSE against the mean predictor's, and whether the final position and the
+/// gripper timing are right.
+fn evaluate_in_task_units<B: burn::tensor::backend::Backend, M: Framework<B>>(model: M, cfg: &TrainConfig, data: &BuiltinData) -> Result<TaskUnitScores> {
+    let policy = Policy::new(model, cfg, data.statistics.clone())?;
+    let keys = vec![ROBOT_TAG; data.heldout_raw.len()];
+    let chunks = policy.predict(&data.heldout_raw, &keys)?;
+    let mean = &data.statistics.tags[ROBOT_TAG].action.mean;
     let (mut se, mut se_base, mut n, mut reached, mut grip) = (0.0, 0.0, 0.0, 0, 0);
-    for (i, ex) in heldout_raw.iter().enumerate() {
-        let mut m = Matrix::new(t, d, values[i * t * d..(i + 1) * t * d].to_vec())?;
-        norm.unnormalize(&mut m)?;
+    for (i, (ex, m)) in data.heldout_raw.iter().zip(&chunks).enumerate() {
         let target = ex.require_action(i)?;
+        let [t, d] = m.shape();
         for r in 0..t {
-            for c in 0..d {
+            for (c, mean_c) in mean.iter().enumerate().take(d) {
                 se += ((m.get(r, c) - target.get(r, c)) as f64).powi(2);
-                se_base += (mean[c] - target.get(r, c) as f64).powi(2);
+                se_base += (mean_c - target.get(r, c) as f64).powi(2);
                 n += 1.0;
             }
         }
@@ -234,18 +281,11 @@ where
             grip += 1;
         }
     }
-    let report = JobReport {
-        run_dir: run.root().to_path_buf(),
-        steps: outcome.steps,
-        first_loss: outcome.history.first().map_or(f64::NAN, |l| l.loss),
-        final_loss: outcome.history.last().map_or(f64::NAN, |l| l.loss),
+    let b = chunks.len().max(1) as f64;
+    Ok(TaskUnitScores {
         heldout_mse: se / n,
         mean_baseline_mse: se_base / n,
-        heldout_mse_normalized,
-        reach_accuracy: reached as f64 / b as f64,
-        gripper_accuracy: grip as f64 / b as f64,
-    };
-    let path = run.root().join("report.json");
-    starvla_core::atomic::write_atomic(&path, serde_json::to_string_pretty(&report).expect("json").as_bytes())?;
-    Ok(report)
+        reach_accuracy: reached as f64 / b,
+        gripper_accuracy: grip as f64 / b,
+    })
 }

@@ -74,13 +74,8 @@ impl<S: BatchSource> BatchSource for CoTrainSource<S> {
     }
 }
 
-/// SplitMix64: a tiny, well-mixed hash for seeding per-(seed, batch, slot) draws.
-pub fn mix(mut x: u64) -> u64 {
-    x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    x ^ (x >> 31)
-}
+/// SplitMix64 as a hash for seeding per-(seed, batch, slot) draws.
+pub use starvla_core::rng::mix;
 
 /// Examples held in memory, sampled with replacement by `hash(seed, batch, slot)`.
 pub struct InMemorySource {
@@ -142,19 +137,7 @@ pub fn conversation_source(cfg: &starvla_core::config::TrainConfig) -> Result<Op
     #[cfg(feature = "lerobot")]
     {
         let samples = starvla_data::vlm::vlm_samples(vlm, None)?;
-        let conversations = samples
-            .iter()
-            .map(|s| {
-                Ok(Conversation {
-                    images: s.load_images()?,
-                    segments: s
-                        .segments
-                        .iter()
-                        .map(|g| starvla_core::conversation::Segment { text: g.text.clone(), loss: g.loss })
-                        .collect(),
-                })
-            })
-            .collect::<Result<Vec<_>>>()?;
+        let conversations = samples.iter().map(|s| s.load()).collect::<Result<Vec<_>>>()?;
         Ok(Some(ConversationSource::new(conversations, vlm.per_device_batch_size.max(1), cfg.seed)))
     }
     #[cfg(not(feature = "lerobot"))]

@@ -12,7 +12,8 @@ use starvla_data::mixture::{Mixture, MixtureEntry, MixtureOptions, vla_mixture};
 use starvla_models::frameworks::{AnyFramework, build};
 
 use crate::data::BatchSource;
-use crate::trainer::{ClosedLoop, TrainOptions, action_mse, train_with_closed_loop};
+use crate::metrics::ClosedLoop;
+use crate::trainer::{TrainOptions, action_mse, train_with_closed_loop};
 
 /// Batches of a mixture through the prefetching loader; batch `k` is batch `k % per_epoch` of
 /// epoch `k / per_epoch`, so a resumed run continues exactly where it stopped.
@@ -117,44 +118,8 @@ pub fn run_mixture_with<AB: AutodiffBackend>(
     options: &TrainOptions,
     heldout: Option<&std::path::Path>,
 ) -> Result<MixtureReport> {
-    let vla = cfg
-        .datasets
-        .vla_data
-        .as_ref()
-        .ok_or_else(|| Error::config("config", "datasets.vla_data", "missing"))?;
-    let mut cfg = cfg.clone();
-    // The horizon the framework will predict decides the chunk the loader cuts.
-    let horizon = build::<AB>(&cfg, device)?.action_horizon();
-    let mixture = Arc::new(vla_mixture(vla, horizon, cfg.seed)?);
-    let probe = mixture.get(0, 0)?;
-    if cfg.framework.name.starts_with("Vit") {
-        let vit = cfg.framework.vit.get_or_insert_with(VitConfig::default);
-        vit.num_cameras.get_or_insert(probe.images.len());
-    }
-    if vla.include_state && cfg.framework.action_model.state_dim().is_none() {
-        return Err(Error::config(
-            "config",
-            "framework.action_model.state_dim",
-            "datasets.vla_data.include_state is true: set the state dimension",
-        ));
-    }
-    let width = probe.action.as_ref().map_or(0, |a| a.cols());
-    if width > cfg.framework.action_model.padded_action_dim() {
-        return Err(Error::config(
-            "config",
-            "framework.action_model.action_dim",
-            format!(
-                "the mixture's actions have {width} dims, more than the model's {} (set action_dim or max_action_dim)",
-                cfg.framework.action_model.padded_action_dim()
-            ),
-        ));
-    }
-    #[cfg(not(feature = "sim"))]
-    if cfg.trainer.sim_eval.is_some() {
-        return Err(Error::Unsupported(
-            "trainer.sim_eval: closed-loop evaluation needs the `sim` feature of starvla-train (starvla-sim, MuJoCo)".into(),
-        ));
-    }
+    let (cfg, mixture, horizon) = resolve_against_data::<AB>(cfg, device)?;
+    let vla = cfg.datasets.vla_data.as_ref().expect("checked by resolve_against_data");
     let heldout_batch = heldout.map(|dir| heldout_examples(dir, vla, &mixture, horizon, cfg.seed)).transpose()?;
     // A wrong simulator task fails here, before the run directory exists.
     #[cfg(feature = "sim")]
@@ -165,18 +130,7 @@ pub fn run_mixture_with<AB: AutodiffBackend>(
     for line in cfg.ignored_report() {
         eprintln!("note: {line}");
     }
-    // `seed` makes a run repeatable: the backend's generator draws the initial weights (and any
-    // noise the heads sample during training), as StarVLA's `set_seed`.
-    AB::seed(device, cfg.seed);
-    let model: AnyFramework<AB> = build(&cfg, device)?;
-    // QwenFast fits its action BPE on (up to 4096) training chunks, saved in the run directory.
-    let model = if matches!(model, AnyFramework::QwenFast(_)) {
-        let n = mixture.len().min(4096) as u64;
-        let fit = (0..n).map(|i| mixture.get(0, i)).collect::<Result<Vec<_>>>()?;
-        model.fit_to_data(&fit, run.root())?
-    } else {
-        model
-    };
+    let model = build_for_data::<AB>(&cfg, device, &mixture, &run)?;
     let b = vla.per_device_batch_size.max(1);
     let eval_batch = match &heldout_batch {
         Some(h) => h[..h.len().min(b)].to_vec(),
@@ -216,4 +170,66 @@ pub fn run_mixture_with<AB: AutodiffBackend>(
     let path = run.root().join("report.json");
     starvla_core::atomic::write_atomic(&path, serde_json::to_string_pretty(&report).expect("json").as_bytes())?;
     Ok(report)
+}
+
+/// The config as it runs on this data, its mixture and the chunk length: the image size the
+/// pipeline resizes to written into the resolved config (a policy loaded from the run resizes
+/// the same way), the ViT's camera count from the data, and the data checked against the model
+/// (state wanted and configured, action width within the model's).
+fn resolve_against_data<AB: AutodiffBackend>(cfg: &TrainConfig, device: &AB::Device) -> Result<(TrainConfig, Arc<Mixture>, usize)> {
+    let mut cfg = cfg.clone();
+    let vla = cfg
+        .datasets
+        .vla_data
+        .as_mut()
+        .ok_or_else(|| Error::config("config", "datasets.vla_data", "missing"))?;
+    vla.obs_image_size = Some(vla.image_size());
+    let vla = vla.clone();
+    // The horizon the framework will predict decides the chunk the loader cuts.
+    let horizon = build::<AB>(&cfg, device)?.action_horizon();
+    let mixture = Arc::new(vla_mixture(&vla, horizon, cfg.seed)?);
+    let probe = mixture.get(0, 0)?;
+    if cfg.framework.name.starts_with("Vit") {
+        let vit = cfg.framework.vit.get_or_insert_with(VitConfig::default);
+        vit.num_cameras.get_or_insert(probe.images.len());
+    }
+    if vla.include_state && cfg.framework.action_model.state_dim().is_none() {
+        return Err(Error::config(
+            "config",
+            "framework.action_model.state_dim",
+            "datasets.vla_data.include_state is true: set the state dimension",
+        ));
+    }
+    let width = probe.action.as_ref().map_or(0, |a| a.cols());
+    if width > cfg.framework.action_model.padded_action_dim() {
+        return Err(Error::config(
+            "config",
+            "framework.action_model.action_dim",
+            format!(
+                "the mixture's actions have {width} dims, more than the model's {} (set action_dim or max_action_dim)",
+                cfg.framework.action_model.padded_action_dim()
+            ),
+        ));
+    }
+    #[cfg(not(feature = "sim"))]
+    if cfg.trainer.sim_eval.is_some() {
+        return Err(Error::Unsupported(
+            "trainer.sim_eval: closed-loop evaluation needs the `sim` feature of starvla-train (starvla-sim, MuJoCo)".into(),
+        ));
+    }
+    Ok((cfg, mixture, horizon))
+}
+
+/// The framework, seeded by `seed` (initial weights and any noise the heads sample, as
+/// StarVLA's `set_seed`); QwenFast fits its action BPE on (up to 4096) training chunks, saved
+/// in the run directory.
+fn build_for_data<AB: AutodiffBackend>(cfg: &TrainConfig, device: &AB::Device, mixture: &Mixture, run: &RunDir) -> Result<AnyFramework<AB>> {
+    AB::seed(device, cfg.seed);
+    let model: AnyFramework<AB> = build(cfg, device)?;
+    if !matches!(model, AnyFramework::QwenFast(_)) {
+        return Ok(model);
+    }
+    let n = mixture.len().min(4096) as u64;
+    let fit = (0..n).map(|i| mixture.get(0, i)).collect::<Result<Vec<_>>>()?;
+    model.fit_to_data(&fit, run.root())
 }

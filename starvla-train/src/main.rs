@@ -15,7 +15,7 @@ const USAGE: &str = "usage: starvla-train [--config FILE] [--a.b value ...] [--b
                     [--make-demos N [--heldout-demos H]]
   no --config: the embedded default job: the simulator's expert records (or the cache in
                data/default-job gives) 16 MetaWorld button-press-topdown demonstrations, a small VitOFT
-               policy learns them from scratch and is evaluated closed loop (about 10 min on 2 CPU cores)
+               policy learns them from scratch and is evaluated closed loop (about 7 min on 2 CPU cores)
   --a.b value: override any config key (StarVLA's CLI convention)
   --max-steps N (or STARVLA_MAX_STEPS): stop after N optimizer steps
   --make-demos N (or STARVLA_DEMOS): first record (or reuse) N expert demonstrations of
@@ -120,6 +120,9 @@ fn print_mixture_report(r: &starvla_train::lerobot_job::MixtureReport) {
             100.0 * c.ci95[1],
             c.results.display()
         );
+        for v in &c.videos {
+            println!("rollout video         {}  (the final policy, first evaluation episode)", v.display());
+        }
     }
     println!("run directory         {}  (metrics.jsonl, training_curves.png, report.json, checkpoints/)", r.run_dir.display());
 }

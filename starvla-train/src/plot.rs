@@ -1,218 +1,186 @@
-//! `training_curves.png`: the loss (log scale; eval action MSE as dots) and the learning rate
-//! against the step, drawn from `metrics.jsonl` at every save. Drawn here (a few lines, a 3x5
-//! pixel font for the numbers) so the binary needs no font files or plotting stack.
+//! `training_curves.png`, redrawn from `metrics.jsonl` at every save with `plotters`: three
+//! panels over the optimizer step, each with labelled axes and a legend:
+//!
+//! 1. the training objective and the held-out action MSE (normalised units, log scale);
+//! 2. the closed-loop success rate in the simulator (`trainer.sim_eval`) with its 95% Wilson
+//!    interval, in percent;
+//! 3. the learning rate of the base group.
+//!
+//! Text is drawn with DejaVu Sans, embedded in the binary (`assets/`, Bitstream Vera licence), so
+//! nothing depends on the fonts a machine has.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
+use plotters::prelude::*;
 use starvla_core::atomic::write_atomic;
 use starvla_core::{Error, Result};
 
-use crate::trainer::LogLine;
+pub use crate::metrics::read_metrics;
+use crate::metrics::LogLine;
 
-const W: usize = 720;
-const PANEL_H: usize = 240;
-const MARGIN_L: usize = 80;
-const MARGIN_R: usize = 16;
-const MARGIN_T: usize = 18;
-const MARGIN_B: usize = 22;
+const W: u32 = 900;
+const PANEL_H: u32 = 300;
+const FONT: &str = "sans-serif";
 
-struct Canvas {
-    w: usize,
-    h: usize,
-    px: Vec<[u8; 3]>,
+fn perr(e: impl std::fmt::Display) -> Error {
+    Error::Input(format!("drawing the training curves: {e}"))
 }
 
-impl Canvas {
-    fn new(w: usize, h: usize) -> Self {
-        Self { w, h, px: vec![[255; 3]; w * h] }
-    }
-
-    fn set(&mut self, x: i64, y: i64, c: [u8; 3]) {
-        if x >= 0 && y >= 0 && (x as usize) < self.w && (y as usize) < self.h {
-            self.px[y as usize * self.w + x as usize] = c;
-        }
-    }
-
-    fn line(&mut self, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: [u8; 3]) {
-        let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as usize).max(1);
-        for i in 0..=n {
-            let t = i as f64 / n as f64;
-            let (x, y) = (x0 + t * (x1 - x0), y0 + t * (y1 - y0));
-            self.set(x.round() as i64, y.round() as i64, c);
-            self.set(x.round() as i64, y.round() as i64 + 1, c);
-        }
-    }
-
-    fn dot(&mut self, x: f64, y: f64, c: [u8; 3]) {
-        for dx in -2..=2 {
-            for dy in -2..=2 {
-                self.set(x.round() as i64 + dx, y.round() as i64 + dy, c);
-            }
-        }
-    }
-
-    /// Text in a 3x5 font scaled by 2 (digits, `.`, `-`, `e`, `+` and the letters used below).
-    fn text(&mut self, x: usize, y: usize, s: &str, c: [u8; 3]) {
-        let mut cx = x;
-        for ch in s.chars() {
-            let g = glyph(ch);
-            for (row, bits) in g.iter().enumerate() {
-                for col in 0..3 {
-                    if bits & (0b100 >> col) != 0 {
-                        for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                            self.set((cx + col * 2 + dx) as i64, (y + row * 2 + dy) as i64, c);
-                        }
-                    }
-                }
-            }
-            cx += 8;
-        }
-    }
-
-    fn png(&self) -> Result<Vec<u8>> {
-        let mut out = Vec::new();
-        {
-            let mut enc = png::Encoder::new(&mut out, self.w as u32, self.h as u32);
-            enc.set_color(png::ColorType::Rgb);
-            enc.set_depth(png::BitDepth::Eight);
-            let mut wr = enc.write_header().map_err(|e| Error::Input(format!("png: {e}")))?;
-            let flat: Vec<u8> = self.px.iter().flatten().copied().collect();
-            wr.write_image_data(&flat).map_err(|e| Error::Input(format!("png: {e}")))?;
-        }
-        Ok(out)
-    }
+/// Registers the embedded font under [`FONT`] once per process.
+fn font() -> Result<()> {
+    static FONT_OK: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *FONT_OK.get_or_init(|| plotters::style::register_font(FONT, FontStyle::Normal, include_bytes!("../assets/DejaVuSans.ttf")).is_ok());
+    if ok { Ok(()) } else { Err(perr("the embedded DejaVu Sans font did not load")) }
 }
 
-fn glyph(c: char) -> [u8; 5] {
-    match c {
-        '0' => [7, 5, 5, 5, 7],
-        '1' => [2, 6, 2, 2, 7],
-        '2' => [7, 1, 7, 4, 7],
-        '3' => [7, 1, 3, 1, 7],
-        '4' => [5, 5, 7, 1, 1],
-        '5' => [7, 4, 7, 1, 7],
-        '6' => [7, 4, 7, 5, 7],
-        '7' => [7, 1, 1, 2, 2],
-        '8' => [7, 5, 7, 5, 7],
-        '9' => [7, 5, 7, 1, 7],
-        '.' => [0, 0, 0, 0, 2],
-        '-' => [0, 0, 7, 0, 0],
-        '+' => [0, 2, 7, 2, 0],
-        'e' => [0, 7, 7, 4, 7],
-        'a' => [0, 7, 1, 7, 7],
-        'b' => [4, 4, 7, 5, 7],
-        'd' => [1, 1, 7, 5, 7],
-        ':' => [0, 2, 0, 2, 0],
-        'g' => [7, 5, 7, 1, 7],
-        'i' => [2, 0, 2, 2, 2],
-        'l' => [6, 2, 2, 2, 7],
-        'm' => [0, 7, 7, 5, 5],
-        'n' => [0, 6, 5, 5, 5],
-        'o' => [0, 7, 5, 5, 7],
-        'p' => [0, 7, 5, 7, 4],
-        'r' => [0, 7, 4, 4, 4],
-        's' => [0, 7, 6, 1, 7],
-        't' => [4, 7, 4, 4, 3],
-        'v' => [0, 5, 5, 5, 2],
-        '(' => [1, 2, 2, 2, 1],
-        ')' => [4, 2, 2, 2, 4],
-        _ => [0; 5],
-    }
+/// `[lo, hi]` of positive finite values, padded by a factor of 1.5 each way for a log axis.
+fn log_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    if !lo.is_finite() { 1e-3..1.0 } else { lo / 1.5..hi * 1.5 }
 }
 
-fn fmt_num(v: f64, fine: bool) -> String {
-    if fine {
-        format!("{v:.3e}")
-    } else if v == 0.0 {
-        "0".into()
-    } else if (1e-2..1e4).contains(&v.abs()) {
-        let s = format!("{v:.3}");
-        s.trim_end_matches('0').trim_end_matches('.').to_string()
-    } else {
-        format!("{v:.1e}")
-    }
+fn legend<'a, 'b: 'a, C: CoordTranslate>(chart: &mut ChartContext<'a, BitMapBackend<'b>, C>) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font((FONT, 15))
+        .draw()
+        .map_err(perr)
 }
 
-/// One panel: `series` (x, y) as lines, `dots` as points, y on a log scale when `log`.
-/// Left edge of an x-axis label centred on `x`, kept inside the image (the last tick sits at the
-/// right margin, narrower than a long step number).
-fn x_label_start(x: f64, label: &str) -> usize {
-    let width = label.chars().count() * 8;
-    (x as usize).saturating_sub(width / 2).min(W.saturating_sub(width))
+/// A panel's chart: its title above, room for the axis labels.
+fn panel<'a, 'b>(area: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>, title: &str) -> ChartBuilder<'a, 'b, BitMapBackend<'b>> {
+    let mut b = ChartBuilder::on(area);
+    b.caption(title, (FONT, 20)).margin(12).x_label_area_size(40).y_label_area_size(80);
+    b
 }
 
-fn panel(c: &mut Canvas, top: usize, title: &str, series: &[(f64, f64)], dots: &[(f64, f64)], log: bool, x_max: f64) {
-    let (x0, x1) = (MARGIN_L as f64, (W - MARGIN_R) as f64);
-    let (y0, y1) = ((top + PANEL_H - MARGIN_B) as f64, (top + MARGIN_T) as f64);
-    let tf = |v: f64| if log { v.max(1e-12).log10() } else { v };
-    let vals: Vec<f64> = series.iter().chain(dots).map(|p| tf(p.1)).filter(|v| v.is_finite()).collect();
-    let (mut lo, mut hi) = vals.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
-    if !lo.is_finite() {
-        (lo, hi) = (0.0, 1.0);
+/// Panel 1: the objective as a line, the held-out action MSE as dots joined by a line.
+fn loss_panel(area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>, lines: &[LogLine], x_max: f64) -> Result<()> {
+    let loss: Vec<(f64, f64)> = lines.iter().filter(|l| l.loss > 0.0 && l.loss.is_finite()).map(|l| (l.step as f64, l.loss)).collect();
+    let eval: Vec<(f64, f64)> =
+        lines.iter().filter_map(|l| l.eval_action_mse.filter(|m| *m > 0.0 && m.is_finite()).map(|m| (l.step as f64, m))).collect();
+    let y = log_range(loss.iter().chain(&eval).map(|p| p.1));
+    let mut chart = panel(area, "Training objective and held-out action error")
+        .build_cartesian_2d(0f64..x_max, y.log_scale())
+        .map_err(perr)?;
+    chart
+        .configure_mesh()
+        .x_desc("optimizer step")
+        .y_desc("normalised action units (log)")
+        .y_label_formatter(&|v| format!("{v:.0e}"))
+        .label_style((FONT, 14))
+        .axis_desc_style((FONT, 15))
+        .draw()
+        .map_err(perr)?;
+    let blue = RGBColor(31, 119, 180);
+    let red = RGBColor(214, 39, 40);
+    chart
+        .draw_series(LineSeries::new(loss, blue.stroke_width(2)))
+        .map_err(perr)?
+        .label("training objective (loss_scale-weighted)")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(2)));
+    if !eval.is_empty() {
+        chart.draw_series(LineSeries::new(eval.clone(), red.stroke_width(1))).map_err(perr)?;
+        chart
+            .draw_series(eval.iter().map(|&p| Circle::new(p, 4, red.filled())))
+            .map_err(perr)?
+            .label("held-out action MSE")
+            .legend(move |(x, y)| Circle::new((x + 10, y), 4, red.filled()));
     }
-    if hi - lo < 1e-12 {
-        (lo, hi) = (lo - 0.5, hi + 0.5);
-    }
-    let grey = [200, 200, 200];
-    let black = [0, 0, 0];
-    c.line((x0, y0), (x1, y0), black);
-    c.line((x0, y0), (x0, y1), black);
-    for k in 0..=4 {
-        let v = lo + (hi - lo) * k as f64 / 4.0;
-        let y = y0 + (y1 - y0) * k as f64 / 4.0;
-        c.line((x0, y), (x1, y), if k == 0 { black } else { grey });
-        // A narrow range (a flat learning rate) needs more digits to tell the ticks apart.
-        let fine = !log && (hi - lo) < 1e-2 * hi.abs().max(lo.abs());
-        let label = fmt_num(if log { 10f64.powf(v) } else { v }, fine);
-        c.text(4, (y as usize).saturating_sub(5), &label, black);
-    }
-    for k in 0..=4 {
-        let step = x_max * k as f64 / 4.0;
-        let x = x0 + (x1 - x0) * k as f64 / 4.0;
-        let label = fmt_num(step.round(), false);
-        c.text(x_label_start(x, &label), y0 as usize + 6, &label, black);
-    }
-    c.text(MARGIN_L + 8, top + 2, title, black);
-    let map = |(sx, sy): (f64, f64)| (x0 + (x1 - x0) * sx / x_max.max(1.0), y0 + (y1 - y0) * (tf(sy) - lo) / (hi - lo));
-    for w in series.windows(2) {
-        if tf(w[0].1).is_finite() && tf(w[1].1).is_finite() {
-            c.line(map(w[0]), map(w[1]), [31, 119, 180]);
-        }
-    }
-    for &d in dots {
-        let (x, y) = map(d);
-        c.dot(x, y, [214, 39, 40]);
-    }
+    legend(&mut chart)
 }
 
-/// Reads `metrics.jsonl` (later lines win for a repeated step, as after a resume).
-pub fn read_metrics(path: &Path) -> Result<Vec<LogLine>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let mut by_step = BTreeMap::new();
-    for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-        let l: LogLine = serde_json::from_str(line).map_err(|e| Error::Parse {
-            file: format!("{}:{}", path.display(), i + 1),
-            message: e.to_string(),
-        })?;
-        by_step.insert(l.step, l);
+/// Panel 2: closed-loop success (%) with its 95% interval at each evaluation step.
+fn closed_loop_panel(area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>, lines: &[LogLine], x_max: f64) -> Result<()> {
+    let evals: Vec<(f64, &crate::metrics::ClosedLoop)> = lines.iter().filter_map(|l| l.closed_loop.as_ref().map(|c| (l.step as f64, c))).collect();
+    let title = match evals.first() {
+        Some((_, c)) => format!("Closed-loop success on {} ({} episodes per evaluation)", c.task, c.episodes),
+        None => "Closed-loop success (no trainer.sim_eval in this run)".to_string(),
+    };
+    let mut chart = panel(area, &title).build_cartesian_2d(0f64..x_max, 0f64..100f64)
+        .map_err(perr)?;
+    chart
+        .configure_mesh()
+        .x_desc("optimizer step")
+        .y_desc("success rate (%)")
+        .label_style((FONT, 14))
+        .axis_desc_style((FONT, 15))
+        .draw()
+        .map_err(perr)?;
+    if evals.is_empty() {
+        return Ok(());
     }
-    Ok(by_step.into_values().collect())
+    let green = RGBColor(44, 160, 44);
+    chart
+        .draw_series(evals.iter().map(|(x, c)| {
+            ErrorBar::new_vertical(*x, 100.0 * c.ci95[0], 100.0 * c.success_rate, 100.0 * c.ci95[1], green.stroke_width(2), 10)
+        }))
+        .map_err(perr)?
+        .label("success rate, 95% Wilson interval")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y - 6), (x, y + 6)], green.stroke_width(2)));
+    chart
+        .draw_series(LineSeries::new(evals.iter().map(|(x, c)| (*x, 100.0 * c.success_rate)), green.stroke_width(1)))
+        .map_err(perr)?;
+    legend(&mut chart)
 }
 
-/// The PNG of the curves in `lines`.
-pub fn render_curves(lines: &[LogLine]) -> Result<Vec<u8>> {
-    let mut c = Canvas::new(W, 2 * PANEL_H);
-    let x_max = lines.last().map_or(1.0, |l| l.step as f64);
-    let loss: Vec<(f64, f64)> = lines.iter().map(|l| (l.step as f64, l.loss)).collect();
-    let eval: Vec<(f64, f64)> = lines.iter().filter_map(|l| l.eval_action_mse.map(|m| (l.step as f64, m))).collect();
+/// Panel 3: the learning rate of the `base` group (else the first group).
+fn lr_panel(area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>, lines: &[LogLine], x_max: f64) -> Result<()> {
     let lr: Vec<(f64, f64)> = lines
         .iter()
         .map(|l| (l.step as f64, l.lr.get("base").copied().or_else(|| l.lr.values().next().copied()).unwrap_or(0.0)))
         .collect();
-    panel(&mut c, 0, "loss (log)  eval mse: dots", &loss, &eval, true, x_max);
-    panel(&mut c, PANEL_H, "learning rate (base)", &lr, &[], false, x_max);
-    c.png()
+    let hi = lr.iter().map(|p| p.1).fold(0.0f64, f64::max);
+    let hi = if hi > 0.0 { hi * 1.1 } else { 1.0 };
+    let mut chart = panel(area, "Learning rate (base group)").build_cartesian_2d(0f64..x_max, 0f64..hi)
+        .map_err(perr)?;
+    chart
+        .configure_mesh()
+        .x_desc("optimizer step")
+        .y_desc("learning rate")
+        .y_label_formatter(&|v| format!("{v:.1e}"))
+        .label_style((FONT, 14))
+        .axis_desc_style((FONT, 15))
+        .draw()
+        .map_err(perr)?;
+    let purple = RGBColor(148, 103, 189);
+    chart
+        .draw_series(LineSeries::new(lr, purple.stroke_width(2)))
+        .map_err(perr)?
+        .label("scheduled learning rate")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], purple.stroke_width(2)));
+    legend(&mut chart)
+}
+
+/// The PNG of the curves in `lines` (`W` x 3 panels).
+pub fn render_curves(lines: &[LogLine]) -> Result<Vec<u8>> {
+    font()?;
+    let (w, h) = (W, 3 * PANEL_H);
+    let mut rgb = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(perr)?;
+        let x_max = lines.last().map_or(1.0, |l| l.step.max(1) as f64);
+        let panels = root.split_evenly((3, 1));
+        loss_panel(&panels[0], lines, x_max)?;
+        closed_loop_panel(&panels[1], lines, x_max)?;
+        lr_panel(&panels[2], lines, x_max)?;
+        root.present().map_err(perr)?;
+    }
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, w, h);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut wr = enc.write_header().map_err(perr)?;
+        wr.write_image_data(&rgb).map_err(perr)?;
+    }
+    Ok(out)
 }
 
 /// Redraws `out` from the run's `metrics.jsonl`.
@@ -224,16 +192,47 @@ pub fn write_curves(metrics: &Path, out: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::metrics::ClosedLoop;
 
-    #[test]
-    fn x_labels_stay_inside_the_image() {
-        let right = (W - MARGIN_R) as f64;
-        for label in ["0", "1500", "15000", "1500000"] {
-            let start = x_label_start(right, label);
-            assert!(start + label.len() * 8 <= W, "{label} ends at {}", start + label.len() * 8);
+    fn line(step: u64, loss: f64, eval: Option<f64>, success: Option<f64>) -> LogLine {
+        LogLine {
+            step,
+            loss,
+            losses: Default::default(),
+            lr: [("base".to_string(), 1e-3 / step as f64)].into_iter().collect(),
+            grad_norm: 1.0,
+            samples_per_s: 10.0,
+            eval_action_mse: eval,
+            closed_loop: success.map(|r| ClosedLoop {
+                task: "reach-v3".into(),
+                episodes: 20,
+                successes: (20.0 * r) as usize,
+                success_rate: r,
+                ci95: [(r - 0.2).max(0.0), (r + 0.1).min(1.0)],
+                results: "results.json".into(),
+                videos: Vec::new(),
+            }),
         }
-        // Away from the edge a label is centred on its tick.
-        assert_eq!(x_label_start(400.0, "1500"), 384);
-        assert_eq!(x_label_start(MARGIN_L as f64, "0"), MARGIN_L - 4);
+    }
+
+    /// The curves decode as a 900x900 PNG, and each panel holds its series' colour (the objective
+    /// blue, the eval MSE red, closed-loop success green, the learning rate purple).
+    #[test]
+    fn three_panels_with_their_series() {
+        let lines = vec![line(10, 1.0, None, None), line(20, 0.3, Some(0.2), Some(0.25)), line(30, 0.1, Some(0.05), Some(0.9))];
+        let png_bytes = render_curves(&lines).unwrap();
+        let decoder = png::Decoder::new(std::io::Cursor::new(png_bytes));
+        let mut reader = decoder.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!((info.width, info.height), (W, 3 * PANEL_H));
+        let has = |panel: u32, rgb: [u8; 3]| {
+            (panel * PANEL_H..(panel + 1) * PANEL_H).any(|y| (0..W).any(|x| buf[((y * W + x) * 3) as usize..][..3] == rgb))
+        };
+        assert!(has(0, [31, 119, 180]) && has(0, [214, 39, 40]), "loss panel");
+        assert!(has(1, [44, 160, 44]) && !has(0, [44, 160, 44]), "closed-loop panel");
+        assert!(has(2, [148, 103, 189]), "learning-rate panel");
+        // A run without evaluations still draws (empty closed-loop panel).
+        render_curves(&[line(1, 0.5, None, None)]).unwrap();
     }
 }

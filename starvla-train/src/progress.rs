@@ -1,16 +1,19 @@
-//! The progress line a user watches: step, loss, learning rate, samples/s and ETA. On a terminal
-//! it is one bar redrawn in place every step; in a log file (CI, `nohup`) one line per logging
-//! step, so logs stay readable.
+//! The progress a user watches: step, loss, learning rate, samples/s and ETA. On a terminal an
+//! `indicatif` bar redrawn in place; in a log file (CI, `nohup`), where a bar cannot redraw, one
+//! plain line per logging step, so logs stay readable.
 
-use std::io::{IsTerminal, Write};
+use std::io::IsTerminal;
 use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 /// Progress of one run from `start` to `total` steps.
 pub struct Progress {
     total: u64,
     start: u64,
     clock: Instant,
-    tty: bool,
+    /// The bar, on a terminal only.
+    bar: Option<ProgressBar>,
     enabled: bool,
 }
 
@@ -26,13 +29,17 @@ pub fn format_duration(secs: f64) -> String {
 
 impl Progress {
     pub fn new(start: u64, total: u64, enabled: bool) -> Self {
-        Self {
-            total,
-            start,
-            clock: Instant::now(),
-            tty: std::io::stderr().is_terminal(),
-            enabled,
-        }
+        let bar = (enabled && std::io::stderr().is_terminal()).then(|| {
+            let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
+            bar.set_style(
+                ProgressStyle::with_template("[{bar:24}] step {pos}/{len}  {msg}  ETA {eta}")
+                    .expect("a valid template")
+                    .progress_chars("#>."),
+            );
+            bar.set_position(start);
+            bar
+        });
+        Self { total, start, clock: Instant::now(), bar, enabled }
     }
 
     /// Seconds left at the mean pace since the start.
@@ -41,33 +48,55 @@ impl Progress {
         per_step * self.total.saturating_sub(done) as f64
     }
 
-    /// The text of the bar for step `done`.
+    /// The values after the step counter: loss, learning rate, throughput and `extra`.
+    fn values(loss: f64, lr: f64, samples_per_s: f64, extra: &str) -> String {
+        format!("loss {loss:.4}  lr {lr:.2e}  {samples_per_s:.1} samples/s{extra}")
+    }
+
+    /// The log line for step `done` (what a non-terminal gets at logging steps).
     pub fn line(&self, done: u64, loss: f64, lr: f64, samples_per_s: f64, extra: &str) -> String {
-        let width = 24usize;
-        let filled = if self.total == 0 { width } else { (width as u64 * done / self.total) as usize };
         format!(
-            "[{}{}] step {done}/{}  loss {loss:.4}  lr {lr:.2e}  {samples_per_s:.1} samples/s  ETA {}{extra}",
-            "#".repeat(filled.min(width)),
-            ".".repeat(width - filled.min(width)),
+            "step {done}/{}  {}  ETA {}",
             self.total,
-            format_duration(self.eta(done)),
+            Self::values(loss, lr, samples_per_s, extra),
+            format_duration(self.eta(done))
         )
     }
 
-    /// Called every step; `logging` says whether this is a logging step.
+    /// Called every step; `logging` says whether this is a logging step. On a terminal a
+    /// logging step with an evaluation result (`extra`) also stays above the bar as a line.
     pub fn update(&self, done: u64, loss: f64, lr: f64, samples_per_s: f64, extra: &str, logging: bool) {
         if !self.enabled {
             return;
         }
-        let mut err = std::io::stderr().lock();
-        if self.tty {
-            let _ = write!(err, "\r\x1b[2K{}", self.line(done, loss, lr, samples_per_s, extra));
-            if done == self.total || logging && !extra.is_empty() {
-                let _ = writeln!(err);
+        match &self.bar {
+            Some(bar) => {
+                bar.set_position(done);
+                bar.set_message(Self::values(loss, lr, samples_per_s, extra));
+                if logging && !extra.is_empty() {
+                    bar.println(self.line(done, loss, lr, samples_per_s, extra));
+                }
+                if done == self.total {
+                    bar.finish();
+                }
             }
-            let _ = err.flush();
-        } else if logging {
-            let _ = writeln!(err, "{}", self.line(done, loss, lr, samples_per_s, extra));
+            None if logging => eprintln!("{}", self.line(done, loss, lr, samples_per_s, extra)),
+            None => {}
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn durations_and_log_lines() {
+        assert_eq!(format_duration(42.4), "42s");
+        assert_eq!(format_duration(185.0), "3m05s");
+        assert_eq!(format_duration(3720.0), "1h02m");
+        let p = Progress::new(0, 10, false);
+        let line = p.line(5, 0.25, 1e-3, 12.0, "  eval action MSE 0.0100");
+        assert!(line.starts_with("step 5/10  loss 0.2500  lr 1.00e-3  12.0 samples/s  eval action MSE 0.0100  ETA "), "{line}");
     }
 }

@@ -7,12 +7,14 @@ use std::path::{Path, PathBuf};
 
 use burn::tensor::backend::Backend;
 use starvla_core::config::{SimEvalConfig, TrainConfig};
+use starvla_core::config::datasets::DEFAULT_OBS_IMAGE_SIZE;
 use starvla_core::statistics::DatasetStatistics;
 use starvla_core::{Error, Framework, Result};
 use starvla_sim::eval::{EvalConfig, evaluate};
-use starvla_sim::policy::{FrameworkPolicy, PolicySpec};
+use starvla_models::policy::Policy;
+use starvla_sim::policy::{InProcess, check_absolute_actions};
 
-use crate::trainer::ClosedLoop;
+use crate::metrics::ClosedLoop;
 
 /// The folder of a run that holds the closed-loop results.
 pub const SIM_EVAL_DIR: &str = "sim_eval";
@@ -20,7 +22,11 @@ pub const SIM_EVAL_DIR: &str = "sim_eval";
 /// What `trainer.sim_eval` asks for, checked against the task and the data before training.
 pub struct SimEvaluator {
     cfg: SimEvalConfig,
-    spec: PolicySpec,
+    /// The run's config and statistics: the model being trained becomes a policy with them.
+    run_cfg: TrainConfig,
+    stats: DatasetStatistics,
+    /// The embodiment the task's actions belong to.
+    robot_tag: String,
     size: usize,
     root: PathBuf,
     /// Say on stderr when an evaluation starts (it renders for a while on a CPU).
@@ -28,14 +34,13 @@ pub struct SimEvaluator {
 }
 
 /// The square camera size the simulator renders for `cfg`: `trainer.sim_eval.size`, else the
-/// data's `obs_image_size` height, else 224.
+/// data's image size (`obs_image_size`, default 224) height.
 pub fn camera_size(cfg: &TrainConfig) -> usize {
     cfg.trainer
         .sim_eval
         .as_ref()
         .and_then(|s| s.size)
-        .or_else(|| cfg.datasets.vla_data.as_ref().and_then(|v| v.obs_image_size).map(|[h, _]| h))
-        .unwrap_or(224)
+        .unwrap_or_else(|| cfg.datasets.vla_data.as_ref().map_or(DEFAULT_OBS_IMAGE_SIZE, |v| v.image_size())[0])
 }
 
 fn sim_error(e: starvla_sim::SimError) -> Error {
@@ -51,8 +56,26 @@ impl SimEvaluator {
         };
         let env = starvla_sim::tasks::make(&sim.task).map_err(|e| Error::config("config", "trainer.sim_eval.task", e.to_string()))?;
         let info = env.info().clone();
-        let spec = PolicySpec::new(cfg, stats, &run_root.display().to_string()).map_err(sim_error)?;
-        if spec.action_dim() != info.action_dim {
+        let what = run_root.display().to_string();
+        check_absolute_actions(cfg.datasets.vla_data.as_ref().and_then(|v| v.action_mode.as_deref()), &what).map_err(sim_error)?;
+        let robot_tag = match stats.single_tag() {
+            Some(t) => t.to_string(),
+            None if stats.tags.contains_key(info.robot_tag) => info.robot_tag.to_string(),
+            None => {
+                return Err(Error::config(
+                    "config",
+                    "trainer.sim_eval.task",
+                    format!(
+                        "the training data has several embodiments ({}) and none is {}'s `{}`",
+                        stats.tags.keys().cloned().collect::<Vec<_>>().join(", "),
+                        info.name,
+                        info.robot_tag
+                    ),
+                ));
+            }
+        };
+        let data_dim = stats.get(&robot_tag)?.action.dim();
+        if data_dim != info.action_dim {
             return Err(Error::config(
                 "config",
                 "trainer.sim_eval.task",
@@ -60,12 +83,30 @@ impl SimEvaluator {
                     "{} takes {}-D actions; the training data's embodiment `{}` has {}",
                     info.name,
                     info.action_dim,
-                    spec.robot_tag(),
-                    spec.action_dim()
+                    robot_tag,
+                    data_dim
                 ),
             ));
         }
-        Ok(Some(Self { cfg: sim, spec, size: camera_size(cfg), root: run_root.to_path_buf(), progress }))
+        Ok(Some(Self {
+            cfg: sim,
+            run_cfg: cfg.clone(),
+            stats: stats.clone(),
+            robot_tag,
+            size: camera_size(cfg),
+            root: run_root.to_path_buf(),
+            progress,
+        }))
+    }
+
+    /// Rollout videos per evaluation: `trainer.sim_eval.videos` where this build encodes mp4s.
+    fn videos(&self) -> usize {
+        if self.cfg.videos > 0 && !cfg!(feature = "video") {
+            static SAID: std::sync::Once = std::sync::Once::new();
+            SAID.call_once(|| eprintln!("note: trainer.sim_eval.videos: this build has no `video` feature (FFmpeg); no rollout videos"));
+            return 0;
+        }
+        self.cfg.videos
     }
 
     /// The task evaluated.
@@ -81,7 +122,7 @@ impl SimEvaluator {
             episodes: self.cfg.episodes,
             first_seed: self.cfg.seed,
             size: self.size,
-            videos: 0,
+            videos: self.videos(),
             ensemble: self.cfg.ensemble,
             execute: self.cfg.execute,
             out: out.clone(),
@@ -94,13 +135,14 @@ impl SimEvaluator {
             "step": step,
             "framework": model.name(),
             "action_horizon": model.action_horizon(),
-            "robot_tag": self.spec.robot_tag(),
+            "robot_tag": self.robot_tag,
         });
         if self.progress {
             eprintln!("\nstep {step}: closed-loop evaluation, {} episodes of {} ...", self.cfg.episodes, self.cfg.task);
         }
-        let mut policy = FrameworkPolicy::<B, F>::new(model, &self.spec, description);
-        let report = evaluate(&config, &mut policy).map_err(sim_error)?;
+        let policy = Policy::<B, &F>::new(model, &self.run_cfg, self.stats.clone())?;
+        let mut controller = InProcess::new(policy, description, &self.root.display().to_string()).map_err(sim_error)?;
+        let report = evaluate(&config, &mut controller).map_err(sim_error)?;
         Ok(ClosedLoop {
             task: self.cfg.task.clone(),
             episodes: report.episodes.len(),
@@ -108,6 +150,7 @@ impl SimEvaluator {
             success_rate: report.success_rate,
             ci95: report.ci95,
             results: out.join("results.json"),
+            videos: report.videos,
         })
     }
 }

@@ -54,6 +54,11 @@ fn default_job_runs_shortened_and_reuses_its_demonstrations() {
     assert_eq!(results["protocol"]["policy"]["kind"], "in-training");
     assert_eq!(results["protocol"]["seeds"], serde_json::json!([1000]));
     assert_eq!(results["successes"], closed["successes"]);
+    // The rollout video of the final policy (`trainer.sim_eval.videos: 1`), named in the report.
+    let video = run.join("sim_eval/steps_4/episode_000_seed1000.mp4");
+    assert!(video.is_file() && std::fs::metadata(&video).unwrap().len() > 1000, "no rollout video");
+    assert_eq!(closed["videos"][0].as_str().map(Path::new), Some(video.strip_prefix(dir.path()).unwrap()));
+    assert!(stdout.contains("rollout video"), "{stdout}");
     // metrics.jsonl carries the closed-loop result at the evaluation step (the last one).
     let last = std::fs::read_to_string(run.join("metrics.jsonl")).unwrap().lines().last().unwrap().to_string();
     let last: serde_json::Value = serde_json::from_str(&last).unwrap();

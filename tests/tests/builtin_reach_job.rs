@@ -12,9 +12,10 @@ use starvla_train::builtin_reach::{BUILTIN_CONFIG, ROBOT_TAG, reach_example, run
 use starvla_train::trainer::TrainOptions;
 
 #[test]
+#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
 fn builtin_reach_job_runs_end_to_end_and_its_checkpoint_reloads() {
     let tmp = tempfile::tempdir().unwrap();
-    let steps = std::env::var("STARVLA_TEST_BUILTIN_STEPS").unwrap_or_else(|_| "40".into());
+    let steps = std::env::var("STARVLA_TEST_BUILTIN_STEPS").unwrap_or_else(|_| "150".into());
     let ov = |k: &str, v: &str| Override { key: k.into(), value: v.into() };
     let cfg = TrainConfig::from_yaml_with_overrides(
         BUILTIN_CONFIG,
@@ -22,14 +23,24 @@ fn builtin_reach_job_runs_end_to_end_and_its_checkpoint_reloads() {
         &[
             ov("run_root_dir", tmp.path().to_str().unwrap()),
             ov("trainer.max_train_steps", &steps),
-            ov("trainer.save_interval", "20"),
-            ov("trainer.eval_interval", "20"),
+            ov("trainer.save_interval", "50"),
+            ov("trainer.eval_interval", "50"),
         ],
     )
     .unwrap();
     let report = run_builtin::<Autodiff<NdArray<f32>>>(&cfg, &Default::default(), &TrainOptions::default()).unwrap();
-    assert!(report.final_loss.is_finite() && report.first_loss.is_finite());
-    assert!(report.heldout_mse.is_finite() && report.mean_baseline_mse > 0.0);
+    // It learned: the held-out chunks (in the task's units, through the checkpoint's statistics)
+    // are much closer than always predicting the training mean, and the loss fell.
+    println!(
+        "{steps} steps: loss {:.4} -> {:.4}; held-out MSE {:.5} vs {:.5} for the mean; reach {:.0}%",
+        report.first_loss,
+        report.final_loss,
+        report.heldout_mse,
+        report.mean_baseline_mse,
+        100.0 * report.reach_accuracy
+    );
+    assert!(report.final_loss < 0.5 * report.first_loss, "the loss did not fall");
+    assert!(report.heldout_mse < 0.5 * report.mean_baseline_mse, "held-out error not well below the mean predictor's");
 
     let run = RunDir::open(cfg.run_dir()).unwrap();
     for f in ["config.yaml", "config.full.yaml", "dataset_statistics.json", "summary.jsonl", "metrics.jsonl", "report.json"] {

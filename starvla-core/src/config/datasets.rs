@@ -75,6 +75,23 @@ fn default_vla_batch() -> usize {
     16
 }
 
+/// The camera size the data pipeline resizes to when `obs_image_size` is absent (StarVLA resizes
+/// every image to 224x224).
+pub const DEFAULT_OBS_IMAGE_SIZE: [usize; 2] = [224, 224];
+
+impl VlaDataConfig {
+    /// The one place the default normalisation modes are decided: `action_norm` (default `q99`)
+    /// and `state_norm` (default `min_max`), for training, serving and evaluation alike.
+    pub fn norm_modes(&self) -> (NormMode, NormMode) {
+        (self.action_norm.unwrap_or(NormMode::Q99), self.state_norm.unwrap_or(NormMode::MinMax))
+    }
+
+    /// `[H, W]` the camera images are resized to: `obs_image_size`, else [`DEFAULT_OBS_IMAGE_SIZE`].
+    pub fn image_size(&self) -> [usize; 2] {
+        self.obs_image_size.unwrap_or(DEFAULT_OBS_IMAGE_SIZE)
+    }
+}
+
 /// `datasets.vlm_data:`
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -10,7 +10,9 @@ use super::lenient::opt_f64_lenient;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FrameworkConfig {
-    /// Registry name: `QwenOFT`, `QwenGR00T`, `QwenPI` (alias `QwenFM`), `QwenPI_v3`, `QwenFast`.
+    /// Registry name (`starvla_models::frameworks::registry`): `VitOFT`, `VitGR00T`, `VitPI`
+    /// (alias `VitFM`), `VitPI_v3` on the small ViT; `QwenOFT`, `QwenFast`, `QwenGR00T`, `QwenPI`
+    /// (alias `QwenFM`), `QwenPI_v3` on Qwen3-VL.
     pub name: String,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub qwenvl: Option<QwenVlConfig>,

@@ -84,6 +84,14 @@ pub struct SimEvalConfig {
     /// results.json): failed episodes cost the whole horizon of rendering.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_steps: Option<usize>,
+    /// Write the first this many episodes of each evaluation as mp4 rollout videos (needs the
+    /// `video` feature; a build without it says so and writes none).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub videos: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 fn d_sim_episodes() -> usize {
@@ -249,13 +257,8 @@ impl Schedule {
                     "set exactly one of min_lr and min_lr_rate",
                 ));
             }
-            (SchedulerType::CosineWithMinLr, Some(m), None) => {
-                if base_lr > 0.0 {
-                    m / base_lr
-                } else {
-                    0.0
-                }
-            }
+            (SchedulerType::CosineWithMinLr, Some(m), None) if base_lr > 0.0 => m / base_lr,
+            (SchedulerType::CosineWithMinLr, Some(_), None) => 0.0,
             (SchedulerType::CosineWithMinLr, None, Some(r)) => r,
             (SchedulerType::CosineWithMinLr, None, None) => {
                 return Err(Error::config(

@@ -62,7 +62,7 @@ impl RotaryEmbeddingConfig {
     }
 
     pub fn init<B: Backend>(&self, device: &B::Device) -> RotaryEmbedding<B> {
-        assert!(self.head_dim % 2 == 0, "rotary head_dim must be even");
+        assert!(self.head_dim.is_multiple_of(2), "rotary head_dim must be even");
         let half = self.head_dim / 2;
         if let Some(s) = self.mrope_section {
             assert!(

@@ -110,6 +110,9 @@ pub struct FrameInfo {
     pub task: String,
 }
 
+/// The encoded frames of one image feature in one data file: `((file, key), frames)`.
+type ImageColumn = ((PathBuf, String), Arc<Vec<Vec<u8>>>);
+
 /// An open LeRobot dataset. Cheap to share between threads (`&self` everywhere).
 #[derive(Debug)]
 pub struct LeRobotDataset {
@@ -118,7 +121,7 @@ pub struct LeRobotDataset {
     pub tolerance_s: f64,
     tables: Mutex<Lru<PathBuf, Arc<FrameTable>>>,
     /// Encoded frames of image features, per (data file, key); a few kept.
-    image_columns: Mutex<Vec<((PathBuf, String), Arc<Vec<Vec<u8>>>)>>,
+    image_columns: Mutex<Vec<ImageColumn>>,
     videos: DecoderPool,
 }
 

@@ -1,6 +1,7 @@
 //! LeRobot datasets: v2.0/v2.1 ([`v2`]) and v3.0 ([`v3`]) metadata into one [`meta::DatasetMeta`],
 //! parquet columns ([`table`]), sample layout ([`modality`]) and the dataset itself ([`dataset`]).
 
+pub mod codec;
 pub mod dataset;
 pub mod meta;
 pub mod modality;

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use ffmpeg_next as ff;
 use starvla_core::{Error, Result, RgbImage};
 
-use super::writer::VideoCodec;
+use super::codec::VideoCodec;
 
 fn werr(path: &Path, message: impl Into<String>) -> Error {
     Error::Parse { file: path.display().to_string(), message: message.into() }

@@ -218,7 +218,7 @@ fn convert(a: &ArrayRef) -> Result<Column, String> {
         DataType::List(_) | DataType::LargeList(_) | DataType::FixedSizeList(_, _) => {
             let rows = list_rows(a).unwrap();
             if let Some(first) = rows.first() {
-                if let Some(_) = strings(first.as_ref()) {
+                if strings(first.as_ref()).is_some() {
                     return Ok(Column::StrList(rows.iter().map(|r| strings(r.as_ref()).unwrap_or_default()).collect()));
                 }
                 if first.data_type().is_primitive() {

@@ -12,6 +12,9 @@ use starvla_core::{Error, Result};
 use super::meta::{fill_template, DatasetMeta, Episode, EpisodeVideo, Info, Version};
 use super::table::{Column, Table};
 
+/// One camera's per-episode columns: `(key, chunk index, file index, from timestamp)`.
+type VideoColumns = (String, Vec<i64>, Vec<i64>, Vec<f64>);
+
 /// Reads the v3.0 metadata of `root`.
 pub fn load(root: &Path, info: Info) -> Result<DatasetMeta> {
     let tasks = load_tasks(root)?;
@@ -45,7 +48,7 @@ pub fn load(root: &Path, info: Info) -> Result<DatasetMeta> {
             Some(Column::Str(v)) => v.iter().map(|s| vec![s.clone()]).collect(),
             _ => vec![Vec::new(); t.num_rows],
         };
-        let mut vids: Vec<(String, Vec<i64>, Vec<i64>, Vec<f64>)> = Vec::new();
+        let mut vids: Vec<VideoColumns> = Vec::new();
         for key in &video_keys {
             let c = t.ints(&format!("videos/{key}/chunk_index"), file)?;
             let f = t.ints(&format!("videos/{key}/file_index"), file)?;
@@ -72,7 +75,7 @@ pub fn load(root: &Path, info: Info) -> Result<DatasetMeta> {
                     EpisodeVideo { path: root.join(fill_template(template, &v)?), from_timestamp: ts[r] },
                 );
             }
-            if to[r] < from[r] || (to[r] - from[r]) as i64 != len[r] {
+            if to[r] < from[r] || (to[r] - from[r]) != len[r] {
                 return Err(Error::Parse {
                     file: file.display().to_string(),
                     message: format!(

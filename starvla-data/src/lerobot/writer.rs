@@ -25,29 +25,10 @@ use starvla_core::{Error, Result, RgbImage};
 
 use crate::stats::RunningStats;
 
-/// How camera frames are stored. AV1 is encoded by libsvtav1, or by libaom-av1 for frames under
-/// 64 pixels (which Debian's SVT-AV1 refuses). The mp4 codecs need the `video` feature.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum VideoCodec {
-    /// mp4 through libsvtav1 (LeRobot's default).
-    Av1,
-    /// mp4 through libx264.
-    H264,
-    /// No video: lossless PNG per frame inside the data parquet (`image` features).
-    Png,
-}
+pub use super::codec::VideoCodec;
 
-impl VideoCodec {
-    /// `av1`, `h264` or `png`.
-    pub fn parse(s: &str) -> Result<Self> {
-        match s {
-            "av1" => Ok(Self::Av1),
-            "h264" => Ok(Self::H264),
-            "png" => Ok(Self::Png),
-            other => Err(Error::Input(format!("unknown camera codec `{other}` (expected av1, h264 or png)"))),
-        }
-    }
-}
+/// The PNG cameras' frames, per feature key, for the data parquet.
+type PngColumns = Vec<(String, Vec<Vec<u8>>)>;
 
 /// The schema of a recording.
 #[derive(Debug, Clone, PartialEq)]
@@ -121,8 +102,8 @@ impl Camera {
             ));
         }
         for p in img.as_bytes().chunks_exact(3) {
-            for c in 0..3 {
-                self.histogram[c][p[c] as usize] += 1;
+            for (hist, &v) in self.histogram.iter_mut().zip(p) {
+                hist[v as usize] += 1;
             }
         }
         self.frames += 1;
@@ -335,6 +316,16 @@ impl LeRobotWriter {
                 self.current
             )));
         }
+        let (image_stats, png_columns) = self.close_cameras()?;
+        self.write_data(png_columns)?;
+        self.write_tasks()?;
+        self.write_episodes()?;
+        self.write_stats(image_stats)?;
+        self.write_info()
+    }
+
+    /// Finishes the mp4s; returns each camera's image statistics and the PNG cameras' frames.
+    fn close_cameras(&mut self) -> Result<(Vec<Value>, PngColumns)> {
         let mut image_stats_of = Vec::new();
         let mut png_columns = Vec::new();
         for ((key, _, _), cam) in self.cfg.cameras.iter().zip(std::mem::take(&mut self.cameras)) {
@@ -345,9 +336,22 @@ impl LeRobotWriter {
                 Sink::Png(frames) => png_columns.push((key.clone(), frames)),
             }
         }
-        let n = self.frame_index.len();
-        let fps = self.cfg.fps as f64;
-        // data/chunk-000/file-000.parquet
+        Ok((image_stats_of, png_columns))
+    }
+
+    /// `index` of every frame (the dataset-wide frame number).
+    fn global_index(&self) -> Vec<i64> {
+        (0..self.frame_index.len() as i64).collect()
+    }
+
+    /// Feature keys of the cameras stored as mp4 (none for PNG recordings).
+    fn video_cameras(&self) -> Vec<&String> {
+        if self.cfg.codec == VideoCodec::Png { Vec::new() } else { self.cfg.cameras.iter().map(|(k, _, _)| k).collect() }
+    }
+
+    /// `data/chunk-000/file-000.parquet`: state, action, PNG cameras, timestamps and indices,
+    /// with the HF `datasets` feature metadata.
+    fn write_data(&self, png_columns: PngColumns) -> Result<()> {
         let mut fields = Vec::new();
         let mut cols: Vec<ArrayRef> = Vec::new();
         let mut hf = serde_json::Map::new();
@@ -374,7 +378,7 @@ impl LeRobotWriter {
         fields.push(Field::new("timestamp", DataType::Float32, true));
         cols.push(Arc::new(Float32Array::from(self.timestamp.clone())));
         hf.insert("timestamp".into(), json!({"dtype": "float32", "_type": "Value"}));
-        let index: Vec<i64> = (0..n as i64).collect();
+        let index = self.global_index();
         for (name, v) in [
             ("frame_index", &self.frame_index),
             ("episode_index", &self.episode_index),
@@ -391,7 +395,11 @@ impl LeRobotWriter {
         let data_path = self.root.join("data/chunk-000/file-000.parquet");
         Self::write_parquet(&data_path, RecordBatch::try_new(schema, cols).map_err(|e| werr(&data_path, e.to_string()))?)?;
 
-        // meta/tasks.parquet (pandas index `task`)
+        Ok(())
+    }
+
+    /// `meta/tasks.parquet` (pandas index `task`).
+    fn write_tasks(&self) -> Result<()> {
         let tasks_path = self.root.join("meta/tasks.parquet");
         let pandas = json!({
             "index_columns": ["task"],
@@ -413,9 +421,12 @@ impl LeRobotWriter {
             ],
         )
         .map_err(|e| werr(&tasks_path, e.to_string()))?;
-        Self::write_parquet(&tasks_path, batch)?;
+        Self::write_parquet(&tasks_path, batch)
+    }
 
-        // meta/episodes/chunk-000/file-000.parquet
+    /// `meta/episodes/chunk-000/file-000.parquet`: per episode its range, tasks and video spans.
+    fn write_episodes(&self) -> Result<()> {
+        let fps = self.cfg.fps as f64;
         let ep_path = self.root.join("meta/episodes/chunk-000/file-000.parquet");
         let eps = &self.episodes;
         let ints = |f: &dyn Fn(&EpisodeRecord) -> i64| -> ArrayRef { Arc::new(Int64Array::from(eps.iter().map(f).collect::<Vec<_>>())) };
@@ -435,8 +446,7 @@ impl LeRobotWriter {
         add_int("data/file_index".into(), ints(&|_| 0), &mut fields, &mut cols);
         add_int("dataset_from_index".into(), ints(&|e| e.from as i64), &mut fields, &mut cols);
         add_int("dataset_to_index".into(), ints(&|e| (e.from + e.length) as i64), &mut fields, &mut cols);
-        let video_cameras: Vec<&String> =
-            if self.cfg.codec == VideoCodec::Png { Vec::new() } else { self.cfg.cameras.iter().map(|(k, _, _)| k).collect() };
+        let video_cameras = self.video_cameras();
         for key in &video_cameras {
             add_int(format!("videos/{key}/chunk_index"), ints(&|_| 0), &mut fields, &mut cols);
             add_int(format!("videos/{key}/file_index"), ints(&|_| 0), &mut fields, &mut cols);
@@ -448,9 +458,13 @@ impl LeRobotWriter {
         add_int("meta/episodes/chunk_index".into(), ints(&|_| 0), &mut fields, &mut cols);
         add_int("meta/episodes/file_index".into(), ints(&|_| 0), &mut fields, &mut cols);
         let batch = RecordBatch::try_new(Arc::new(Schema::new(fields)), cols).map_err(|e| werr(&ep_path, e.to_string()))?;
-        Self::write_parquet(&ep_path, batch)?;
+        Self::write_parquet(&ep_path, batch)
+    }
 
-        // meta/stats.json and meta/info.json
+    /// `meta/stats.json`: LeRobot's statistics of every numeric feature and camera.
+    fn write_stats(&self, image_stats_of: Vec<Value>) -> Result<()> {
+        let n = self.frame_index.len();
+        let index = self.global_index();
         let mut stats = serde_json::Map::new();
         let mut numeric = |key: &str, values: &[f64], dim: usize| -> Result<()> {
             let mut s = RunningStats::new(dim);
@@ -486,8 +500,14 @@ impl LeRobotWriter {
             }
         }
         let stats_path = self.root.join("meta/stats.json");
-        starvla_core::atomic::write_atomic(&stats_path, serde_json::to_string_pretty(&Value::Object(stats)).unwrap().as_bytes())?;
+        starvla_core::atomic::write_atomic(&stats_path, serde_json::to_string_pretty(&Value::Object(stats)).unwrap().as_bytes())
+    }
 
+
+    /// `meta/info.json`: the features, counts and file layout.
+    fn write_info(&self) -> Result<()> {
+        let n = self.frame_index.len();
+        let video_cameras = self.video_cameras();
         let mut features = serde_json::Map::new();
         for (key, h, w) in &self.cfg.cameras {
             if self.cfg.codec == VideoCodec::Png {
@@ -527,7 +547,6 @@ impl LeRobotWriter {
             "features": features,
         });
         let info_path = self.root.join("meta/info.json");
-        starvla_core::atomic::write_atomic(&info_path, serde_json::to_string_pretty(&info).unwrap().as_bytes())?;
-        Ok(())
+        starvla_core::atomic::write_atomic(&info_path, serde_json::to_string_pretty(&info).unwrap().as_bytes())
     }
 }

@@ -3,6 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
+pub mod written;
+
 /// `fixtures/lerobot` of the workspace, or `$STARVLA_LEROBOT_FIXTURES` (to test a fresh
 /// regeneration of them before committing it).
 pub fn fixtures() -> PathBuf {

@@ -1,7 +1,7 @@
 //! Qwen3-VL as a StarVLA backbone (`qwen_vl_interface`): raw examples -> StarVLA's prompt -> the
 //! processor -> the model with every hidden state.
 //!
-//! The prompt is StarVLA's (contracts §3): one user turn, the example's images first, then the
+//! The prompt is StarVLA's: one user turn, the example's images first, then the
 //! text `CoT_prompt` with `{instruction}` filled (the bare instruction without a template) and the
 //! head's prompt suffix appended, chat-templated with `add_generation_prompt=True`, left-padded.
 //! The module's parameters sit under `model.` (HF's `Qwen3VLForConditionalGeneration`), so a

@@ -77,7 +77,7 @@ pub struct VitBackbone<B: Backend> {
 
 impl VitBackboneConfig {
     pub fn init<B: Backend>(&self, device: &B::Device) -> Result<VitBackbone<B>> {
-        if self.image_size % self.patch_size != 0 || self.hidden_size % self.num_heads != 0 {
+        if !self.image_size.is_multiple_of(self.patch_size) || !self.hidden_size.is_multiple_of(self.num_heads) {
             return Err(Error::Input(format!(
                 "vit: image_size {} must be a multiple of patch_size {} and hidden_size {} of num_heads {}",
                 self.image_size, self.patch_size, self.hidden_size, self.num_heads

@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use starvla_core::example::{Example, Matrix, RgbImage};
 use starvla_serve::batching::BatchConfig;
 use starvla_serve::client::PolicyClient;
-use starvla_serve::policy::{Policy, StandInPolicy};
+use starvla_serve::predictor::{Predictor, StandIn};
 use starvla_serve::protocol::{InferRequest, Request, Style, Timing, decode_request, decode_value, encode_infer, encode_value, ok_reply};
 use starvla_serve::server::{RunningServer, ServerConfig, metadata};
 
@@ -55,7 +55,7 @@ impl Session {
             let p = self.client.predict(std::slice::from_ref(&self.ex), None).expect("request");
             ms.push(t.elapsed().as_secs_f64() * 1e3);
             assert_eq!(p.actions[0].shape(), [8, 7]);
-            assert_eq!(p.actions[0].get(1, 2), StandInPolicy::expected(&self.ex, 1, 2, 7));
+            assert_eq!(p.actions[0].get(1, 2), StandIn::expected(&self.ex, 1, 2, 7));
         }
         ms
     }
@@ -95,7 +95,7 @@ fn floor(n: usize) -> Vec<f64> {
     use starvla_serve::ws::{self, FrameReader, Kind, Role};
     let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let url = format!("ws://{}", listener.local_addr().unwrap());
-    let meta = encode_value(&metadata(&StandInPolicy::new(8, 7, &["bench"]).info));
+    let meta = encode_value(&metadata(&StandIn::new(8, 7, &["bench"]).info));
     let th = std::thread::spawn(move || {
         let (mut s, _) = listener.accept().unwrap();
         s.set_nodelay(true).unwrap();
@@ -173,7 +173,7 @@ fn stages(n: usize) {
     let enc = median_us(n, || drop(std::hint::black_box(encode_infer(&id, std::slice::from_ref(&ex), None))));
     let dec = median_us(n, || drop(std::hint::black_box(decode_request(&bytes).unwrap())));
     let Request::Infer(req) = decode_request(&bytes).unwrap() else { unreachable!() };
-    let mut pol = StandInPolicy::new(8, 7, &["bench"]);
+    let mut pol = StandIn::new(8, 7, &["bench"]);
     let keys = vec!["bench".to_string()];
     let model = median_us(n, || drop(std::hint::black_box(pol.predict(&req.examples, &keys).unwrap())));
     let acts = pol.predict(&req.examples, &keys).unwrap();
@@ -220,7 +220,7 @@ fn main() {
         }
     }
     let cfg = ServerConfig { batch: BatchConfig { max_batch: 1, ..BatchConfig::default() }, ..ServerConfig::default() };
-    let server = RunningServer::spawn(StandInPolicy::new(8, 7, &["bench"]), cfg, "127.0.0.1:0".parse().unwrap(), threads).unwrap();
+    let server = RunningServer::spawn(StandIn::new(8, 7, &["bench"]), cfg, "127.0.0.1:0".parse().unwrap(), threads).unwrap();
     let warm_up = (n / 10).max(20);
     let mut ours = Session::open(&server.url(), warm_up);
     if rust_only {

@@ -24,7 +24,7 @@
 use crate::error::{Result, SimError};
 use crate::rng::NumpyRng;
 use crate::tasks::aloha::bimanual::{normalize_gripper, unnormalize_gripper, Bimanual, GRIPPER_CLOSE};
-use crate::tasks::aloha::AlohaTask;
+use crate::tasks::aloha::task::AlohaTask;
 
 /// The mocap poses `initialize_robots` sets (the gripper links at `START_ARM_POSE`).
 const INIT_LEFT_XYZ: [f64; 3] = [-0.31718881, 0.5, 0.29525084];
@@ -263,8 +263,8 @@ mod tests {
         let (l0, r0) = transfer_cube([0.1, 0.5, 0.02], [0.0; 3]);
         let (l1, r1) = transfer_cube([0.1, 0.5, 0.02], a);
         for (w0, w1) in l0.iter().zip(&l1).skip(1).chain(r0.iter().zip(&r1).skip(4)) {
-            for k in 0..3 {
-                assert!((w1.xyz[k] - w0.xyz[k] - a[k]).abs() < 1e-15);
+            for ((x1, x0), ak) in w1.xyz.iter().zip(&w0.xyz).zip(&a) {
+                assert!((x1 - x0 - ak).abs() < 1e-15);
             }
         }
         assert!(Variation { meet_jitter: -0.01 }.validated().is_err());

@@ -182,14 +182,10 @@ impl FastTokenizer {
         }
         let mut dims = [time_horizon, action_dim];
         for (slot, key) in dims.iter_mut().zip(["time_horizon", "action_dim"]) {
-            if let Some(x) = num(key)? {
-                if x as usize != *slot {
-                    return Err(Error::config(
-                        &origin,
-                        key,
-                        format!("is {x}, the model's is {slot}"),
-                    ));
-                }
+            if let Some(x) = num(key)?
+                && x as usize != *slot
+            {
+                return Err(Error::config(&origin, key, format!("is {x}, the model's is {slot}")));
             }
         }
         let tok_path = [

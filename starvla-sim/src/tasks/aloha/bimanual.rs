@@ -8,7 +8,7 @@
 use crate::error::{Result, SimError};
 use crate::physics::Physics;
 use crate::tasks::aloha::reward::RewardGeoms;
-use crate::tasks::aloha::AlohaTask;
+use crate::tasks::aloha::task::AlohaTask;
 
 /// gym-aloha's `DT`: one control step, seconds (50 Hz).
 pub const DT: f64 = 0.02;

@@ -9,7 +9,7 @@
 
 use crate::error::Result;
 use crate::physics::{Kind, Physics};
-use crate::tasks::aloha::AlohaTask;
+use crate::tasks::aloha::task::AlohaTask;
 
 /// The reward's top value; success is reaching it (`env.py`: `is_success = reward == 4`).
 pub const MAX_REWARD: u32 = 4;

@@ -37,6 +37,7 @@ impl SawyerTask for DoorClose {
         core.set_model_body_pos("door", v)?;
         core.set_model_site_pos("goal", core.target_pos)?;
         // `_set_obj_xyz(-1.5708)`: the door starts swung open, at rest.
+        #[allow(clippy::approx_constant)] // MetaWorld's literal, not pi/2: the same state as Python
         core.set_joint_state("doorjoint", -1.5708)?;
         Ok(())
     }

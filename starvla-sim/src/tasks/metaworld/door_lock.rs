@@ -67,6 +67,7 @@ impl SawyerTask for DoorLock {
             core.physics.step(FRAME_SKIP);
             [0.0, -0.04, -0.1]
         } else {
+            #[allow(clippy::approx_constant)] // MetaWorld's literal, not pi/2: the same state as Python
             core.set_qpos_state(9, &[1.5708], true)?;
             [0.1, -0.04, 0.0]
         };

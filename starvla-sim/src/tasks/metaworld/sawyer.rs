@@ -375,10 +375,9 @@ pub struct SawyerEnv {
 }
 
 impl SawyerEnv {
-    /// Loads the task's MJCF from the unpacked package and applies the constructor's settings
-    /// (mocap welds, LeRobot's `corner2` position).
-    pub fn new(name: &str) -> Result<Self> {
-        let task = super::tasks::build(name)?;
+    /// Loads `task`'s MJCF from the unpacked package and applies the constructor's settings
+    /// (mocap welds, LeRobot's `corner2` position). By name: `SawyerEnv::new` (`super::tasks`).
+    pub fn with_task(task: Box<dyn SawyerTask>) -> Result<Self> {
         let def = task.def().clone();
         let dir = assets::metaworld_dir()?;
         let mut physics = Physics::from_xml(dir.join("assets").join(def.model))?;

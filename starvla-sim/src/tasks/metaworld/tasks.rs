@@ -1,6 +1,6 @@
 //! The registry of ported MetaWorld tasks.
 
-use super::sawyer::{SawyerTask, TaskDef};
+use super::sawyer::{SawyerEnv, SawyerTask, TaskDef};
 use crate::error::{Result, SimError};
 
 #[path = "basketball.rs"]
@@ -128,26 +128,33 @@ pub static TASKS: &[TaskDef] = &[
     basketball::DEF,
 ];
 
+impl SawyerEnv {
+    /// The MetaWorld task `name` (e.g. `reach-v3`) in its scene.
+    pub fn new(name: &str) -> Result<Self> {
+        Self::with_task(build(name)?)
+    }
+}
+
 /// A task by its MetaWorld name (`reach-v3`).
 pub fn build(name: &str) -> Result<Box<dyn SawyerTask>> {
     Ok(match name {
         "reach-v3" => Box::new(reach::Reach::plain()),
-        "push-v3" => Box::new(push::Push::default()),
+        "push-v3" => Box::new(push::Push),
         "pick-place-v3" => Box::new(pick_place::PickPlace::plain()),
-        "door-open-v3" => Box::new(door_open::DoorOpen::default()),
-        "drawer-open-v3" => Box::new(drawer_open::DrawerOpen::default()),
-        "drawer-close-v3" => Box::new(drawer_close::DrawerClose::default()),
-        "button-press-topdown-v3" => Box::new(button_press_topdown::ButtonPressTopdown::default()),
-        "peg-insert-side-v3" => Box::new(peg_insert_side::PegInsertSide::default()),
-        "window-open-v3" => Box::new(window_open::WindowOpen::default()),
-        "window-close-v3" => Box::new(window_close::WindowClose::default()),
+        "door-open-v3" => Box::new(door_open::DoorOpen),
+        "drawer-open-v3" => Box::new(drawer_open::DrawerOpen),
+        "drawer-close-v3" => Box::new(drawer_close::DrawerClose),
+        "button-press-topdown-v3" => Box::new(button_press_topdown::ButtonPressTopdown),
+        "peg-insert-side-v3" => Box::new(peg_insert_side::PegInsertSide),
+        "window-open-v3" => Box::new(window_open::WindowOpen),
+        "window-close-v3" => Box::new(window_close::WindowClose),
         "reach-wall-v3" => Box::new(reach::Reach::wall()),
-        "push-wall-v3" => Box::new(push_wall::PushWall::default()),
+        "push-wall-v3" => Box::new(push_wall::PushWall),
         "pick-place-wall-v3" => Box::new(pick_place::PickPlace::wall()),
         "button-press-v3" => Box::new(button_press::ButtonPress::press()),
         "button-press-wall-v3" => Box::new(button_press::ButtonPress::wall()),
         "button-press-topdown-wall-v3" => Box::new(button_press::ButtonPress::topdown_wall()),
-        "door-close-v3" => Box::new(door_close::DoorClose::default()),
+        "door-close-v3" => Box::new(door_close::DoorClose),
         "handle-press-v3" => Box::new(handle::Handle::press()),
         "handle-press-side-v3" => Box::new(handle::Handle::press_side()),
         "handle-pull-v3" => Box::new(handle::Handle::pull()),
@@ -158,24 +165,24 @@ pub fn build(name: &str) -> Result<Box<dyn SawyerTask>> {
         "plate-slide-back-side-v3" => Box::new(plate_slide::PlateSlide::back_side()),
         "faucet-open-v3" => Box::new(faucet::Faucet::open()),
         "faucet-close-v3" => Box::new(faucet::Faucet::close()),
-        "coffee-button-v3" => Box::new(coffee_button::CoffeeButton::default()),
-        "lever-pull-v3" => Box::new(lever_pull::LeverPull::default()),
-        "dial-turn-v3" => Box::new(dial_turn::DialTurn::default()),
-        "push-back-v3" => Box::new(push_back::PushBack::default()),
-        "sweep-v3" => Box::new(sweep::Sweep::default()),
-        "sweep-into-v3" => Box::new(sweep_into::SweepInto::default()),
-        "soccer-v3" => Box::new(soccer::Soccer::default()),
+        "coffee-button-v3" => Box::new(coffee_button::CoffeeButton),
+        "lever-pull-v3" => Box::new(lever_pull::LeverPull),
+        "dial-turn-v3" => Box::new(dial_turn::DialTurn),
+        "push-back-v3" => Box::new(push_back::PushBack),
+        "sweep-v3" => Box::new(sweep::Sweep),
+        "sweep-into-v3" => Box::new(sweep_into::SweepInto),
+        "soccer-v3" => Box::new(soccer::Soccer),
         "door-lock-v3" => Box::new(door_lock::DoorLock::lock()),
         "door-unlock-v3" => Box::new(door_lock::DoorLock::unlock()),
-        "hand-insert-v3" => Box::new(hand_insert::HandInsert::default()),
+        "hand-insert-v3" => Box::new(hand_insert::HandInsert),
         "coffee-push-v3" => Box::new(coffee::Coffee::push()),
         "coffee-pull-v3" => Box::new(coffee::Coffee::pull()),
-        "pick-out-of-hole-v3" => Box::new(pick_out_of_hole::PickOutOfHole::default()),
-        "shelf-place-v3" => Box::new(shelf_place::ShelfPlace::default()),
-        "hammer-v3" => Box::new(hammer::Hammer::default()),
-        "box-close-v3" => Box::new(box_close::BoxClose::default()),
-        "peg-unplug-side-v3" => Box::new(peg_unplug_side::PegUnplugSide::default()),
-        "bin-picking-v3" => Box::new(bin_picking::BinPicking::default()),
+        "pick-out-of-hole-v3" => Box::new(pick_out_of_hole::PickOutOfHole),
+        "shelf-place-v3" => Box::new(shelf_place::ShelfPlace),
+        "hammer-v3" => Box::new(hammer::Hammer),
+        "box-close-v3" => Box::new(box_close::BoxClose),
+        "peg-unplug-side-v3" => Box::new(peg_unplug_side::PegUnplugSide),
+        "bin-picking-v3" => Box::new(bin_picking::BinPicking),
         "stick-push-v3" => Box::new(stick::Stick::push()),
         "stick-pull-v3" => Box::new(stick::Stick::pull()),
         "assembly-v3" => Box::new(nut::Nut::assembly()),
