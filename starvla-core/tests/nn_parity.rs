@@ -134,6 +134,55 @@ fn attention_matches_sdpa_with_gqa_padding_and_causal_masks() {
 }
 
 #[test]
+fn grouped_attention_reads_kv_heads_without_repeating_them() {
+    let src = fixture();
+    let (q, k, v) = (get::<4>(&src, "attn.q"), get::<4>(&src, "attn.k"), get::<4>(&src, "attn.v"));
+    assert_eq!(q.dims()[1], 2 * k.dims()[1], "the fixture is grouped-query");
+    let mask: Tensor<B, 2, Bool> = get::<2>(&src, "attn.key_mask").greater_elem(0.5);
+    let y = attention(q.clone(), k.clone(), v.clone(), Some(&mask), false, None);
+    assert_close(y, get(&src, "attn.y_pad"), 1e-5, "grouped, padding mask");
+    let y = attention(q, k, v, Some(&mask), true, None);
+    assert_close(y, get(&src, "attn.y_causal"), 1e-5, "grouped, padding + causal");
+}
+
+/// Under autodiff, attention is one node with its own backward: its output and the gradients of
+/// q, k and v equal burn's autodiff through `module::attention` on repeated keys and values.
+#[test]
+fn attention_node_gradients_equal_burns_autodiff() {
+    use burn::backend::Autodiff;
+    use burn::tensor::Distribution;
+    use burn::tensor::module;
+    use burn::tensor::ops::AttentionModuleOptions;
+    type AB = Autodiff<B>;
+    let src = fixture();
+    let dev = Default::default();
+    let leaf = |name: &str| Tensor::<AB, 4>::from_data(src.get(name).unwrap().data.clone().convert::<f32>(), &dev).require_grad();
+    let mask_b: Tensor<B, 2, Bool> = get::<2>(&src, "attn.key_mask").greater_elem(0.5);
+    let mask: Tensor<AB, 2, Bool> = Tensor::from_data(mask_b.clone().into_data(), &dev);
+    for causal in [false, true] {
+        let (q, k, v) = (leaf("attn.q"), leaf("attn.k"), leaf("attn.v"));
+        let [b, h, lq, _] = q.dims();
+        let lk = k.dims()[2];
+        let weights = Tensor::<AB, 4>::random([b, h, lq, v.dims()[3]], Distribution::Uniform(-1.0, 1.0), &dev);
+        let nodes = starvla_core::nn::attention_grad::nodes_built();
+        let ours = attention(q.clone(), k.clone(), v.clone(), Some(&mask), causal, None);
+        assert_eq!(starvla_core::nn::attention_grad::nodes_built(), nodes + 1, "ran as one autodiff node");
+        let g = (ours.clone() * weights.clone()).sum().backward();
+        let (q2, k2, v2) = (leaf("attn.q"), leaf("attn.k"), leaf("attn.v"));
+        let burn_mask = mask.clone().bool_not().reshape([b, 1, 1, lk]).expand([b, h, lq, lk]);
+        let opts = AttentionModuleOptions { scale: None, softcap: None, is_causal: causal };
+        let theirs = module::attention(q2.clone(), repeat_kv(k2.clone(), 2), repeat_kv(v2.clone(), 2), Some(burn_mask), None, opts);
+        let g2 = (theirs.clone() * weights).sum().backward();
+        let what = if causal { "causal" } else { "padding" };
+        // Left-padded rows that see no key are zeros for us and for burn alike.
+        assert_close(ours.inner(), theirs.inner(), 1e-5, &format!("{what}: output"));
+        for (name, a, b) in [("dq", q.grad(&g), q2.grad(&g2)), ("dk", k.grad(&g), k2.grad(&g2)), ("dv", v.grad(&g), v2.grad(&g2))] {
+            assert_close(a.expect("grad"), b.expect("grad"), 1e-5, &format!("{what}: {name}"));
+        }
+    }
+}
+
+#[test]
 fn cross_attention_with_custom_scale_matches_sdpa() {
     let src = fixture();
     let y = attention(

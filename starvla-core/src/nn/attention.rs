@@ -1,12 +1,22 @@
-//! Scaled dot-product attention over burn's fused `attention` op, with the masks PyTorch models
-//! use: a key padding mask (HF's `attention_mask`, `true` = real token) and causal masking, plus
-//! grouped-query key/value repetition.
+//! Scaled dot-product attention with the masks PyTorch models use: a key padding mask (HF's
+//! `attention_mask`, `true` = real token) and causal masking, with grouped-query key/value heads
+//! taken as they are (no `repeat_kv` copies).
+//!
+//! Under autodiff on the backends this build has (ndarray, CUDA, wgpu) attention is one node with
+//! its own backward ([`super::attention_grad`]): the memory a layer keeps for backward is its
+//! probabilities, not burn's chain of intermediate score tensors. Elsewhere it is burn's fused
+//! `attention` op (flash attention on CubeCL backends where burn selects it).
 
-use burn::tensor::{Bool, Tensor, backend::Backend, module, ops::AttentionModuleOptions};
+use std::any::{Any, TypeId};
+
+use burn::tensor::{Bool, DType, Tensor, TensorData, backend::Backend, module, ops::AttentionModuleOptions};
+
+use super::attention_grad;
 
 /// `softmax(q k^T * scale) v` per head.
 ///
-/// - `q`: `[B, H, Lq, Dh]`, `k`: `[B, H, Lk, Dh]`, `v`: `[B, H, Lk, Dv]`.
+/// - `q`: `[B, H, Lq, Dh]`, `k`: `[B, Hkv, Lk, Dh]`, `v`: `[B, Hkv, Lk, Dv]`, with `H` a multiple of
+///   `Hkv`: query head `i` reads key/value head `i / (H / Hkv)` (HF's `repeat_kv` order).
 /// - `key_mask`: `[B, Lk]`, `true` where the key is a real token (padding is never attended).
 /// - `causal`: query `i` sees keys up to `i + (Lk - Lq)` (aligned bottom-right, as with a KV cache).
 /// - `scale`: defaults to `1 / sqrt(Dh)`.
@@ -21,15 +31,20 @@ pub fn attention<B: Backend>(
     causal: bool,
     scale: Option<f64>,
 ) -> Tensor<B, 4> {
-    let [b, h, lq, _] = q.dims();
-    let lk = k.dims()[2];
+    let [b, h, lq, dh] = q.dims();
+    let [_, hkv, lk, _] = k.dims();
+    assert!(hkv > 0 && h % hkv == 0, "attention: {h} query heads for {hkv} key/value heads");
+    if B::ad_enabled(&q.device()) {
+        let scale = scale.unwrap_or(1.0 / (dh as f64).sqrt());
+        match try_autodiff_node::<B>(q, k, v, key_mask, causal, scale) {
+            Ok(o) => return o,
+            Err((q2, k2, v2)) => return composed(q2, k2, v2, key_mask, causal, scale),
+        }
+    }
+    let rep = h / hkv;
+    let (k, v) = (repeat_kv(k, rep), repeat_kv(v, rep));
     // burn masks where `true`; HF keeps where `true`.
-    let mask = key_mask.map(|m| {
-        m.clone()
-            .bool_not()
-            .reshape([b, 1, 1, lk])
-            .expand([b, h, lq, lk])
-    });
+    let mask = key_mask.map(|m| m.clone().bool_not().reshape([b, 1, 1, lk]).expand([b, h, lq, lk]));
     module::attention(
         q,
         k,
@@ -42,6 +57,84 @@ pub fn attention<B: Backend>(
             is_causal: causal,
         },
     )
+}
+
+/// The additive mask `[B, 1, Lq, Lk]` in f32 (0 where a query sees a key, -inf where not), or
+/// `None` when nothing is masked.
+fn mask_bias<B: Backend>(key_mask: Option<&Tensor<B, 2, Bool>>, causal: bool, b: usize, lq: usize, lk: usize, device: &B::Device) -> Option<Tensor<B, 4>> {
+    let mut hidden: Option<Tensor<B, 4, Bool>> = key_mask.map(|m| m.clone().bool_not().reshape([b, 1, 1, lk]).expand([b, 1, lq, lk]));
+    if causal {
+        let offset = lk as i64 - lq as i64;
+        let future: Vec<bool> = (0..lq).flat_map(|i| (0..lk).map(move |j| j as i64 > i as i64 + offset)).collect();
+        let future = Tensor::<B, 2, Bool>::from_data(TensorData::new(future, [lq, lk]), device).reshape([1, 1, lq, lk]).expand([b, 1, lq, lk]);
+        hidden = Some(match hidden {
+            Some(m) => m.bool_or(future),
+            None => future,
+        });
+    }
+    hidden.map(|m| Tensor::<B, 4>::zeros([b, 1, lq, lk], device).cast(DType::F32).mask_fill(m, f32::NEG_INFINITY))
+}
+
+/// The same arithmetic as tensor ops (any backend): what autodiff backends this build does not
+/// name run.
+fn composed<B: Backend>(q: Tensor<B, 4>, k: Tensor<B, 4>, v: Tensor<B, 4>, key_mask: Option<&Tensor<B, 2, Bool>>, causal: bool, scale: f64) -> Tensor<B, 4> {
+    let [b, _, lq, _] = q.dims();
+    let lk = k.dims()[2];
+    let bias = mask_bias::<B>(key_mask, causal, b, lq, lk, &q.device());
+    attention_grad::forward(q, k, v, bias.as_ref(), scale).0
+}
+
+fn cast<A: 'static, T: 'static>(x: A) -> Result<T, A> {
+    let boxed: Box<dyn Any> = Box::new(x);
+    match boxed.downcast::<T>() {
+        Ok(t) => Ok(*t),
+        Err(b) => Err(*b.downcast::<A>().expect("the value just boxed")),
+    }
+}
+
+type Qkv<B> = (Tensor<B, 4>, Tensor<B, 4>, Tensor<B, 4>);
+
+/// [`attention_grad::attention_autodiff`] when `B` is `Autodiff<X, C>` for a backend `X` of this
+/// build and a checkpointing strategy `C`; the inputs back otherwise.
+fn try_autodiff_node<B: Backend>(
+    q: Tensor<B, 4>,
+    k: Tensor<B, 4>,
+    v: Tensor<B, 4>,
+    key_mask: Option<&Tensor<B, 2, Bool>>,
+    causal: bool,
+    scale: f64,
+) -> Result<Tensor<B, 4>, Qkv<B>> {
+    use burn::backend::Autodiff;
+    use burn::backend::autodiff::checkpoint::strategy::{BalancedCheckpointing, NoCheckpointing};
+    macro_rules! try_backend {
+        ($x:ty, $c:ty) => {
+            if TypeId::of::<B>() == TypeId::of::<Autodiff<$x, $c>>() {
+                type A = Autodiff<$x, $c>;
+                let (q, k, v): (Tensor<A, 4>, Tensor<A, 4>, Tensor<A, 4>) =
+                    (cast(q).ok().expect("same type"), cast(k).ok().expect("same type"), cast(v).ok().expect("same type"));
+                let [b, _, lq, _] = q.dims();
+                let lk = k.dims()[2];
+                let mask = key_mask.map(|m| cast::<Tensor<B, 2, Bool>, Tensor<A, 2, Bool>>(m.clone()).ok().expect("same type").inner());
+                let bias = mask_bias::<$x>(mask.as_ref(), causal, b, lq, lk, &q.device());
+                let o = attention_grad::attention_autodiff::<$x, $c>(q, k, v, bias.as_ref(), scale);
+                return Ok(cast(o).ok().expect("same type"));
+            }
+        };
+    }
+    macro_rules! try_strategies {
+        ($x:ty) => {
+            try_backend!($x, NoCheckpointing);
+            try_backend!($x, BalancedCheckpointing);
+        };
+    }
+    #[cfg(feature = "ndarray")]
+    try_strategies!(burn::backend::NdArray<f32>);
+    #[cfg(feature = "cuda")]
+    try_strategies!(burn::backend::Cuda);
+    #[cfg(feature = "wgpu")]
+    try_strategies!(burn::backend::Wgpu);
+    let _ = (key_mask, causal, scale);
+    Err((q, k, v))
 }
 
 /// Repeats each of the `Hkv` key/value heads `n_rep` times: `[B, Hkv, L, D]` ->

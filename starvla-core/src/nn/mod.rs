@@ -4,6 +4,7 @@
 
 pub mod activation;
 pub mod attention;
+pub mod attention_grad;
 pub mod dit;
 pub mod layer_norm;
 pub mod lora;

@@ -11,7 +11,7 @@ use burn::tensor::{Bool, Int, Tensor, backend::Backend};
 use starvla_core::nn::{
     LoraLinear,
     MropeLayout, RmsNorm, RmsNormConfig, RotaryEmbedding, RotaryEmbeddingConfig, SwiGluMlp,
-    SwiGluMlpConfig, apply_rotary, attention, repeat_kv,
+    SwiGluMlpConfig, apply_rotary, attention,
 };
 
 use super::config::TextConfig;
@@ -133,15 +133,8 @@ impl<B: Backend> TextAttention<B> {
                 value: v.clone(),
             });
         }
-        let rep = self.num_heads / self.num_kv_heads;
-        let o = attention(
-            q,
-            repeat_kv(k, rep),
-            repeat_kv(v, rep),
-            Some(key_mask),
-            true,
-            None,
-        );
+        // Grouped-query heads as they are: `attention` reads each key/value head for its group.
+        let o = attention(q, k, v, Some(key_mask), true, None);
         self.o_proj
             .forward(o.swap_dims(1, 2).reshape([b, l, self.num_heads * hd]))
     }
