@@ -65,16 +65,33 @@ impl<B: Backend> DitAttention<B> {
         encoder: Option<&Tensor<B, 3>>,
         encoder_mask: Option<&Tensor<B, 2, Bool>>,
     ) -> Tensor<B, 3> {
+        let kv = self.project_kv(encoder.unwrap_or(&x));
+        self.forward_kv(x, &kv, encoder_mask)
+    }
+
+    /// The keys and values of `kv_in` `[B, S, Dc]`, each `[B, H, S, dh]`: for cross-attention they
+    /// depend only on the VLM states, so a sampler computes them once for all its flow steps.
+    pub fn project_kv(&self, kv_in: &Tensor<B, 3>) -> (Tensor<B, 4>, Tensor<B, 4>) {
+        let [b, s, _] = kv_in.dims();
+        let split = |y: Tensor<B, 3>| {
+            let inner = y.dims()[2];
+            y.reshape([b, s, self.heads, inner / self.heads]).swap_dims(1, 2)
+        };
+        (split(self.to_k.forward(kv_in.clone())), split(self.to_v.forward(kv_in.clone())))
+    }
+
+    /// Attention of `x` `[B, T, Dq]` over given keys and values ([`Self::project_kv`]).
+    pub fn forward_kv(
+        &self,
+        x: Tensor<B, 3>,
+        kv: &(Tensor<B, 4>, Tensor<B, 4>),
+        encoder_mask: Option<&Tensor<B, 2, Bool>>,
+    ) -> Tensor<B, 3> {
         let [b, t, _] = x.dims();
-        let kv = encoder.cloned().unwrap_or_else(|| x.clone());
-        let s = kv.dims()[1];
         let q = self.to_q.forward(x);
         let inner = q.dims()[2];
-        let dh = inner / self.heads;
-        let split = |y: Tensor<B, 3>, l: usize| y.reshape([b, l, self.heads, dh]).swap_dims(1, 2);
-        let k = split(self.to_k.forward(kv.clone()), s);
-        let v = split(self.to_v.forward(kv), s);
-        let ctx = attention(split(q, t), k, v, encoder_mask, false, None)
+        let q = q.reshape([b, t, self.heads, inner / self.heads]).swap_dims(1, 2);
+        let ctx = attention(q, kv.0.clone(), kv.1.clone(), encoder_mask, false, None)
             .swap_dims(1, 2)
             .reshape([b, t, inner]);
         self.dropout.forward(self.to_out[0].forward(ctx))

@@ -89,7 +89,26 @@ impl<B: Backend> DitBlock<B> {
         encoder_mask: Option<&Tensor<B, 2, Bool>>,
     ) -> Tensor<B, 3> {
         let h = self.norm1.forward(x.clone(), temb);
-        let mut attn = self.attn1.forward(h, encoder, encoder_mask);
+        let attn = self.attn1.forward(h, encoder, encoder_mask);
+        self.finish(attn, x)
+    }
+
+    /// [`Self::forward`] of a cross-attention block with the encoder's keys and values already
+    /// projected ([`DitAttention::project_kv`]).
+    pub fn forward_kv(
+        &self,
+        x: Tensor<B, 3>,
+        temb: Tensor<B, 2>,
+        kv: &(Tensor<B, 4>, Tensor<B, 4>),
+        encoder_mask: Option<&Tensor<B, 2, Bool>>,
+    ) -> Tensor<B, 3> {
+        let h = self.norm1.forward(x.clone(), temb);
+        let attn = self.attn1.forward_kv(h, kv, encoder_mask);
+        self.finish(attn, x)
+    }
+
+    /// Dropout, residual, LayerNorm -> FeedForward, residual.
+    fn finish(&self, mut attn: Tensor<B, 3>, x: Tensor<B, 3>) -> Tensor<B, 3> {
         if let Some(d) = &self.final_dropout {
             attn = d.forward(attn);
         }

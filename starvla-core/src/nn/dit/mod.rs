@@ -14,4 +14,4 @@ pub use ada_norm::{AdaLayerNorm, AdaLayerNormConfig};
 pub use attention::{DitAttention, DitAttentionConfig};
 pub use block::{DitBlock, DitBlockConfig};
 pub use feed_forward::{FeedForward, FeedForwardConfig, FeedForwardLayer, GeluProj};
-pub use model::{Dit, DitConfig, DitEncoder, TimestepEncoder};
+pub use model::{Dit, DitConfig, DitEncoder, EncoderKv, TimestepEncoder};

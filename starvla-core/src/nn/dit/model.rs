@@ -105,6 +105,21 @@ pub enum DitEncoder<'a, B: Backend> {
     Layerwise(&'a [Tensor<B, 3>]),
 }
 
+/// The projected cross-attention keys and values `[B, H, S, dh]` of each block (`None` for a
+/// self-attention block), from [`Dit::encoder_kv`].
+#[derive(Debug, Clone)]
+pub struct EncoderKv<B: Backend> {
+    pub blocks: Vec<Option<(Tensor<B, 4>, Tensor<B, 4>)>>,
+}
+
+impl<B: Backend> EncoderKv<B> {
+    /// Cut from the autodiff graph (a guided sampler's per-step backward must not reach them).
+    pub fn detach(self) -> Self {
+        let blocks = self.blocks.into_iter().map(|kv| kv.map(|(k, v)| (k.detach(), v.detach())));
+        Self { blocks: blocks.collect() }
+    }
+}
+
 /// The DiT.
 #[derive(Module, Debug)]
 pub struct Dit<B: Backend> {
@@ -135,6 +150,13 @@ impl<B: Backend> Dit<B> {
         encoder_mask: Option<&Tensor<B, 2, Bool>>,
         pre_output: bool,
     ) -> Result<Tensor<B, 3>> {
+        let kv = self.encoder_kv(encoder)?;
+        self.forward_kv(hidden, &kv, timestep, encoder_mask, pre_output)
+    }
+
+    /// The cross-attention keys and values of every cross block, from the VLM states: they do not
+    /// depend on the noisy actions or the time, so a flow sampler computes them once per chunk.
+    pub fn encoder_kv(&self, encoder: DitEncoder<'_, B>) -> Result<EncoderKv<B>> {
         if let DitEncoder::Layerwise(layers) = encoder
             && layers.len() != self.transformer_blocks.len()
         {
@@ -144,17 +166,40 @@ impl<B: Backend> Dit<B> {
                 layers.len()
             )));
         }
-        let temb = self.timestep_encoder.forward(timestep);
-        let mut h = hidden;
-        for (idx, block) in self.transformer_blocks.iter().enumerate() {
-            h = if block.is_cross() {
+        let blocks = self.transformer_blocks.iter().enumerate().map(|(idx, block)| {
+            block.is_cross().then(|| {
                 let enc = match encoder {
                     DitEncoder::Shared(e) => e,
                     DitEncoder::Layerwise(layers) => &layers[idx],
                 };
-                block.forward(h, temb.clone(), Some(enc), encoder_mask)
-            } else {
-                block.forward(h, temb.clone(), None, None)
+                block.attn1.project_kv(enc)
+            })
+        });
+        Ok(EncoderKv { blocks: blocks.collect() })
+    }
+
+    /// [`Self::forward`] with the encoder's keys and values from [`Self::encoder_kv`].
+    pub fn forward_kv(
+        &self,
+        hidden: Tensor<B, 3>,
+        kv: &EncoderKv<B>,
+        timestep: Tensor<B, 1>,
+        encoder_mask: Option<&Tensor<B, 2, Bool>>,
+        pre_output: bool,
+    ) -> Result<Tensor<B, 3>> {
+        if kv.blocks.len() != self.transformer_blocks.len() {
+            return Err(Error::Input(format!(
+                "encoder keys and values for {} blocks, the DiT has {}",
+                kv.blocks.len(),
+                self.transformer_blocks.len()
+            )));
+        }
+        let temb = self.timestep_encoder.forward(timestep);
+        let mut h = hidden;
+        for (block, block_kv) in self.transformer_blocks.iter().zip(&kv.blocks) {
+            h = match block_kv {
+                Some(kv) => block.forward_kv(h, temb.clone(), kv, encoder_mask),
+                None => block.forward(h, temb.clone(), None, None),
             };
         }
         if pre_output {

@@ -17,13 +17,13 @@ use burn::module::Module;
 use burn::nn::{Embedding, EmbeddingConfig, Initializer, Linear, LinearConfig};
 use burn::tensor::{Bool, Distribution, Int, Tensor, TensorData, backend::Backend};
 use starvla_core::head::{ActionBatch, ActionHead, masked_mean_error};
-use starvla_core::nn::dit::{Dit, DitConfig, DitEncoder};
+use starvla_core::nn::dit::{Dit, DitConfig, DitEncoder, EncoderKv};
 use starvla_core::nn::{LayerNorm, LayerNormConfig};
 use starvla_core::{BackboneOutput, Error, Losses, Result};
 
 pub use encoders::{ActionEncoder, ActionEncoderConfig, Mlp, MlpConfig, sinusoidal_encoding};
 pub use rtc::{PrefixSchedule, RtcMode, RtcOptions, prefix_weights, rtc_options};
-pub use time::{SplitMix64, sample_flow_times};
+pub use time::{SplitMix64, device_flow_times, sample_flow_times};
 
 /// Which VLM states the DiT reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -282,6 +282,28 @@ impl<B: Backend> FlowMatchingHead<B> {
         dit_t: Tensor<B, 1>,
         cond: &Condition<B>,
     ) -> Result<Tensor<B, 3>> {
+        let kv = self.encoder_kv(cond)?;
+        self.velocity_kv(x_t, token_t, dit_t, cond, &kv)
+    }
+
+    /// The DiT's cross-attention keys and values of `cond`'s VLM states: the same at every flow
+    /// step, so the samplers compute them once per chunk and call [`Self::velocity_kv`].
+    pub fn encoder_kv(&self, cond: &Condition<B>) -> Result<EncoderKv<B>> {
+        self.model.encoder_kv(match self.settings.conditioning {
+            Conditioning::LastLayer => DitEncoder::Shared(&cond.layers[0]),
+            Conditioning::Layerwise => DitEncoder::Layerwise(&cond.layers),
+        })
+    }
+
+    /// [`Self::velocity`] with the encoder's keys and values from [`Self::encoder_kv`].
+    pub fn velocity_kv(
+        &self,
+        x_t: Tensor<B, 3>,
+        token_t: Tensor<B, 2>,
+        dit_t: Tensor<B, 1>,
+        cond: &Condition<B>,
+        kv: &EncoderKv<B>,
+    ) -> Result<Tensor<B, 3>> {
         let [b, t, _] = x_t.dims();
         let w = self.width();
         let device = x_t.device();
@@ -297,11 +319,7 @@ impl<B: Backend> FlowMatchingHead<B> {
             tokens.insert(0, enc.forward(s.clone()));
         }
         let seq = Tensor::cat(tokens, 1);
-        let encoder = match self.settings.conditioning {
-            Conditioning::LastLayer => DitEncoder::Shared(&cond.layers[0]),
-            Conditioning::Layerwise => DitEncoder::Layerwise(&cond.layers),
-        };
-        let out = self.model.forward(seq, encoder, dit_t, Some(&cond.mask), self.settings.pre_output)?;
+        let out = self.model.forward_kv(seq, kv, dit_t, Some(&cond.mask), self.settings.pre_output)?;
         let len = out.dims()[1];
         let pred = self.action_decoder.forward(out.narrow(1, len - t, t));
         Ok(pred)
@@ -315,27 +333,33 @@ impl<B: Backend> FlowMatchingHead<B> {
     /// between the predicted and the true velocity `action - noise`, over real dimensions only.
     /// Padded dimensions are held at zero in the noisy input.
     pub fn loss_at(&self, actions: Tensor<B, 3>, noise: Tensor<B, 3>, t: &[f32], cond: &Condition<B>) -> Result<Tensor<B, 1>> {
-        let [b, horizon, d] = actions.dims();
+        let b = actions.dims()[0];
         if t.len() != b {
             return Err(Error::Input(format!("{} flow times for a batch of {b}", t.len())));
         }
-        let device = actions.device();
+        let tt = Tensor::<B, 1>::from_data(TensorData::new(t.to_vec(), [b]), &actions.device());
+        self.loss_at_times(actions, noise, tt, cond)
+    }
+
+    /// [`Self::loss_at`] with the times as a device tensor `[B]`: nothing is read back to the host.
+    pub fn loss_at_times(&self, actions: Tensor<B, 3>, noise: Tensor<B, 3>, t: Tensor<B, 1>, cond: &Condition<B>) -> Result<Tensor<B, 1>> {
+        let [b, horizon, _] = actions.dims();
+        if t.dims()[0] != b {
+            return Err(Error::Input(format!("{} flow times for a batch of {b}", t.dims()[0])));
+        }
         let mask = cond.action_mask.clone();
         let noise = noise * mask.clone();
-        let tt = Tensor::<B, 1>::from_data(TensorData::new(t.to_vec(), [b]), &device);
-        let t3 = tt.clone().reshape([b, 1, 1]);
+        let t3 = t.clone().reshape([b, 1, 1]);
         let x_t = noise.clone() * (t3.clone().neg() + 1.0) + actions.clone() * t3;
         let target = actions - noise;
-        let buckets: Vec<f32> = t.iter().map(|&v| self.bucket(v as f64)).collect();
-        let dit_t = Tensor::<B, 1>::from_data(TensorData::new(buckets, [b]), &device);
+        let dit_t = t.mul_scalar(self.settings.num_timestep_buckets as f64).floor();
         let token_t = dit_t.clone().reshape([b, 1]).expand([b, horizon]);
         let pred = self.velocity(x_t, token_t, dit_t, cond)?;
-        let _ = d;
         Ok(masked_mean_error(pred, target, mask, true))
     }
 
     /// Training loss: the batch repeated `repeated_diffusion_steps` times, fresh noise and
-    /// `Beta`-distributed times for every copy (drawn from the backend's seeded RNG).
+    /// `Beta`-distributed times for every copy, both from the backend's seeded RNG.
     pub fn flow_loss(&self, cond: &Condition<B>, actions: &Tensor<B, 3>) -> Result<Tensor<B, 1>> {
         let s = &self.settings;
         let cond = cond.repeat(s.repeated_diffusion_steps);
@@ -343,9 +367,8 @@ impl<B: Backend> FlowMatchingHead<B> {
         let n = actions.dims()[0];
         let device = actions.device();
         let noise = Tensor::random(actions.shape(), Distribution::Normal(0.0, 1.0), &device);
-        let mut rng = SplitMix64::from_backend::<B>(&device);
-        let t = sample_flow_times(&mut rng, n, s.noise_beta_alpha, s.noise_beta_beta, s.noise_s);
-        self.loss_at(actions, noise, &t, &cond)
+        let t = device_flow_times::<B>(n, s.noise_beta_alpha, s.noise_beta_beta, s.noise_s, &device);
+        self.loss_at_times(actions, noise, t, &cond)
     }
 
     /// Euler integration from `x0` (noise, `[B, T, D]`) over `num_inference_timesteps` steps at
@@ -356,11 +379,12 @@ impl<B: Backend> FlowMatchingHead<B> {
         let n = self.settings.num_inference_timesteps;
         let dt = 1.0 / n as f64;
         let mut x = x0 * cond.action_mask.clone();
+        let kv = self.encoder_kv(cond)?;
         for k in 0..n {
             let bucket = self.bucket(k as f64 / n as f64);
             let dit_t = Tensor::<B, 1>::full([b], bucket, &device);
             let token_t = Tensor::<B, 2>::full([b, horizon], bucket, &device);
-            let v = self.velocity(x.clone(), token_t, dit_t, cond)?;
+            let v = self.velocity_kv(x.clone(), token_t, dit_t, cond, &kv)?;
             x = x + v.mul_scalar(dt) * cond.action_mask.clone();
         }
         Ok(x)

@@ -109,13 +109,14 @@ impl<B: Backend> FlowMatchingHead<B> {
             .expand([b, horizon, d]);
         let clean = (s.num_timestep_buckets - 1) as f32;
         let mut x = x0 * cond.action_mask.clone();
+        let kv = self.encoder_kv(cond)?;
         for k in 0..n {
             let bucket = (k as f64 / n as f64 * s.num_timestep_buckets as f64).floor() as f32;
             x = x.mask_where(prefix.clone(), prev.clone());
             let per_token: Vec<f32> = (0..b * horizon).map(|i| if i % horizon < delay { clean } else { bucket }).collect();
             let token_t = Tensor::<B, 2>::from_data(TensorData::new(per_token, [b, horizon]), &device);
             let dit_t = Tensor::<B, 1>::full([b], bucket, &device);
-            let v = self.velocity(x.clone(), token_t, dit_t, cond)?;
+            let v = self.velocity_kv(x.clone(), token_t, dit_t, cond, &kv)?;
             x = (x + v.mul_scalar(dt) * cond.action_mask.clone()).mask_where(prefix.clone(), prev.clone());
         }
         Ok(x)
@@ -156,13 +157,15 @@ impl<B: AutodiffBackend> FlowMatchingHead<B> {
         let n = s.num_inference_timesteps;
         let dt = 1.0 / n as f64;
         let mut x = self.initial_noise(b, &device) * cond.action_mask.clone();
+        // Computed once and cut from the graph: each step's backward reaches the noisy actions only.
+        let kv = self.encoder_kv(&cond)?.detach();
         for k in 0..n {
             let t = k as f64 / n as f64;
             let bucket = (t * s.num_timestep_buckets as f64).floor() as f32;
             let x_t = x.clone().detach().require_grad();
             let dit_t = Tensor::<B, 1>::full([b], bucket, &device);
             let token_t = Tensor::<B, 2>::full([b, horizon], bucket, &device);
-            let v = self.velocity(x_t.clone(), token_t, dit_t, &cond)?;
+            let v = self.velocity_kv(x_t.clone(), token_t, dit_t, &cond, &kv)?;
             let x1 = x_t.clone() + v.clone().mul_scalar(1.0 - t);
             let error = ((prev.clone() - x1.clone().detach()) * weights.clone()).detach();
             let grads = (x1 * error).sum().backward();

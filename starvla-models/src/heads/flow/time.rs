@@ -1,81 +1,29 @@
-//! Flow-matching time: `u ~ Beta(alpha, beta)` clamped to `s`, `t = (s - u) / s`, drawn on the host
-//! from a generator seeded by one draw of the backend's RNG, so `B::seed` makes training
-//! reproducible.
+//! Flow-matching time: `u ~ Beta(alpha, beta)` clamped to `s`, `t = (s - u) / s`. Training draws
+//! it from the backend's seeded RNG (`B::seed` makes it reproducible) on the device where the Beta
+//! has a closed-form inverse CDF (StarVLA's and openpi's `Beta(1.5, 1)` among them), so the step
+//! waits for nothing on the host; other shapes draw on the host from a generator seeded by the
+//! backend's RNG (one read-back per step).
 
-use burn::tensor::{Distribution, Tensor, backend::Backend};
+use burn::tensor::{Distribution, Tensor, TensorData, backend::Backend};
+pub use starvla_core::rng::SplitMix64;
 
-/// SplitMix64: small, fast, good enough to drive the samplers below.
-#[derive(Debug, Clone)]
-pub struct SplitMix64(u64);
-
-impl SplitMix64 {
-    pub fn new(seed: u64) -> Self {
-        Self(seed)
-    }
-
-    /// Seeded from the backend's global RNG (`B::seed`).
-    pub fn from_backend<B: Backend>(device: &B::Device) -> Self {
-        let draws = Tensor::<B, 1>::random([2], Distribution::Uniform(0.0, 16_777_216.0), device)
-            .into_data()
-            .convert::<f64>()
-            .to_vec::<f64>()
-            .unwrap_or_default();
-        let hi = draws.first().copied().unwrap_or(0.0) as u64;
-        let lo = draws.get(1).copied().unwrap_or(0.0) as u64;
-        Self((hi << 24) ^ lo ^ 0x9E37_79B9_7F4A_7C15)
-    }
-
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in the open interval (0, 1).
-    pub fn uniform(&mut self) -> f64 {
-        ((self.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-
-    /// Standard normal (Box-Muller).
-    pub fn normal(&mut self) -> f64 {
-        let (u1, u2) = (self.uniform(), self.uniform());
-        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-    }
-
-    /// Gamma(shape, 1) by Marsaglia and Tsang (with the `shape < 1` boost).
-    pub fn gamma(&mut self, shape: f64) -> f64 {
-        if shape < 1.0 {
-            let u = self.uniform();
-            return self.gamma(shape + 1.0) * u.powf(1.0 / shape);
-        }
-        let d = shape - 1.0 / 3.0;
-        let c = 1.0 / (9.0 * d).sqrt();
-        loop {
-            let x = self.normal();
-            let v = (1.0 + c * x).powi(3);
-            if v <= 0.0 {
-                continue;
-            }
-            let u = self.uniform();
-            if u.ln() < 0.5 * x * x + d - d * v + d * v.ln() {
-                return d * v;
-            }
-        }
-    }
-
-    /// Beta(alpha, beta); exact inverse CDFs for the common `beta = 1` / `alpha = 1` cases.
-    pub fn beta(&mut self, alpha: f64, beta: f64) -> f64 {
+/// `n` flow times `[n]` on `device` (the formula of [`sample_flow_times`]). `Beta(a, 1)` is
+/// `U^(1/a)` and `Beta(1, b)` is `1 - U^(1/b)`, computed on the device; any other `Beta` draws
+/// on the host (Marsaglia-Tsang), seeded by one read of the backend's RNG.
+pub fn device_flow_times<B: Backend>(n: usize, alpha: f64, beta: f64, s: f64, device: &B::Device) -> Tensor<B, 1> {
+    let u = if beta == 1.0 || alpha == 1.0 {
+        let uniform = Tensor::<B, 1>::random([n], Distribution::Uniform(0.0, 1.0), device);
         if beta == 1.0 {
-            self.uniform().powf(1.0 / alpha)
-        } else if alpha == 1.0 {
-            1.0 - self.uniform().powf(1.0 / beta)
+            uniform.powf_scalar(1.0 / alpha)
         } else {
-            let x = self.gamma(alpha);
-            x / (x + self.gamma(beta))
+            uniform.powf_scalar(1.0 / beta).neg().add_scalar(1.0)
         }
-    }
+    } else {
+        let mut rng = SplitMix64::from_backend::<B>(device);
+        let t = sample_flow_times(&mut rng, n, alpha, beta, s);
+        return Tensor::from_data(TensorData::new(t, [n]), device);
+    };
+    u.clamp_max(s).neg().add_scalar(s).div_scalar(s)
 }
 
 /// `n` flow times `t = (s - min(u, s)) / s`, `u ~ Beta(alpha, beta)`: `t = 1` is the clean action,
@@ -117,5 +65,24 @@ mod tests {
         let mean = ts.iter().map(|&t| t as f64).sum::<f64>() / ts.len() as f64;
         // E[u] = 0.6, so E[t] = (0.999 - 0.6) / 0.999 (up to the tiny clamped mass).
         assert!((mean - 0.3994).abs() < 0.01, "mean t {mean}");
+    }
+
+    /// The device draw follows the same distribution as the host one, for the closed-form shapes
+    /// and for the host fallback.
+    #[test]
+    fn device_flow_times_match_the_host_distribution() {
+        type B = burn::backend::NdArray<f32>;
+        let device = Default::default();
+        for (a, b) in [(1.5, 1.0), (1.0, 2.0), (2.0, 3.0)] {
+            let n = 40_000;
+            let t: Vec<f32> = device_flow_times::<B>(n, a, b, 0.999, &device).into_data().to_vec().unwrap();
+            assert_eq!(t.len(), n);
+            assert!(t.iter().all(|&v| (0.0..=1.0).contains(&v)), "Beta({a},{b}) times out of [0, 1]");
+            let mut rng = SplitMix64::new(3);
+            let host = sample_flow_times(&mut rng, n, a, b, 0.999);
+            let mean = |xs: &[f32]| xs.iter().map(|&x| x as f64).sum::<f64>() / xs.len() as f64;
+            let (dm, hm) = (mean(&t), mean(&host));
+            assert!((dm - hm).abs() < 0.01, "Beta({a},{b}): device mean {dm} vs host {hm}");
+        }
     }
 }
