@@ -199,11 +199,25 @@ fn run(args: &[String]) -> Result<()> {
     #[cfg(not(feature = "sim"))]
     let heldout: Option<std::path::PathBuf> = None;
     let heldout = heldout.as_deref();
+    let checkpointing = cfg.framework.qwenvl.as_ref().and_then(|q| q.enable_gradient_checkpointing).unwrap_or(false);
+    if checkpointing && cli.backend != BackendChoice::Cuda {
+        eprintln!(
+            "note: framework.qwenvl.enable_gradient_checkpointing applies on the CUDA backend (burn's BalancedCheckpointing); this {:?} run keeps every activation",
+            cli.backend
+        );
+    }
     match cli.backend {
         #[cfg(feature = "ndarray")]
         BackendChoice::Cpu => run_on::<burn::backend::Autodiff<burn::backend::NdArray<f32>>>(&cfg, builtin, &options, heldout),
         #[cfg(feature = "wgpu")]
         BackendChoice::Wgpu => run_on::<burn::backend::Autodiff<burn::backend::Wgpu>>(&cfg, builtin, &options, heldout),
+        #[cfg(any(feature = "cuda", feature = "cuda-unfused"))]
+        BackendChoice::Cuda if checkpointing => {
+            eprintln!("activation checkpointing: on (framework.qwenvl.enable_gradient_checkpointing; burn's BalancedCheckpointing)");
+            run_on::<burn::backend::Autodiff<burn::backend::Cuda, burn::backend::autodiff::checkpoint::strategy::BalancedCheckpointing>>(
+                &cfg, builtin, &options, heldout,
+            )
+        }
         #[cfg(any(feature = "cuda", feature = "cuda-unfused"))]
         BackendChoice::Cuda => run_on::<burn::backend::Autodiff<burn::backend::Cuda>>(&cfg, builtin, &options, heldout),
         #[allow(unreachable_patterns)]

@@ -63,6 +63,11 @@ pub struct QwenVlConfig {
     pub num_vl_layers: Option<usize>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub use_bf16: Option<bool>,
+    /// Activation checkpointing: on the CUDA backend training runs under burn's
+    /// `BalancedCheckpointing` (cheap elementwise results are recomputed in the backward pass
+    /// instead of kept); other backends keep every activation and say so.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub enable_gradient_checkpointing: Option<bool>,
     /// Not a StarVLA key: build the model from `base_vlm`'s `config.json`, tokenizer and processor
     /// settings with random weights instead of loading its safetensors (tests, from-scratch runs).
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -40,7 +40,6 @@ pub const IGNORED_KEYS: &[(&str, &str)] = &[
     ("config_yaml", "derived at run time"),
     ("framework.dino", "used only by StarVLA's InternVLA-M1/QwenDual frameworks"),
     ("framework.reduce_in_full_precision", "read by nothing in StarVLA"),
-    ("framework.qwenvl.enable_gradient_checkpointing", "activation recomputation is not implemented"),
     ("trainer.weight_decay", "read by nothing in StarVLA; trainer.optimizer.weight_decay is used"),
     ("trainer.gradient_checkpointing", "read by nothing in StarVLA"),
     ("trainer.epochs", "read by nothing in StarVLA; training runs max_train_steps"),
