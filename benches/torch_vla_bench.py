@@ -328,11 +328,18 @@ def param_groups(vla, lrs):
     return [{"params": qwen, "lr": lrs.get("qwen_vl_interface", 1e-5)}, {"params": head, "lr": lrs.get("action_model", 1e-4)}]
 
 
+def sync(dev):
+    if dev == "cuda":
+        torch.cuda.synchronize()
+
+
 def bench_vla(row, qc, args, sampler):
-    dev = "cuda"
+    dev = args.device
     torch.manual_seed(0)
     head = row["head"]
-    vla = Vla(qwen_config(qc), head).to(dev)
+    # Built on the device: initialising 4 B parameters on the CPU first takes minutes.
+    with torch.device(dev):
+        vla = Vla(qwen_config(qc), head)
     frozen = row.get("variant") == "frozen"
     if frozen:
         vla.qwen_vl_interface.requires_grad_(False)
@@ -345,7 +352,7 @@ def bench_vla(row, qc, args, sampler):
     vla.train()
 
     def step():
-        with torch.autocast("cuda", dtype=torch.bfloat16):
+        with torch.autocast(dev, dtype=torch.bfloat16):
             loss = vla(inp)
         loss.backward()
         torch.nn.utils.clip_grad_norm_([p for p in vla.parameters() if p.requires_grad], 1.0)
@@ -358,29 +365,33 @@ def bench_vla(row, qc, args, sampler):
     try:
         t = time.perf_counter()
         losses = [float(step())]
-        torch.cuda.synchronize()
+        sync(dev)
         res["first_step_s"] = time.perf_counter() - t
         for _ in range(args.warmup - 1):
             step()
-        torch.cuda.synchronize()
-        torch.cuda.reset_peak_memory_stats()
+        sync(dev)
+        if dev == "cuda":
+            torch.cuda.reset_peak_memory_stats()
         sampler.reset()
         ts = []
         for _ in range(args.steps):
             t = time.perf_counter()
             loss = step()
-            torch.cuda.synchronize()
+            sync(dev)
             ts.append(time.perf_counter() - t)
         losses.append(float(loss))
         ts.sort()
         res.update(step_s_median=ts[len(ts) // 2], samples_per_s=row["batch"] / ts[len(ts) // 2], loss_first_last=losses,
-                   peak_gpu_mib=sampler.peak, torch_max_allocated_mib=torch.cuda.max_memory_allocated() / 2**20,
-                   torch_max_reserved_mib=torch.cuda.max_memory_reserved() / 2**20)
+                   peak_gpu_mib=sampler.peak if dev == "cuda" else None)
+        if dev == "cuda":
+            res.update(torch_max_allocated_mib=torch.cuda.max_memory_allocated() / 2**20,
+                       torch_max_reserved_mib=torch.cuda.max_memory_reserved() / 2**20)
     except torch.OutOfMemoryError as e:
         res["train_error"] = "OOM: " + str(e).split("\n")[0]
     del opt
     vla.zero_grad(set_to_none=True)
-    torch.cuda.empty_cache()
+    if dev == "cuda":
+        torch.cuda.empty_cache()
     # Inference: bf16 weights, eager.
     vla = vla.to(torch.bfloat16).eval()
     for b in args.infer_batches:
@@ -388,39 +399,42 @@ def bench_vla(row, qc, args, sampler):
         try:
             for _ in range(2):
                 vla.predict(x)
-            torch.cuda.synchronize()
+            sync(dev)
             ts = []
             for _ in range(args.infer_runs):
                 t = time.perf_counter()
                 vla.predict(x)
-                torch.cuda.synchronize()
+                sync(dev)
                 ts.append((time.perf_counter() - t) * 1e3)
             ts.sort()
             res[f"predict_ms_bs{b}"] = ts[len(ts) // 2]
         except torch.OutOfMemoryError:
             res[f"predict_ms_bs{b}"] = None
     del vla
-    torch.cuda.empty_cache()
+    if dev == "cuda":
+        torch.cuda.empty_cache()
     return res
 
 
-def bench_gemm(rows, reps):
+def bench_gemm(rows, reps, dev):
     out = []
     for r in rows:
         m, k, n = r["m"], r["k"], r["n"]
-        x = torch.rand(m, k, device="cuda", dtype=torch.bfloat16) * 2 - 1
-        w = torch.rand(k, n, device="cuda", dtype=torch.bfloat16) * 2 - 1
-        dy = torch.rand(m, n, device="cuda", dtype=torch.bfloat16) * 2 - 1
+        x = torch.rand(m, k, device=dev, dtype=torch.bfloat16) * 2 - 1
+        w = torch.rand(k, n, device=dev, dtype=torch.bfloat16) * 2 - 1
+        dy = torch.rand(m, n, device=dev, dtype=torch.bfloat16) * 2 - 1
         f = {"forward": lambda: x @ w, "grad_input": lambda: dy @ w.t(), "grad_weight": lambda: x.t() @ dy}[r["product"]]
         for _ in range(3):
             f()
-        torch.cuda.synchronize()
+        sync(dev)
+        # As starvla-bench's gemm: `reps` products back to back, one sync, the median of 5 rounds.
         ts = []
-        for _ in range(reps):
+        for _ in range(5):
             t = time.perf_counter()
-            f()
-            torch.cuda.synchronize()
-            ts.append(time.perf_counter() - t)
+            for _ in range(reps):
+                f()
+            sync(dev)
+            ts.append((time.perf_counter() - t) / reps)
         ts.sort()
         s = ts[len(ts) // 2]
         out.append({"bench": "gemm", "name": r["name"], "m": m, "k": k, "n": n, "product": r["product"], "dtype": "BF16",
@@ -438,6 +452,8 @@ def main():
     ap.add_argument("--infer-batches", default="1,8")
     ap.add_argument("--gemm-reps", type=int, default=20)
     ap.add_argument("--frameworks", default="")
+    ap.add_argument("--skip-gemm", action="store_true")
+    ap.add_argument("--device", default="cuda", help="cuda, or cpu for a check of the script on the tiny model")
     args = ap.parse_args()
     args.infer_batches = [int(b) for b in args.infer_batches.split(",")]
     rows = [json.loads(l) for l in open(args.ours) if l.startswith("{")]
@@ -452,17 +468,23 @@ def main():
             sink.write(line + "\n")
             sink.flush()
 
-    emit({"bench": "env", "gpu": torch.cuda.get_device_name(0), "torch": torch.__version__,
+    emit({"bench": "env", "gpu": torch.cuda.get_device_name(0) if args.device == "cuda" else "cpu", "torch": torch.__version__,
           "transformers": transformers.__version__, "size": env["size"]})
     sampler = MemorySampler()
-    gemms = [r for r in rows if r["bench"] == "gemm"]
-    for v in bench_gemm(gemms, args.gemm_reps):
-        emit(v)
-    wanted = [f for f in args.frameworks.split(",") if f]
+    if not args.skip_gemm:
+        gemms = {(r["name"], r["m"], r["k"], r["n"], r["product"]): r for r in rows if r["bench"] == "gemm"}
+        for v in bench_gemm(list(gemms.values()), args.gemm_reps, args.device):
+            emit(v)
+    # NAME or NAME:variant; the last row of each (framework, variant) is the one to match.
+    wanted = [tuple(f.split(":", 1)) if ":" in f else (f, None) for f in args.frameworks.split(",") if f]
+    latest = {}
+    # starvla-bench writes a vla_plan row before it trains (and a vla_train row after): PyTorch
+    # runs even where ours failed.
     for row in rows:
-        if row["bench"] != "vla_train" or "workload" not in row:
-            continue
-        if wanted and row["framework"] not in wanted:
+        if row["bench"] in ("vla_plan", "vla_train") and "workload" in row:
+            latest[(row["framework"], row.get("variant"))] = row
+    for key, row in latest.items():
+        if wanted and key not in wanted:
             continue
         emit(bench_vla(row, env["qwen_config"], args, sampler))
     sampler.stop = True

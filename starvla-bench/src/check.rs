@@ -100,5 +100,10 @@ pub fn run() -> Result<Vec<Value>> {
         let _ = lin.num_params();
     }
     cublas::install();
+    // A product accepted on the calling thread and refused on CubeCL's server thread leaves its
+    // output unwritten: report it as a failed case of its own.
+    let failed = cublas::failures();
+    eprintln!("[check] products that failed on the server thread: {failed}");
+    out.push(json!({"bench": "check", "case": "server-thread launches", "failures": failed, "ok": failed == 0}));
     Ok(out)
 }

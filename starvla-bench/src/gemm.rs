@@ -25,19 +25,23 @@ pub fn projections(h: usize, i: usize, q: usize, kv: usize, vh: usize, vi: usize
     ]
 }
 
+/// Seconds per product, back to back: `reps` products queued, then one sync (the median of five
+/// such rounds), as the products of a training step run. The host's cost per call counts only
+/// where it outruns the GPU's.
 fn time<B: Backend>(device: &B::Device, reps: usize, mut f: impl FnMut() -> Tensor<B, 2>) -> Result<f64> {
     let sync = || B::sync(device).map_err(|e| Error::Input(format!("{e:?}")));
     for _ in 0..3 {
         drop(f());
     }
     sync()?;
-    let mut ts = Vec::with_capacity(reps);
-    for _ in 0..reps {
+    let mut ts = Vec::with_capacity(5);
+    for _ in 0..5 {
         let t = Instant::now();
-        let y = f();
+        for _ in 0..reps {
+            drop(f());
+        }
         sync()?;
-        ts.push(t.elapsed().as_secs_f64());
-        drop(y);
+        ts.push(t.elapsed().as_secs_f64() / reps as f64);
     }
     ts.sort_by(|a, b| a.total_cmp(b));
     Ok(ts[ts.len() / 2])

@@ -40,7 +40,9 @@ options:
   --size 4b|2b|tiny         (default: 4b on a GPU, tiny on the CPU)
   --frameworks A,B          QwenGR00T,QwenOFT,QwenPI,QwenFast (default); NAME:frozen freezes the VLM
   --batch N (8)  --views N (2)  --side PX (224)  --steps N (10)  --warmup N (3)
-  --infer-batches 1,8  --infer-runs N (10)  --gemm-reps N (20)  --out FILE (append JSON lines)";
+  --infer-batches 1,8  --infer-runs N (10)  --gemm-reps N (20)  --out FILE (append JSON lines)
+  --checkpointing none|balanced   burn's activation checkpointing (what StarVLA's
+                      framework.qwenvl.enable_gradient_checkpointing turns on in starvla-train)";
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum BackendChoice {
@@ -65,6 +67,7 @@ struct Cli {
     out: Option<std::path::PathBuf>,
     ours: Option<String>,
     torch: Option<String>,
+    checkpointing: bool,
 }
 
 fn parse_num(flag: &str, v: &str) -> Result<usize> {
@@ -88,6 +91,7 @@ fn parse(args: &[String]) -> Result<Cli> {
         out: None,
         ours: None,
         torch: None,
+        checkpointing: false,
     };
     let mut i = 0;
     if let Some(first) = args.first()
@@ -125,6 +129,13 @@ fn parse(args: &[String]) -> Result<Cli> {
             "--out" => cli.out = Some(v.into()),
             "--ours" => cli.ours = Some(v),
             "--torch" => cli.torch = Some(v),
+            "--checkpointing" => {
+                cli.checkpointing = match v.as_str() {
+                    "none" => false,
+                    "balanced" => true,
+                    other => return Err(Error::Unknown { kind: "checkpointing", name: other.into(), known: "none, balanced".into() }),
+                }
+            }
             other => return Err(Error::config("command line", other, format!("unknown option\n{USAGE}"))),
         }
         i += 2;
@@ -151,14 +162,12 @@ where
     let size = cli.size.unwrap_or(if cli.backend == BackendChoice::Cpu { Size::Tiny } else { Size::B4 });
     let gpu = memory::gpu_name();
     emit(cli, &serde_json::json!({"bench": "env", "gpu": gpu, "backend": std::any::type_name::<AB>(), "size": size.name(),
-        "commit": option_env!("STARVLA_COMMIT"), "cublas": cfg!(feature = "cublas"), "bf16": bf16,
+        "commit": option_env!("STARVLA_COMMIT"), "cublas": cfg!(feature = "cublas"), "bf16": bf16, "checkpointing": cli.checkpointing,
         "qwen_config": size.config_json()}))?;
     let all = cli.command == "all";
-    if all || cli.command == "check" {
-        if cli.command == "check" || cfg!(feature = "cublas") {
-            for v in check_dispatch::run()? {
-                emit(cli, &v)?;
-            }
+    if cli.command == "check" || (all && cfg!(feature = "cublas")) {
+        for v in check_dispatch::run()? {
+            emit(cli, &v)?;
         }
     }
     if all || cli.command == "gemm" {
@@ -203,9 +212,16 @@ where
                 overrides,
                 variant,
             };
-            let v = vla::run::<AB>(name, &args, &snapshot.path, &device, sampler.as_ref())?;
+            let v = vla::run::<AB>(name, &args, &snapshot.path, &device, sampler.as_ref(), &mut |v| emit(cli, v))?;
             emit(cli, &v)?;
         }
+    }
+    #[cfg(feature = "cublas")]
+    {
+        let (taken, declined) = starvla_core::gpu::cublas::counts();
+        let failures = starvla_core::gpu::cublas::failures();
+        eprintln!("cuBLASLt: {taken} products, {declined} declined, {failures} failed on the server thread");
+        emit(cli, &serde_json::json!({"bench": "cublas", "taken": taken, "declined": declined, "failures": failures}))?;
     }
     Ok(())
 }
@@ -223,6 +239,9 @@ fn run(args: &[String]) -> Result<()> {
     if !["all", "vla", "gemm", "check"].contains(&cli.command.as_str()) {
         return Err(Error::config("command line", cli.command.clone(), format!("unknown command\n{USAGE}")));
     }
+    if cli.checkpointing && cli.backend != BackendChoice::Cuda {
+        return Err(Error::Unsupported("--checkpointing balanced is built for the CUDA backend only".into()));
+    }
     match cli.backend {
         #[cfg(feature = "ndarray")]
         BackendChoice::Cpu => run_on::<burn::backend::Autodiff<burn::backend::NdArray<f32>>>(&cli, false),
@@ -230,7 +249,11 @@ fn run(args: &[String]) -> Result<()> {
         BackendChoice::Cuda => {
             #[cfg(feature = "cublas")]
             eprintln!("cuBLASLt GEMMs: {}", if starvla_core::gpu::cublas::install() { "on" } else { "off (STARVLA_CUBLAS=0)" });
-            run_on::<burn::backend::Autodiff<burn::backend::Cuda>>(&cli, true)
+            if cli.checkpointing {
+                run_on::<burn::backend::Autodiff<burn::backend::Cuda, burn::backend::autodiff::checkpoint::strategy::BalancedCheckpointing>>(&cli, true)
+            } else {
+                run_on::<burn::backend::Autodiff<burn::backend::Cuda>>(&cli, true)
+            }
         }
         // burn's wgpu backend has no bf16: f32 there.
         #[cfg(feature = "wgpu")]

@@ -31,18 +31,41 @@ pub fn render(ours: &Path, torch: &Path) -> Result<String> {
     let _ = writeln!(s, "ours: {} ({}); torch: {} ({})", env(&ours)["gpu"], env(&ours)["backend"], env(&torch)["gpu"], env(&torch)["torch"]);
     let _ = writeln!(s, "\n| framework | batch | ours samples/s | torch samples/s | ratio | ours peak MiB | torch peak MiB | ours predict ms (b1/b8) | torch predict ms (b1/b8) | ratio b1 |");
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
-    for o in ours.iter().filter(|r| r["bench"] == "vla_train") {
-        let t = torch.iter().find(|r| r["bench"] == "vla_train" && r["framework"] == o["framework"] && r["variant"] == o["variant"]);
+    // Each attempt of ours: its plan row and, when it finished, its result row (a plan with no
+    // result is a run that died, e.g. out of GPU memory: its log says why).
+    let same = |a: &Value, b: &Value| a["framework"] == b["framework"] && a["variant"] == b["variant"];
+    let mut attempts: Vec<(&Value, Option<&Value>)> = Vec::new();
+    for r in &ours {
+        if r["bench"] == "vla_plan" {
+            attempts.push((r, None));
+        } else if r["bench"] == "vla_train" {
+            match attempts.last_mut() {
+                Some((plan, done @ None)) if same(plan, r) => *done = Some(r),
+                _ => attempts.push((r, Some(r))),
+            }
+        }
+    }
+    for (plan, result) in attempts {
+        let failed = Value::Null;
+        let o = result.unwrap_or(&failed);
+        let t = torch.iter().find(|r| r["bench"] == "vla_train" && same(r, plan));
         let tv = |k: &str| t.and_then(|t| f(&t[k]));
-        let name = match o["variant"].as_str() {
-            Some(v) => format!("{} ({v})", o["framework"].as_str().unwrap_or("?")),
-            None => o["framework"].as_str().unwrap_or("?").to_string(),
+        let mut name = match plan["variant"].as_str() {
+            Some(v) => format!("{} ({v})", plan["framework"].as_str().unwrap_or("?")),
+            None => plan["framework"].as_str().unwrap_or("?").to_string(),
         };
+        // Our run with activation checkpointing, beside PyTorch's without.
+        if plan["backend"].as_str().is_some_and(|b| b.contains("BalancedCheckpointing")) {
+            name.push_str(" +ckpt");
+        }
+        if result.is_none() {
+            name.push_str(" (ours failed: see its log)");
+        }
         let ratio = |a: Option<f64>, b: Option<f64>| a.zip(b).map(|(a, b)| a / b);
         let _ = writeln!(
             s,
             "| {name} | {} | {} | {} | {} | {} | {} | {}/{} | {}/{} | {} |",
-            o["batch"],
+            plan["batch"],
             cell(f(&o["samples_per_s"]), 2),
             cell(tv("samples_per_s"), 2),
             cell(ratio(f(&o["samples_per_s"]), tv("samples_per_s")), 2),
@@ -79,4 +102,26 @@ pub fn render(ours: &Path, torch: &Path) -> Result<String> {
         }
     }
     Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A finished run of ours gets its ratio; one that died after its plan row still shows
+    /// PyTorch's figure, marked as failed on our side.
+    #[test]
+    fn failed_runs_keep_their_pytorch_row() {
+        let dir = tempfile::tempdir().unwrap();
+        let (ours, torch) = (dir.path().join("ours.jsonl"), dir.path().join("torch.jsonl"));
+        let plan = |fw: &str| format!(r#"{{"bench":"vla_plan","framework":"{fw}","variant":null,"batch":8,"backend":"x"}}"#);
+        let done = r#"{"bench":"vla_train","framework":"QwenOFT","variant":null,"batch":8,"samples_per_s":20.0,"backend":"x"}"#;
+        std::fs::write(&ours, [plan("QwenOFT"), done.to_string(), plan("QwenGR00T")].join("\n")).unwrap();
+        let t = |fw: &str| format!(r#"{{"bench":"vla_train","framework":"{fw}","variant":null,"batch":8,"samples_per_s":10.0}}"#);
+        std::fs::write(&torch, [t("QwenOFT"), t("QwenGR00T")].join("\n")).unwrap();
+        let table = render(&ours, &torch).unwrap();
+        let row = |fw: &str| table.lines().find(|l| l.starts_with(&format!("| {fw}"))).unwrap().to_string();
+        assert!(row("QwenOFT").contains("| 20.00 | 10.00 | 2.00 |"), "{table}");
+        assert!(row("QwenGR00T").contains("ours failed") && row("QwenGR00T").contains("| - | 10.00 | - |"), "{table}");
+    }
 }

@@ -124,7 +124,14 @@ fn head_json(cfg: &starvla_core::config::TrainConfig, hidden: usize, layers: usi
 }
 
 /// Trains `framework` for `warmup + steps` steps and times `predict_action`; one JSON object.
-pub fn run<AB: AutodiffBackend>(framework: &str, args: &VlaArgs, snapshot: &Path, device: &AB::Device, sampler: Option<&MemorySampler>) -> Result<Value>
+pub fn run<AB: AutodiffBackend>(
+    framework: &str,
+    args: &VlaArgs,
+    snapshot: &Path,
+    device: &AB::Device,
+    sampler: Option<&MemorySampler>,
+    emit: &mut dyn FnMut(&Value) -> Result<()>,
+) -> Result<Value>
 where
     AnyFramework<AB>: AutodiffModule<AB, InnerModule = AnyFramework<AB::InnerBackend>>,
 {
@@ -151,6 +158,19 @@ where
     sync::<AB>(device)?;
     let init_s = t0.elapsed().as_secs_f64();
     eprintln!("[{framework}] {} built in {init_s:.1} s: {trainable} trainable, {frozen} frozen parameters, prompt {seq_len:?} tokens", args.size.name());
+
+    // What the PyTorch reference needs to build the same model and inputs, written before our
+    // training starts: a run that fails (out of memory) still gets its PyTorch figure.
+    let mut plan = json!({
+        "bench": "vla_plan", "framework": framework, "variant": args.variant, "size": args.size.name(),
+        "backend": std::any::type_name::<AB>(), "batch": args.batch, "views": args.views, "image_side": args.side, "seq_len": seq_len,
+        "trainable_params": trainable, "frozen_params": frozen, "head": head_json(&cfg, hidden, layers)?,
+        "overrides": args.overrides,
+    });
+    if let Some((batch, named)) = &prompt {
+        plan["workload"] = workload_json(batch, named);
+    }
+    emit(&plan)?;
 
     let mut source = Repeat(examples.clone(), 0);
     let mut first_step_s = None;

@@ -94,7 +94,14 @@ pub fn write_snapshot(size: Size, dir: &Path) -> Result<()> {
     let mut tokenizer: Value = serde_json::from_str(TOKENIZER).expect("fixture tokenizer");
     if size != Size::Tiny {
         // The special tokens at the ids the real Qwen tokenizer gives them, so the config's
-        // `image_token_id` etc. (151655, ...) are the tokens the prompt carries.
+        // `image_token_id` etc. (151655, ...) are the tokens the prompt carries. The tokenizers
+        // crate numbers added tokens after the model's vocabulary (whatever ids the file names),
+        // so the vocabulary is padded up to the first special id with entries no text produces
+        // (private-use characters, which the byte-level pre-tokenizer never emits).
+        let vocab = tokenizer["model"]["vocab"].as_object_mut().expect("model.vocab");
+        for id in FIXTURE_SPECIAL_BASE..QWEN_SPECIAL_BASE {
+            vocab.insert(format!("\u{e000}{id}"), json!(id));
+        }
         for t in tokenizer["added_tokens"].as_array_mut().expect("added_tokens") {
             let id = t["id"].as_u64().expect("id");
             t["id"] = json!(id - FIXTURE_SPECIAL_BASE + QWEN_SPECIAL_BASE);
@@ -194,5 +201,29 @@ impl Snapshot {
         let path = dir.path().join(size.name());
         write_snapshot(size, &path)?;
         Ok(Self { _dir: dir, path })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use starvla_models::qwen3_vl::chat::{IMAGE_PAD, QwenTokenizer};
+
+    /// The 4B and 2B snapshots carry the real Qwen special ids (151643..), and the tokenizer
+    /// gives `<|image_pad|>` the id their config names, in a prompt too.
+    #[test]
+    fn snapshot_tokenizers_match_their_configs() {
+        for size in [Size::B4, Size::B2, Size::Tiny] {
+            let snap = Snapshot::new(size).unwrap();
+            let tok = QwenTokenizer::from_dir(&snap.path).unwrap();
+            let config = starvla_models::qwen3_vl::config::Qwen3VlConfig::from_dir(&snap.path).unwrap();
+            tok.check_vision_ids(&config, &snap.path).unwrap();
+            let ids = tok.encode(&format!("<|vision_start|>{IMAGE_PAD}{IMAGE_PAD}<|vision_end|>pick")).unwrap();
+            let pads = ids.iter().filter(|&&i| i == config.image_token_id).count();
+            assert_eq!(pads, 2, "{size:?}: {ids:?}");
+            if size != Size::Tiny {
+                assert_eq!(config.image_token_id, 151_655);
+            }
+        }
     }
 }

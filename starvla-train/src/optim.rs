@@ -367,21 +367,29 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
             master: low_precision.then(|| p.clone().cast(DType::F32)),
         });
         let t = st.t + 1;
-        let Some(coef) = host_coef else {
-            let step = gpu::AdamWStep {
-                lr: lr as f32,
-                beta1: b1 as f32,
-                beta2: b2 as f32,
-                eps: self.eps as f32,
-                weight_decay: self.weight_decay as f32,
-                t,
-            };
-            let out = gpu::fused_adamw(&g, clip, &st.m, &st.v, st.master.as_ref(), &p, step)
-                .expect("fused_adamw_available said this backend has the kernel");
-            self.state.insert(path.to_string(), Moments { t, ..st });
-            return out.reshape(shape);
+        // A gradient reaches a parameter in the dtype of the product it came from; the kernel
+        // takes it in the parameter's.
+        let g = if g.dtype() != dtype { g.cast(dtype) } else { g };
+        let g = match host_coef {
+            Some(coef) => g.cast(DType::F32).mul_scalar(coef),
+            None => {
+                let step = gpu::AdamWStep {
+                    lr: lr as f32,
+                    beta1: b1 as f32,
+                    beta2: b2 as f32,
+                    eps: self.eps as f32,
+                    weight_decay: self.weight_decay as f32,
+                    t,
+                };
+                if let Some(out) = gpu::fused_adamw(&g, clip, &st.m, &st.v, st.master.as_ref(), &p, step) {
+                    self.state.insert(path.to_string(), Moments { t, ..st });
+                    return out.reshape(shape);
+                }
+                // A layout the kernel does not take: the same update in tensor ops, with the
+                // device's clipping factor (a non-finite norm then shows at the next logging step).
+                g.cast(DType::F32) * clip.clone()
+            }
         };
-        let g = g.cast(DType::F32).mul_scalar(coef);
         let m = st.m.mul_scalar(b1) + g.clone().mul_scalar(1.0 - b1);
         let v = st.v.mul_scalar(b2) + g.square().mul_scalar(1.0 - b2);
         let bc1 = 1.0 - b1.powi(t as i32);

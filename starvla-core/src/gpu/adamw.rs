@@ -46,7 +46,8 @@ fn adamw_master_kernel<G: Float>(
         let c = clip[0];
         let mut p = master[i];
         // A non-finite clipping factor comes from a non-finite gradient norm: skip the step.
-        if c == c && c < f32::INFINITY {
+        // (`c <= 1e30`, not `c < f32::INFINITY`: CubeCL writes infinity as `inf`, which NVRTC rejects.)
+        if c == c && c <= 1.0e30 {
             let g = f32::cast_from(grad[i]) * c;
             let mi = m[i] * beta1 + g * (1.0 - beta1);
             let vi = v[i] * beta2 + g * g * (1.0 - beta2);
@@ -80,7 +81,8 @@ fn adamw_kernel(
     if i < grad.len() {
         let c = clip[0];
         let mut p = param_in[i];
-        if c == c && c < f32::INFINITY {
+        // (`c <= 1e30`, not `c < f32::INFINITY`: CubeCL writes infinity as `inf`, which NVRTC rejects.)
+        if c == c && c <= 1.0e30 {
             let g = grad[i] * c;
             let mi = m[i] * beta1 + g * (1.0 - beta1);
             let vi = v[i] * beta2 + g * g * (1.0 - beta2);

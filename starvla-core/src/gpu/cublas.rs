@@ -12,7 +12,9 @@
 //! fold into the rows (a weight shared by the whole batch, as in every `Linear`) or are one
 //! uniformly strided or broadcast run (attention). Anything else is declined and burn's kernel
 //! runs it. The plan of each distinct problem (descriptors, layouts, the heuristic's algorithm) is
-//! made once per thread and reused.
+//! made once per thread and reused. The call itself runs on CubeCL's server thread
+//! (`patches/cubecl-runtime-0.10.0.patch`: `ComputeClient::submit_to_server`), queued like a
+//! kernel, so the caller never waits.
 
 use std::cell::RefCell;
 use std::collections::HashMap;
@@ -23,6 +25,7 @@ use burn::tensor::DType;
 use burn_cubecl::ops::numeric::empty_device_contiguous_dtype;
 use burn_cubecl::tensor::CubeTensor;
 use burn_cubecl::cubecl::cuda::CudaRuntime;
+use burn_cubecl::cubecl::server::ComputeServer;
 use cudarc::cublaslt::{result as lt, sys};
 use cudarc::driver::result as drv;
 
@@ -31,6 +34,7 @@ const WORKSPACE_BYTES: usize = 32 << 20;
 
 static TAKEN: AtomicU64 = AtomicU64::new(0);
 static DECLINED: AtomicU64 = AtomicU64::new(0);
+static FAILED: AtomicU64 = AtomicU64::new(0);
 
 /// Registers the cuBLASLt matmul for burn's CUDA runtime. `STARVLA_CUBLAS=0` leaves burn's own
 /// kernels in place (for comparisons). Returns whether the hook is active.
@@ -48,6 +52,12 @@ pub fn uninstall() {
 /// How many products cuBLASLt ran and how many it declined, since the start.
 pub fn counts() -> (u64, u64) {
     (TAKEN.load(Ordering::Relaxed), DECLINED.load(Ordering::Relaxed))
+}
+
+/// How many accepted products then failed to launch on CubeCL's server thread (their outputs
+/// hold garbage: any non-zero count is an error to report).
+pub fn failures() -> u64 {
+    FAILED.load(Ordering::Relaxed)
 }
 
 /// One operand's last two dimensions as cuBLASLt sees them (column-major).
@@ -118,7 +128,7 @@ struct Plan {
 
 struct ThreadState {
     handle: sys::cublasLtHandle_t,
-    workspace: drv::sys::CUdeviceptr,
+    workspace: u64,
     plans: HashMap<PlanKey, Option<Plan>>,
 }
 
@@ -216,19 +226,6 @@ fn try_matmul(lhs: &CubeTensor<CudaRuntime>, rhs: &CubeTensor<CudaRuntime>) -> O
         MatrixView { row_major, ld, batch_stride }
     };
     let batch_i32 = i32::try_from(batch).ok()?;
-
-    let mut shape = out_batch.clone();
-    shape.extend([m, n]);
-    let out = empty_device_contiguous_dtype::<CudaRuntime>(lhs.client.clone(), lhs.device.clone(), shape.into(), lhs.dtype);
-
-    let a_res = lhs.client.get_resource(lhs.handle.clone()).ok()?;
-    let b_res = rhs.client.get_resource(rhs.handle.clone()).ok()?;
-    let d_res = out.client.get_resource(out.handle.clone()).ok()?;
-    let (a_ptr, b_ptr, d_ptr) = (a_res.resource().ptr, b_res.resource().ptr, d_res.resource().ptr);
-    let stream = d_res.resource().stream;
-    if stream.is_null() {
-        return None;
-    }
     let key = PlanKey {
         dtype: dt_code,
         m: rows as u64,
@@ -237,17 +234,92 @@ fn try_matmul(lhs: &CubeTensor<CudaRuntime>, rhs: &CubeTensor<CudaRuntime>) -> O
         batch: batch_i32,
         a: lhs_view,
         b: rhs_view,
-        align: [alignment(a_ptr), alignment(b_ptr), alignment(d_ptr)],
+        // Any address is aligned to its element size: the plan every address can use.
+        align: [elem_align(dt_code); 3],
     };
-    let ok = STATE.with(|cell| {
+    // Decline here, while burn can still run the product, if cuBLASLt has no algorithm for it.
+    let supported = STATE.with(|cell| {
         let mut st = cell.borrow_mut();
-        if st.is_none() {
-            *st = ThreadState::new(lhs.device.index).ok();
-        }
-        let st = st.as_mut()?;
+        let st = state(&mut st, lhs.device.index)?;
         let handle = st.handle;
-        let plan = st.plans.entry(key).or_insert_with(|| Plan::new(handle, &key, dt, WORKSPACE_BYTES).ok());
-        let plan = plan.as_ref()?;
+        st.plans.entry(key).or_insert_with(|| Plan::new(handle, &key, dt, WORKSPACE_BYTES).ok()).as_ref().map(|_| ())
+    });
+    supported?;
+
+    let mut shape = out_batch.clone();
+    shape.extend([m, n]);
+    let out = empty_device_contiguous_dtype::<CudaRuntime>(lhs.client.clone(), lhs.device.clone(), shape.into(), lhs.dtype);
+    let device = lhs.device.index;
+    if synchronous() {
+        let a_res = lhs.client.get_resource(lhs.handle.clone()).ok()?;
+        let b_res = rhs.client.get_resource(rhs.handle.clone()).ok()?;
+        let d_res = out.client.get_resource(out.handle.clone()).ok()?;
+        let ptrs = [a_res.resource().ptr, b_res.resource().ptr, d_res.resource().ptr];
+        let launched = launch(device, key, dt, ptrs, d_res.resource().stream);
+        drop((a_res, b_res, d_res));
+        return launched.is_ok().then_some(out);
+    }
+    // The call runs on CubeCL's server thread, in order with its kernels: the caller does not wait
+    // for three resource lookups there (one blocking round trip each).
+    let bindings = [lhs.handle.clone().binding(), rhs.handle.clone().binding(), out.handle.clone().binding()];
+    lhs.client.submit_to_server(move |server, stream_id| {
+        let [a, b, d] = bindings;
+        let result = (|| {
+            let a = server.get_resource(a, stream_id).map_err(|e| format!("{e:?}"))?;
+            let b = server.get_resource(b, stream_id).map_err(|e| format!("{e:?}"))?;
+            let d = server.get_resource(d, stream_id).map_err(|e| format!("{e:?}"))?;
+            let ptrs = [a.resource().ptr, b.resource().ptr, d.resource().ptr];
+            launch(device, key, dt, ptrs, d.resource().stream)
+        })();
+        if let Err(e) = result {
+            // The output was handed out already: never silently. `counts()` reports these and
+            // `starvla-bench check` fails on any.
+            FAILED.fetch_add(1, Ordering::Relaxed);
+            eprintln!("starvla: cuBLASLt product {}x{}x{} failed on the server thread: {e}", key.m, key.k, key.n);
+        }
+    });
+    Some(out)
+}
+
+/// `STARVLA_CUBLAS_SYNC=1`: the calling thread looks the buffers up and launches (the first
+/// version, kept for comparisons).
+fn synchronous() -> bool {
+    static SYNC: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *SYNC.get_or_init(|| std::env::var("STARVLA_CUBLAS_SYNC").is_ok_and(|v| v == "1"))
+}
+
+/// log2 of the element size in bytes of dtype code `dt_code` (see [`data_type`]).
+fn elem_align(dt_code: u8) -> u8 {
+    if dt_code == 2 { 2 } else { 1 }
+}
+
+fn state(st: &mut Option<ThreadState>, device: usize) -> Option<&mut ThreadState> {
+    if st.is_none() {
+        *st = ThreadState::new(device).ok();
+    }
+    st.as_mut()
+}
+
+/// One cuBLASLt call on `stream` with this thread's handle and workspace: the plan made for the
+/// operands' actual alignment, else the element-aligned one `key` names.
+fn launch(device: usize, key: PlanKey, dt: sys::cudaDataType, ptrs: [u64; 3], stream: cudarc::driver::sys::CUstream) -> Result<(), String> {
+    if stream.is_null() {
+        return Err("the memory resource names no CUDA stream".into());
+    }
+    let [a_ptr, b_ptr, d_ptr] = ptrs;
+    STATE.with(|cell| {
+        let mut st = cell.borrow_mut();
+        let st = state(&mut st, device).ok_or("no cuBLASLt handle on this thread")?;
+        let handle = st.handle;
+        let aligned = PlanKey { align: [alignment(a_ptr), alignment(b_ptr), alignment(d_ptr)], ..key };
+        let have = st.plans.entry(aligned).or_insert_with(|| Plan::new(handle, &aligned, dt, WORKSPACE_BYTES).ok()).is_some();
+        let use_key = if have { aligned } else { key };
+        let plan = st
+            .plans
+            .entry(use_key)
+            .or_insert_with(|| Plan::new(handle, &use_key, dt, WORKSPACE_BYTES).ok())
+            .as_ref()
+            .ok_or("cuBLASLt has no algorithm for this product")?;
         let (alpha, beta) = (1.0f32, 0.0f32);
         // Row-major C[m, n] = A[m, k] B[k, n] is column-major C^T = B^T A^T: cuBLASLt's first
         // operand is rhs, its second lhs.
@@ -270,11 +342,9 @@ fn try_matmul(lhs: &CubeTensor<CudaRuntime>, rhs: &CubeTensor<CudaRuntime>) -> O
                 WORKSPACE_BYTES,
                 stream as sys::cudaStream_t,
             )
-            .ok()
         }
-    });
-    drop((a_res, b_res, d_res));
-    ok.map(|_| out)
+        .map_err(|e| format!("{e:?}"))
+    })
 }
 
 impl ThreadState {
@@ -314,7 +384,8 @@ fn layout(dt: sys::cudaDataType, rows: u64, cols: u64, ld: i64, batch: i32, stri
 impl Plan {
     fn new(handle: sys::cublasLtHandle_t, key: &PlanKey, dt: sys::cudaDataType, workspace: usize) -> Result<Self, lt::CublasError> {
         let (m, n, k) = (key.m, key.n, key.k);
-        let op = |row_major: bool| if row_major { sys::cublasOperation_t::CUBLAS_OP_N } else { sys::cublasOperation_t::CUBLAS_OP_T };
+        // cublasOperation_t (an int32): CUBLAS_OP_N = 0, CUBLAS_OP_T = 1.
+        let op = |row_major: bool| -> i32 { if row_major { 0 } else { 1 } };
         let desc = lt::create_matmul_desc(sys::cublasComputeType_t::CUBLAS_COMPUTE_32F, sys::cudaDataType::CUDA_R_32F)?;
         // cuBLASLt operand A = rhs (n x k after op), operand B = lhs (k x m after op).
         let (ta, tb) = (op(key.b.row_major), op(key.a.row_major));
@@ -323,13 +394,13 @@ impl Plan {
                 desc,
                 sys::cublasLtMatmulDescAttributes_t::CUBLASLT_MATMUL_DESC_TRANSA,
                 &ta as *const _ as *const c_void,
-                size_of::<sys::cublasOperation_t>(),
+                size_of::<i32>(),
             )?;
             lt::set_matmul_desc_attribute(
                 desc,
                 sys::cublasLtMatmulDescAttributes_t::CUBLASLT_MATMUL_DESC_TRANSB,
                 &tb as *const _ as *const c_void,
-                size_of::<sys::cublasOperation_t>(),
+                size_of::<i32>(),
             )?;
         }
         // Stored shapes (before op): a row-major [k, n] is column-major n x k; a column-major one

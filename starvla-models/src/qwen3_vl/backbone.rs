@@ -80,9 +80,11 @@ impl<B: Backend> QwenBackbone<B> {
             Precision::F32 => model,
             other => super::weights::cast_module(model, other.dtype()),
         };
+        let tokenizer = QwenTokenizer::from_dir(dir)?;
+        tokenizer.check_vision_ids(&config, dir)?;
         Ok(Self {
             processor: ImageProcessor::new(ImageProcessorConfig::from_dir(dir)?),
-            tokenizer: QwenTokenizer::from_dir(dir)?,
+            tokenizer,
             chat_template: ChatTemplate::from_dir(dir)?,
             config,
             model,
@@ -178,8 +180,15 @@ impl<B: Backend> Backbone<B> for QwenBackbone<B> {
         let batch = self.prepare_rendered(&self.user_turns(request)?)?;
         let named_positions = named_positions(&self.tokenizer, &batch, &request.named_tokens)?;
         let out = self.model.forward(&self.config, &batch, true, None)?;
+        // The action heads keep f32 parameters: a bf16 backbone hands them f32 states (its
+        // gradients flow back through the cast in bf16), so no product mixes the two dtypes.
+        let hidden_states = out
+            .hidden_states
+            .into_iter()
+            .map(|h| if h.dtype() == burn::tensor::DType::F32 { h } else { h.cast(burn::tensor::DType::F32) })
+            .collect();
         Ok(BackboneOutput {
-            hidden_states: out.hidden_states,
+            hidden_states,
             attention_mask: out.attention_mask,
             named_positions,
         })

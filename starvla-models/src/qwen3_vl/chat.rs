@@ -183,6 +183,28 @@ impl QwenTokenizer {
         })
     }
 
+    /// The snapshot's vision placeholders must be the ids `config.json` names, or no image token
+    /// of a prompt is recognised (an error naming both files, rather than a mismatch deep inside
+    /// a forward pass).
+    pub fn check_vision_ids(&self, config: &super::config::Qwen3VlConfig, dir: &Path) -> Result<()> {
+        for (token, key, want) in [
+            (IMAGE_PAD, "image_token_id", config.image_token_id),
+            ("<|vision_start|>", "vision_start_token_id", config.vision_start_token_id),
+            ("<|vision_end|>", "vision_end_token_id", config.vision_end_token_id),
+        ] {
+            if let Some(got) = self.tokenizer.token_to_id(token)
+                && got != want
+            {
+                return Err(Error::config(
+                    dir.join("tokenizer.json").display().to_string(),
+                    token,
+                    format!("has id {got}, but config.json's `{key}` is {want}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// Token ids of `text`, special tokens recognised, as HF's tokenizer call.
     pub fn encode(&self, text: &str) -> Result<Vec<u32>> {
         let enc = self

@@ -352,9 +352,11 @@ impl<B: Backend> Qwen3Vl<B> {
             Precision::F32 => model,
             other => weights::cast_module(model, other.dtype()),
         };
+        let tokenizer = QwenTokenizer::from_dir(dir)?;
+        tokenizer.check_vision_ids(&config, dir)?;
         Ok(Self {
             processor: ImageProcessor::new(ImageProcessorConfig::from_dir(dir)?),
-            tokenizer: QwenTokenizer::from_dir(dir)?,
+            tokenizer,
             chat_template: chat::ChatTemplate::from_dir(dir)?,
             config,
             model,
