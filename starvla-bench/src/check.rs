@@ -78,7 +78,11 @@ pub fn run() -> Result<Vec<Value>> {
         let lin = starvla_models::qwen3_vl::weights::cast_module(lin, dtype);
         let xin = Tensor::<AC, 3>::random([4, 33, 640], Distribution::Uniform(-1.0, 1.0), &device).cast(dtype).require_grad();
         let grads = |on: bool| {
-            if on { cublas::install(); } else { cublas::uninstall(); }
+            if on {
+                cublas::install();
+            } else {
+                cublas::uninstall();
+            }
             let y = lin.forward(xin.clone());
             let g = y.clone().cast(DType::F32).square().sum().backward();
             let gx = xin.grad(&g).expect("x grad");
@@ -89,11 +93,7 @@ pub fn run() -> Result<Vec<Value>> {
         let before = cublas::counts().0;
         let (y1, gx1, gw1) = grads(true);
         let taken = cublas::counts().0 - before;
-        for (name, e) in [
-            ("Linear forward (autodiff)", rel_err(y1, y0)),
-            ("Linear grad input", rel_err(gx1, gx0)),
-            ("Linear grad weight", rel_err(gw1, gw0)),
-        ] {
+        for (name, e) in [("Linear forward (autodiff)", rel_err(y1, y0)), ("Linear grad input", rel_err(gx1, gx0)), ("Linear grad weight", rel_err(gw1, gw0))] {
             eprintln!("[check] {dtype:?} {name:<34} rel. error {e:.2e} ({taken} cuBLASLt calls in all three)");
             out.push(json!({"bench": "check", "case": name, "dtype": format!("{dtype:?}"), "rel_err": e, "cublas_calls": taken, "ok": e <= tol}));
         }

@@ -8,9 +8,7 @@ mod check_dispatch {
     pub use crate::check::run;
     #[cfg(not(feature = "cublas"))]
     pub fn run() -> starvla_core::Result<Vec<serde_json::Value>> {
-        Err(starvla_core::Error::Unsupported(
-            "`check` compares cuBLASLt with burn's kernels: build with `--features cublas` (scripts/gpu-build.sh)".into(),
-        ))
+        Err(starvla_core::Error::Unsupported("`check` compares cuBLASLt with burn's kernels: build with `--features cublas` (scripts/gpu-build.sh)".into()))
     }
 }
 #[cfg(feature = "cublas")]
@@ -155,15 +153,17 @@ fn emit(cli: &Cli, v: &Value) -> Result<()> {
 
 fn run_on<AB: AutodiffBackend>(cli: &Cli, bf16: bool) -> Result<()>
 where
-    starvla_models::frameworks::AnyFramework<AB>:
-        burn::module::AutodiffModule<AB, InnerModule = starvla_models::frameworks::AnyFramework<AB::InnerBackend>>,
+    starvla_models::frameworks::AnyFramework<AB>: burn::module::AutodiffModule<AB, InnerModule = starvla_models::frameworks::AnyFramework<AB::InnerBackend>>,
 {
     let device = AB::Device::default();
     let size = cli.size.unwrap_or(if cli.backend == BackendChoice::Cpu { Size::Tiny } else { Size::B4 });
     let gpu = memory::gpu_name();
-    emit(cli, &serde_json::json!({"bench": "env", "gpu": gpu, "backend": std::any::type_name::<AB>(), "size": size.name(),
+    emit(
+        cli,
+        &serde_json::json!({"bench": "env", "gpu": gpu, "backend": std::any::type_name::<AB>(), "size": size.name(),
         "commit": option_env!("STARVLA_COMMIT"), "cublas": cfg!(feature = "cublas"), "bf16": bf16, "checkpointing": cli.checkpointing,
-        "qwen_config": size.config_json()}))?;
+        "qwen_config": size.config_json()}),
+    )?;
     let all = cli.command == "all";
     if cli.command == "check" || (all && cfg!(feature = "cublas")) {
         for v in check_dispatch::run()? {
@@ -174,7 +174,8 @@ where
         let c = size.config_json();
         let (t, v) = (&c["text_config"], &c["vision_config"]);
         let n = |x: &Value| x.as_u64().unwrap_or(0) as usize;
-        let (h, i, heads, kvh, hd) = (n(&t["hidden_size"]), n(&t["intermediate_size"]), n(&t["num_attention_heads"]), n(&t["num_key_value_heads"]), n(&t["head_dim"]));
+        let (h, i, heads, kvh, hd) =
+            (n(&t["hidden_size"]), n(&t["intermediate_size"]), n(&t["num_attention_heads"]), n(&t["num_key_value_heads"]), n(&t["head_dim"]));
         let shapes = gemm::projections(h, i, heads * hd, kvh * hd, n(&v["hidden_size"]), n(&v["intermediate_size"]));
         // Text tokens of a batch of 1 and of `--batch` (two 224x224 views + ~40 text tokens each).
         let per = 2 * (cli.side / 32) * (cli.side / 32) + 40;

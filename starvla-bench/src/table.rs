@@ -29,7 +29,10 @@ pub fn render(ours: &Path, torch: &Path) -> Result<String> {
     let env = |rows: &[Value]| rows.iter().find(|r| r["bench"] == "env").cloned().unwrap_or(Value::Null);
     let mut s = String::new();
     let _ = writeln!(s, "ours: {} ({}); torch: {} ({})", env(&ours)["gpu"], env(&ours)["backend"], env(&torch)["gpu"], env(&torch)["torch"]);
-    let _ = writeln!(s, "\n| framework | batch | ours samples/s | torch samples/s | ratio | ours peak MiB | torch peak MiB | ours predict ms (b1/b8) | torch predict ms (b1/b8) | ratio b1 |");
+    let _ = writeln!(
+        s,
+        "\n| framework | batch | ours samples/s | torch samples/s | ratio | ours peak MiB | torch peak MiB | ours predict ms (b1/b8) | torch predict ms (b1/b8) | ratio b1 |"
+    );
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
     // Each attempt of ours: its plan row and, when it finished, its result row (a plan with no
     // result is a run that died, e.g. out of GPU memory: its log says why).

@@ -109,7 +109,8 @@ fn head_json(cfg: &starvla_core::config::TrainConfig, hidden: usize, layers: usi
         "QwenOFT" => json!({"type": "oft", "input_dim": hidden, "hidden_dim": am.action_hidden_dim.unwrap_or(2 * hidden),
                            "action_dim": am.padded_action_dim(), "horizon": am.horizon_or(8), "num_blocks": 2}),
         "QwenGR00T" | "QwenPI" => {
-            let h = if cfg.framework.name == "QwenGR00T" { gr00t_head_config(cfg, hidden)? } else { pi_head_config(cfg, hidden, layers, PiVariant::Layerwise)? };
+            let h =
+                if cfg.framework.name == "QwenGR00T" { gr00t_head_config(cfg, hidden)? } else { pi_head_config(cfg, hidden, layers, PiVariant::Layerwise)? };
             json!({"type": if cfg.framework.name == "QwenGR00T" { "gr00t" } else { "pi" },
                    "heads": h.dit.num_attention_heads, "head_dim": h.dit.attention_head_dim, "layers": h.dit.num_layers,
                    "output_dim": h.dit.output_dim, "cross_attention_dim": h.dit.cross_attention_dim,

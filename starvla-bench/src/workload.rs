@@ -148,9 +148,16 @@ pub fn tiny_head_overrides(framework: &str) -> Vec<String> {
     let dit = "--framework.action_model.diffusion_model_cfg";
     let v: Vec<String> = match framework {
         "QwenGR00T" => vec![
-            format!("{dit}.num_attention_heads"), "2".into(), format!("{dit}.attention_head_dim"), "16".into(),
-            format!("{dit}.num_layers"), "2".into(), format!("{dit}.output_dim"), "32".into(),
-            "--framework.action_model.hidden_size".into(), "32".into(),
+            format!("{dit}.num_attention_heads"),
+            "2".into(),
+            format!("{dit}.attention_head_dim"),
+            "16".into(),
+            format!("{dit}.num_layers"),
+            "2".into(),
+            format!("{dit}.output_dim"),
+            "32".into(),
+            "--framework.action_model.hidden_size".into(),
+            "32".into(),
         ],
         "QwenPI" => vec![format!("{dit}.attention_head_dim"), "16".into(), "--framework.action_model.hidden_size".into(), "32".into()],
         "QwenOFT" => vec!["--framework.action_model.action_hidden_dim".into(), "64".into()],

@@ -6,16 +6,13 @@ use std::process::Command;
 fn bench(args: &[&str]) -> Vec<serde_json::Value> {
     let out = Command::new(env!("CARGO_BIN_EXE_starvla-bench")).args(args).output().expect("run starvla-bench");
     assert!(out.status.success(), "starvla-bench {args:?} failed:\n{}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}")))
-        .collect()
+    String::from_utf8(out.stdout).unwrap().lines().map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}"))).collect()
 }
 
 #[test]
 fn every_framework_trains_and_answers_on_the_tiny_model() {
-    let rows = bench(&["vla", "--backend", "cpu", "--size", "tiny", "--batch", "2", "--steps", "2", "--warmup", "1", "--infer-runs", "1", "--infer-batches", "1,2"]);
+    let rows =
+        bench(&["vla", "--backend", "cpu", "--size", "tiny", "--batch", "2", "--steps", "2", "--warmup", "1", "--infer-runs", "1", "--infer-batches", "1,2"]);
     let env = &rows[0];
     assert_eq!(env["bench"], "env");
     assert_eq!(env["qwen_config"]["text_config"]["hidden_size"], 64);

@@ -24,11 +24,7 @@ pub struct BackboneRequest<'a> {
 impl<'a> BackboneRequest<'a> {
     /// A request that adds nothing to the prompts.
     pub fn plain(examples: &'a [Example]) -> Self {
-        Self {
-            examples,
-            prompt_suffixes: vec![String::new(); examples.len()],
-            named_tokens: Vec::new(),
-        }
+        Self { examples, prompt_suffixes: vec![String::new(); examples.len()], named_tokens: Vec::new() }
     }
 }
 
@@ -54,18 +50,14 @@ impl<B: Backend> BackboneOutput<B> {
     pub fn last_layers(&self, n: usize) -> Result<&[Tensor<B, 3>]> {
         let layers = self.hidden_states.len().saturating_sub(1);
         if n > layers {
-            return Err(Error::Input(format!(
-                "asked for the last {n} layers of a backbone with {layers}"
-            )));
+            return Err(Error::Input(format!("asked for the last {n} layers of a backbone with {layers}")));
         }
         Ok(&self.hidden_states[self.hidden_states.len() - n..])
     }
 
     /// Positions of `token` per example, or an error naming it.
     pub fn positions(&self, token: &str) -> Result<&Vec<Vec<usize>>> {
-        self.named_positions
-            .get(token)
-            .ok_or_else(|| Error::Input(format!("backbone output has no positions for `{token}`")))
+        self.named_positions.get(token).ok_or_else(|| Error::Input(format!("backbone output has no positions for `{token}`")))
     }
 }
 
@@ -83,8 +75,6 @@ pub trait Backbone<B: Backend> {
     /// Causal-LM loss over chat samples (labels on loss-carrying segments only), for VLM
     /// co-training. Backbones without a language-model head say so.
     fn lm_loss(&self, _conversations: &[crate::conversation::Conversation]) -> Result<Tensor<B, 1>> {
-        Err(Error::Unsupported(
-            "this backbone has no language-model head: VLM co-training (datasets.vlm_data) needs a Qwen-VL backbone".into(),
-        ))
+        Err(Error::Unsupported("this backbone has no language-model head: VLM co-training (datasets.vlm_data) needs a Qwen-VL backbone".into()))
     }
 }

@@ -58,10 +58,7 @@ impl RunDir {
     pub fn open(root: impl Into<PathBuf>) -> Result<Self> {
         let root = root.into();
         if !root.join("checkpoints").is_dir() {
-            return Err(Error::Checkpoint {
-                file: root.display().to_string(),
-                message: "not a starvla run directory (no checkpoints/)".into(),
-            });
+            return Err(Error::Checkpoint { file: root.display().to_string(), message: "not a starvla run directory (no checkpoints/)".into() });
         }
         Ok(Self { root })
     }
@@ -75,9 +72,7 @@ impl RunDir {
     }
 
     pub fn state_tensors_path(&self, step: u64) -> PathBuf {
-        self.root
-            .join("checkpoints")
-            .join(format!("steps_{step}_train_state.safetensors"))
+        self.root.join("checkpoints").join(format!("steps_{step}_train_state.safetensors"))
     }
 
     pub fn state_meta_path(&self, step: u64) -> PathBuf {
@@ -112,32 +107,18 @@ impl RunDir {
     }
 
     /// Saves the checkpoint of `step`: weights, then resume state, then the summary line.
-    pub fn save_checkpoint(
-        &self,
-        step: u64,
-        model: &BTreeMap<String, HostTensor>,
-        state: Option<&TrainState>,
-    ) -> Result<()> {
-        let meta = std::collections::HashMap::from([
-            ("format".to_string(), "pt".to_string()),
-            ("starvla_step".to_string(), step.to_string()),
-        ]);
+    pub fn save_checkpoint(&self, step: u64, model: &BTreeMap<String, HostTensor>, state: Option<&TrainState>) -> Result<()> {
+        let meta = std::collections::HashMap::from([("format".to_string(), "pt".to_string()), ("starvla_step".to_string(), step.to_string())]);
         write_atomic(&self.model_path(step), &to_safetensors_bytes(model, Some(meta))?)?;
         if let Some(state) = state {
-            write_atomic(
-                &self.state_tensors_path(step),
-                &to_safetensors_bytes(&state.tensors, None)?,
-            )?;
+            write_atomic(&self.state_tensors_path(step), &to_safetensors_bytes(&state.tensors, None)?)?;
             let json = serde_json::to_vec_pretty(&state.meta).expect("json");
             write_atomic(&self.state_meta_path(step), &json)?;
         }
         let mut lines = self.summary()?;
         lines.retain(|l| l.steps != step);
         lines.push(SummaryLine { steps: step });
-        let text: String = lines
-            .iter()
-            .map(|l| serde_json::to_string(l).expect("json") + "\n")
-            .collect();
+        let text: String = lines.iter().map(|l| serde_json::to_string(l).expect("json") + "\n").collect();
         write_atomic(&self.summary_path(), text.as_bytes())
     }
 
@@ -152,23 +133,13 @@ impl RunDir {
         text.lines()
             .enumerate()
             .filter(|(_, l)| !l.trim().is_empty())
-            .map(|(i, l)| {
-                serde_json::from_str(l).map_err(|e| Error::Parse {
-                    file: format!("{}:{}", path.display(), i + 1),
-                    message: e.to_string(),
-                })
-            })
+            .map(|(i, l)| serde_json::from_str(l).map_err(|e| Error::Parse { file: format!("{}:{}", path.display(), i + 1), message: e.to_string() }))
             .collect()
     }
 
     /// The newest completed checkpoint step whose weights exist.
     pub fn latest_step(&self) -> Result<Option<u64>> {
-        Ok(self
-            .summary()?
-            .iter()
-            .map(|l| l.steps)
-            .filter(|&s| self.model_path(s).is_file())
-            .max())
+        Ok(self.summary()?.iter().map(|l| l.steps).filter(|&s| self.model_path(s).is_file()).max())
     }
 
     /// The weights of `step`.
@@ -181,15 +152,9 @@ impl RunDir {
         let tensors_path = self.state_tensors_path(step);
         let meta_path = self.state_meta_path(step);
         let src = TensorSource::from_file(&tensors_path)?;
-        let tensors = src
-            .names()
-            .map(|n| (n.to_string(), src.get(n).unwrap().clone()))
-            .collect();
+        let tensors = src.names().map(|n| (n.to_string(), src.get(n).unwrap().clone())).collect();
         let text = std::fs::read(&meta_path).map_err(|e| Error::io(&meta_path, e))?;
-        let meta = serde_json::from_slice(&text).map_err(|e| Error::Parse {
-            file: meta_path.display().to_string(),
-            message: e.to_string(),
-        })?;
+        let meta = serde_json::from_slice(&text).map_err(|e| Error::Parse { file: meta_path.display().to_string(), message: e.to_string() })?;
         Ok(TrainState { tensors, meta })
     }
 }
@@ -200,15 +165,10 @@ pub fn resolve_weights(path: &Path) -> Result<PathBuf> {
     if path.is_file() {
         return Ok(path.to_path_buf());
     }
-    let run = if path.file_name().is_some_and(|n| n == "checkpoints") {
-        path.parent().unwrap_or(path).to_path_buf()
-    } else {
-        path.to_path_buf()
-    };
+    let run = if path.file_name().is_some_and(|n| n == "checkpoints") { path.parent().unwrap_or(path).to_path_buf() } else { path.to_path_buf() };
     let dir = RunDir::open(&run)?;
-    let step = dir.latest_step()?.ok_or_else(|| Error::Checkpoint {
-        file: run.display().to_string(),
-        message: "the run has no completed checkpoint (summary.jsonl is empty)".into(),
-    })?;
+    let step = dir
+        .latest_step()?
+        .ok_or_else(|| Error::Checkpoint { file: run.display().to_string(), message: "the run has no completed checkpoint (summary.jsonl is empty)".into() })?;
     Ok(dir.model_path(step))
 }

@@ -18,11 +18,7 @@ pub enum Error {
     },
     /// A configuration value is missing, malformed or unknown. `key` is the full dotted path.
     #[error("config {file}: `{key}`: {message}")]
-    Config {
-        file: String,
-        key: String,
-        message: String,
-    },
+    Config { file: String, key: String, message: String },
     /// A JSON/YAML document could not be parsed at all.
     #[error("{file}: {message}")]
     Parse { file: String, message: String },
@@ -31,11 +27,7 @@ pub enum Error {
     Input(String),
     /// A name (framework, head, backbone, normaliser, embodiment) is not registered.
     #[error("unknown {kind} `{name}`; known: {known}")]
-    Unknown {
-        kind: &'static str,
-        name: String,
-        known: String,
-    },
+    Unknown { kind: &'static str, name: String, known: String },
     /// Checkpoint tensors do not match the model.
     #[error("{file}: {message}")]
     Checkpoint { file: String, message: String },
@@ -50,18 +42,11 @@ pub enum Error {
 impl Error {
     /// An I/O error at `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io {
-            path: path.into(),
-            source,
-        }
+        Error::Io { path: path.into(), source }
     }
 
     /// A configuration error at the dotted `key` of `file`.
     pub fn config(file: impl Into<String>, key: impl Into<String>, message: impl Into<String>) -> Self {
-        Error::Config {
-            file: file.into(),
-            key: key.into(),
-            message: message.into(),
-        }
+        Error::Config { file: file.into(), key: key.into(), message: message.into() }
     }
 }

@@ -26,11 +26,7 @@ impl RgbImage {
             return Err(Error::Input(format!("image of size {width}x{height} is empty")));
         }
         if data.len() != width * height * 3 {
-            return Err(Error::Input(format!(
-                "image {width}x{height}x3 needs {} bytes, got {}",
-                width * height * 3,
-                data.len()
-            )));
+            return Err(Error::Input(format!("image {width}x{height}x3 needs {} bytes, got {}", width * height * 3, data.len())));
         }
         Ok(Self { width, height, data })
     }
@@ -77,11 +73,7 @@ impl Matrix {
     /// Wraps row-major data; fails when the length does not match.
     pub fn new(rows: usize, cols: usize, data: Vec<f32>) -> Result<Self> {
         if data.len() != rows * cols {
-            return Err(Error::Input(format!(
-                "matrix [{rows}, {cols}] needs {} values, got {}",
-                rows * cols,
-                data.len()
-            )));
+            return Err(Error::Input(format!("matrix [{rows}, {cols}] needs {} values, got {}", rows * cols, data.len())));
         }
         Ok(Self { rows, cols, data })
     }
@@ -90,24 +82,13 @@ impl Matrix {
     pub fn from_rows(rows: &[Vec<f32>]) -> Result<Self> {
         let cols = rows.first().map_or(0, |r| r.len());
         if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != cols) {
-            return Err(Error::Input(format!(
-                "row {i} has {} values, row 0 has {cols}",
-                r.len()
-            )));
+            return Err(Error::Input(format!("row {i} has {} values, row 0 has {cols}", r.len())));
         }
-        Ok(Self {
-            rows: rows.len(),
-            cols,
-            data: rows.concat(),
-        })
+        Ok(Self { rows: rows.len(), cols, data: rows.concat() })
     }
 
     pub fn zeros(rows: usize, cols: usize) -> Self {
-        Self {
-            rows,
-            cols,
-            data: vec![0.0; rows * cols],
-        }
+        Self { rows, cols, data: vec![0.0; rows * cols] }
     }
 
     pub fn rows(&self) -> usize {
@@ -150,10 +131,7 @@ impl Matrix {
     /// Cross-embodiment batches pad every action to one width and let the loss honour the mask.
     pub fn pad_cols(&self, cols: usize, value: f32) -> Result<(Matrix, Vec<bool>)> {
         if cols < self.cols {
-            return Err(Error::Input(format!(
-                "cannot pad {} columns down to {cols}",
-                self.cols
-            )));
+            return Err(Error::Input(format!("cannot pad {} columns down to {cols}", self.cols)));
         }
         let mut out = Matrix::zeros(self.rows, cols);
         for r in 0..self.rows {
@@ -187,14 +165,7 @@ pub struct Example {
 impl Example {
     /// An inference example: images and instruction only.
     pub fn new(images: Vec<RgbImage>, instruction: impl Into<String>) -> Self {
-        Self {
-            images,
-            instruction: instruction.into(),
-            state: None,
-            action: None,
-            action_mask: None,
-            robot_tag: String::new(),
-        }
+        Self { images, instruction: instruction.into(), state: None, action: None, action_mask: None, robot_tag: String::new() }
     }
 
     pub fn with_state(mut self, state: Matrix) -> Self {
@@ -214,9 +185,7 @@ impl Example {
 
     /// The action chunk, or an error naming the example when a training example lacks it.
     pub fn require_action(&self, index: usize) -> Result<&Matrix> {
-        self.action
-            .as_ref()
-            .ok_or_else(|| Error::Input(format!("example {index} has no `action` (needed for training)")))
+        self.action.as_ref().ok_or_else(|| Error::Input(format!("example {index} has no `action` (needed for training)")))
     }
 
     /// Checks internal consistency: non-empty images, state `[1, D]`, mask length.
@@ -227,19 +196,12 @@ impl Example {
         if let Some(state) = &self.state
             && state.rows() != 1
         {
-            return Err(Error::Input(format!(
-                "example {index}: `state` must be [1, D], got {:?}",
-                state.shape()
-            )));
+            return Err(Error::Input(format!("example {index}: `state` must be [1, D], got {:?}", state.shape())));
         }
         if let (Some(mask), Some(action)) = (&self.action_mask, &self.action)
             && mask.len() != action.cols()
         {
-            return Err(Error::Input(format!(
-                "example {index}: action mask has {} entries, action has {} dims",
-                mask.len(),
-                action.cols()
-            )));
+            return Err(Error::Input(format!("example {index}: action mask has {} entries, action has {} dims", mask.len(), action.cols())));
         }
         Ok(())
     }
@@ -253,26 +215,14 @@ pub fn validate_batch(examples: &[Example]) -> Result<()> {
     for (i, ex) in examples.iter().enumerate() {
         ex.validate(i)?;
         if ex.images.len() != first.images.len() {
-            return Err(Error::Input(format!(
-                "example {i} has {} images, example 0 has {}",
-                ex.images.len(),
-                first.images.len()
-            )));
+            return Err(Error::Input(format!("example {i} has {} images, example 0 has {}", ex.images.len(), first.images.len())));
         }
         let shape = |m: &Option<Matrix>| m.as_ref().map(|m| m.shape());
         if shape(&ex.state) != shape(&first.state) {
-            return Err(Error::Input(format!(
-                "example {i} state shape {:?} differs from example 0's {:?}",
-                shape(&ex.state),
-                shape(&first.state)
-            )));
+            return Err(Error::Input(format!("example {i} state shape {:?} differs from example 0's {:?}", shape(&ex.state), shape(&first.state))));
         }
         if shape(&ex.action) != shape(&first.action) {
-            return Err(Error::Input(format!(
-                "example {i} action shape {:?} differs from example 0's {:?}",
-                shape(&ex.action),
-                shape(&first.action)
-            )));
+            return Err(Error::Input(format!("example {i} action shape {:?} differs from example 0's {:?}", shape(&ex.action), shape(&first.action))));
         }
     }
     Ok(())

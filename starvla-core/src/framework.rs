@@ -18,9 +18,7 @@ pub struct Losses<B: Backend> {
 
 impl<B: Backend> Default for Losses<B> {
     fn default() -> Self {
-        Self {
-            entries: BTreeMap::new(),
-        }
+        Self { entries: BTreeMap::new() }
     }
 }
 
@@ -47,8 +45,7 @@ impl<B: Backend> Losses<B> {
 
     /// The action loss, or an error when the framework did not produce one.
     pub fn action_loss(&self) -> Result<&Tensor<B, 1>> {
-        self.get(Self::ACTION)
-            .ok_or_else(|| Error::Input("framework returned no `action_loss`".into()))
+        self.get(Self::ACTION).ok_or_else(|| Error::Input("framework returned no `action_loss`".into()))
     }
 
     pub fn names(&self) -> impl Iterator<Item = &str> {
@@ -79,10 +76,7 @@ impl<B: Backend> Losses<B> {
 
     /// Host values for logging.
     pub fn to_scalars(&self) -> BTreeMap<String, f64> {
-        self.entries
-            .iter()
-            .map(|(k, v)| (k.clone(), v.clone().into_scalar_f64()))
-            .collect()
+        self.entries.iter().map(|(k, v)| (k.clone(), v.clone().into_scalar_f64())).collect()
     }
 }
 

@@ -39,9 +39,7 @@ impl<B: Backend> ActionBatch<B> {
                 None => ex.action_mask.as_ref().map_or(action_dim, |m| m.len()),
             };
             if real_dims > action_dim {
-                return Err(Error::Input(format!(
-                    "example {i}: action has {real_dims} dims, the model has {action_dim}"
-                )));
+                return Err(Error::Input(format!("example {i}: action has {real_dims} dims, the model has {action_dim}")));
             }
             let ex_mask: Vec<bool> = match &ex.action_mask {
                 Some(m) => {
@@ -55,10 +53,7 @@ impl<B: Backend> ActionBatch<B> {
             if need_actions {
                 let a = ex.require_action(i)?;
                 if a.rows() != horizon {
-                    return Err(Error::Input(format!(
-                        "example {i}: action chunk has {} steps, the model predicts {horizon}",
-                        a.rows()
-                    )));
+                    return Err(Error::Input(format!("example {i}: action chunk has {} steps, the model predicts {horizon}", a.rows())));
                 }
                 let (padded, _) = a.pad_cols(action_dim, 0.0)?;
                 actions.extend_from_slice(padded.as_slice());
@@ -68,15 +63,9 @@ impl<B: Backend> ActionBatch<B> {
             Some(ds) => {
                 let mut s = Vec::with_capacity(b * ds);
                 for (i, ex) in examples.iter().enumerate() {
-                    let st = ex.state.as_ref().ok_or_else(|| {
-                        Error::Input(format!("example {i} has no `state`, the model needs one"))
-                    })?;
-                    let (padded, _) = st.pad_cols(ds, 0.0).map_err(|_| {
-                        Error::Input(format!(
-                            "example {i}: state has {} dims, the model has {ds}",
-                            st.cols()
-                        ))
-                    })?;
+                    let st = ex.state.as_ref().ok_or_else(|| Error::Input(format!("example {i} has no `state`, the model needs one")))?;
+                    let (padded, _) =
+                        st.pad_cols(ds, 0.0).map_err(|_| Error::Input(format!("example {i}: state has {} dims, the model has {ds}", st.cols())))?;
                     s.extend_from_slice(padded.as_slice());
                 }
                 Some(Tensor::from_data(TensorData::new(s, [b, 1, ds]), device))
@@ -84,8 +73,7 @@ impl<B: Backend> ActionBatch<B> {
             None => None,
         };
         Ok(Self {
-            actions: need_actions
-                .then(|| Tensor::from_data(TensorData::new(actions, [b, horizon, action_dim]), device)),
+            actions: need_actions.then(|| Tensor::from_data(TensorData::new(actions, [b, horizon, action_dim]), device)),
             action_mask: Tensor::from_data(TensorData::new(mask, [b, 1, action_dim]), device),
             state,
         })
@@ -93,9 +81,7 @@ impl<B: Backend> ActionBatch<B> {
 
     /// The targets, or an error when the batch was built for inference.
     pub fn require_actions(&self) -> Result<&Tensor<B, 3>> {
-        self.actions
-            .as_ref()
-            .ok_or_else(|| Error::Input("training needs action targets".into()))
+        self.actions.as_ref().ok_or_else(|| Error::Input("training needs action targets".into()))
     }
 }
 
@@ -120,12 +106,7 @@ pub trait ActionHead<B: Backend> {
 
 /// Mean of `|pred - target|` (or squared) over real dimensions only: the masked losses every
 /// head uses so that padded action dimensions never contribute.
-pub fn masked_mean_error<B: Backend>(
-    pred: Tensor<B, 3>,
-    target: Tensor<B, 3>,
-    mask: Tensor<B, 3>,
-    squared: bool,
-) -> Tensor<B, 1> {
+pub fn masked_mean_error<B: Backend>(pred: Tensor<B, 3>, target: Tensor<B, 3>, mask: Tensor<B, 3>, squared: bool) -> Tensor<B, 1> {
     let [_, t, _] = pred.dims();
     let diff = pred - target;
     let err = if squared { diff.clone() * diff } else { diff.abs() };

@@ -44,8 +44,8 @@ pub mod statistics;
 pub mod tensor_io;
 
 pub use backbone::{Backbone, BackboneOutput, BackboneRequest};
-pub use error::{Error, Result};
 pub use conversation::Conversation;
+pub use error::{Error, Result};
 pub use example::{Example, Matrix, RgbImage};
 pub use framework::{Framework, Losses};
 pub use head::ActionHead;

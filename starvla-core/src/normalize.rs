@@ -40,14 +40,7 @@ pub enum NormMode {
 }
 
 impl NormMode {
-    pub const ALL: [NormMode; 6] = [
-        NormMode::Q99,
-        NormMode::MinMax,
-        NormMode::MeanStd,
-        NormMode::Scale,
-        NormMode::Binary,
-        NormMode::Identity,
-    ];
+    pub const ALL: [NormMode; 6] = [NormMode::Q99, NormMode::MinMax, NormMode::MeanStd, NormMode::Scale, NormMode::Binary, NormMode::Identity];
 
     pub fn as_str(self) -> &'static str {
         match self {
@@ -70,14 +63,11 @@ impl fmt::Display for NormMode {
 impl FromStr for NormMode {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        NormMode::ALL
-            .into_iter()
-            .find(|m| m.as_str() == s)
-            .ok_or_else(|| Error::Unknown {
-                kind: "normalisation mode",
-                name: s.to_string(),
-                known: NormMode::ALL.map(|m| m.as_str()).join(", "),
-            })
+        NormMode::ALL.into_iter().find(|m| m.as_str() == s).ok_or_else(|| Error::Unknown {
+            kind: "normalisation mode",
+            name: s.to_string(),
+            known: NormMode::ALL.map(|m| m.as_str()).join(", "),
+        })
     }
 }
 
@@ -85,7 +75,11 @@ impl FromStr for NormMode {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum DimNorm {
     /// `y = (x - offset) / scale` (optionally clamped), `x = y * scale + offset`.
-    Affine { offset: f64, scale: f64, clip: Option<f64> },
+    Affine {
+        offset: f64,
+        scale: f64,
+        clip: Option<f64>,
+    },
     /// `y = x > 0.5`.
     Binary,
     Identity,
@@ -135,11 +129,7 @@ impl KeyNormalizer {
     /// One mode per dimension (e.g. `min_max` on xyz/rpy and `binary` on the gripper).
     pub fn per_dim(modes: &[NormMode], stats: &KeyStats) -> Result<Self> {
         if modes.len() != stats.dim() {
-            return Err(Error::Statistics(format!(
-                "{} normalisation modes for {} dimensions",
-                modes.len(),
-                stats.dim()
-            )));
+            return Err(Error::Statistics(format!("{} normalisation modes for {} dimensions", modes.len(), stats.dim())));
         }
         let mask = stats.mask_or_all();
         let dims = modes
@@ -150,26 +140,12 @@ impl KeyNormalizer {
                     return DimNorm::Identity;
                 }
                 match mode {
-                    NormMode::Q99 => DimNorm::Affine {
-                        offset: (stats.q99[j] + stats.q01[j]) / 2.0,
-                        scale: (stats.q99[j] - stats.q01[j]) / 2.0,
-                        clip: Some(Q99_CLIP),
-                    },
-                    NormMode::MinMax => DimNorm::Affine {
-                        offset: (stats.max[j] + stats.min[j]) / 2.0,
-                        scale: (stats.max[j] - stats.min[j]) / 2.0,
-                        clip: None,
-                    },
-                    NormMode::MeanStd => DimNorm::Affine {
-                        offset: stats.mean[j],
-                        scale: stats.std[j],
-                        clip: None,
-                    },
-                    NormMode::Scale => DimNorm::Affine {
-                        offset: 0.0,
-                        scale: stats.min[j].abs().max(stats.max[j].abs()),
-                        clip: None,
-                    },
+                    NormMode::Q99 => {
+                        DimNorm::Affine { offset: (stats.q99[j] + stats.q01[j]) / 2.0, scale: (stats.q99[j] - stats.q01[j]) / 2.0, clip: Some(Q99_CLIP) }
+                    }
+                    NormMode::MinMax => DimNorm::Affine { offset: (stats.max[j] + stats.min[j]) / 2.0, scale: (stats.max[j] - stats.min[j]) / 2.0, clip: None },
+                    NormMode::MeanStd => DimNorm::Affine { offset: stats.mean[j], scale: stats.std[j], clip: None },
+                    NormMode::Scale => DimNorm::Affine { offset: 0.0, scale: stats.min[j].abs().max(stats.max[j].abs()), clip: None },
                     NormMode::Binary => DimNorm::Binary,
                     NormMode::Identity => DimNorm::Identity,
                 }
@@ -184,11 +160,7 @@ impl KeyNormalizer {
 
     fn check(&self, m: &Matrix) -> Result<()> {
         if m.cols() != self.dims.len() {
-            return Err(Error::Input(format!(
-                "normaliser has {} dimensions, data has {}",
-                self.dims.len(),
-                m.cols()
-            )));
+            return Err(Error::Input(format!("normaliser has {} dimensions, data has {}", self.dims.len(), m.cols())));
         }
         Ok(())
     }
@@ -227,11 +199,7 @@ impl Normalizer {
     pub fn new(stats: &EmbodimentStats, action_mode: NormMode, state_mode: NormMode) -> Result<Self> {
         Ok(Self {
             action: KeyNormalizer::new(action_mode, &stats.action)?,
-            state: stats
-                .state
-                .as_ref()
-                .map(|s| KeyNormalizer::new(state_mode, s))
-                .transpose()?,
+            state: stats.state.as_ref().map(|s| KeyNormalizer::new(state_mode, s)).transpose()?,
         })
     }
 }

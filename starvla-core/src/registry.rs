@@ -13,11 +13,7 @@ pub struct Registry<T> {
 impl<T> Registry<T> {
     /// An empty registry of `kind` (used in error messages: "unknown framework `X`").
     pub fn new(kind: &'static str) -> Self {
-        Self {
-            kind,
-            entries: Vec::new(),
-            aliases: Vec::new(),
-        }
+        Self { kind, entries: Vec::new(), aliases: Vec::new() }
     }
 
     /// Adds an entry; a second entry of the same name replaces the first.
@@ -36,30 +32,17 @@ impl<T> Registry<T> {
 
     /// The entry called `name` (or an alias of it).
     pub fn get(&self, name: &str) -> Result<&T> {
-        let resolved = self
-            .aliases
-            .iter()
-            .find(|(a, _)| a == name)
-            .map_or(name, |(_, t)| t.as_str());
-        self.entries
-            .iter()
-            .find(|(n, _)| n == resolved)
-            .map(|(_, e)| e)
-            .ok_or_else(|| Error::Unknown {
-                kind: self.kind,
-                name: name.to_string(),
-                known: self.names().join(", "),
-            })
+        let resolved = self.aliases.iter().find(|(a, _)| a == name).map_or(name, |(_, t)| t.as_str());
+        self.entries.iter().find(|(n, _)| n == resolved).map(|(_, e)| e).ok_or_else(|| Error::Unknown {
+            kind: self.kind,
+            name: name.to_string(),
+            known: self.names().join(", "),
+        })
     }
 
     /// Registered names and aliases, sorted.
     pub fn names(&self) -> Vec<String> {
-        let mut names: Vec<String> = self
-            .entries
-            .iter()
-            .map(|(n, _)| n.clone())
-            .chain(self.aliases.iter().map(|(a, _)| a.clone()))
-            .collect();
+        let mut names: Vec<String> = self.entries.iter().map(|(n, _)| n.clone()).chain(self.aliases.iter().map(|(a, _)| a.clone())).collect();
         names.sort();
         names
     }
@@ -71,10 +54,7 @@ mod tests {
 
     #[test]
     fn resolves_names_and_aliases_and_lists_known_on_error() {
-        let r = Registry::new("framework")
-            .register("QwenPI", 1)
-            .register("QwenOFT", 2)
-            .alias("QwenFM", "QwenPI");
+        let r = Registry::new("framework").register("QwenPI", 1).register("QwenOFT", 2).alias("QwenFM", "QwenPI");
         assert_eq!(*r.get("QwenPI").unwrap(), 1);
         assert_eq!(*r.get("QwenFM").unwrap(), 1);
         let err = r.get("QwenXYZ").unwrap_err().to_string();

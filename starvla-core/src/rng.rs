@@ -28,11 +28,8 @@ impl SplitMix64 {
 
     /// Seeded from the backend's global RNG (`B::seed`), so a seeded run draws the same stream.
     pub fn from_backend<B: Backend>(device: &B::Device) -> Self {
-        let draws = Tensor::<B, 1>::random([2], Distribution::Uniform(0.0, 16_777_216.0), device)
-            .into_data()
-            .convert::<f64>()
-            .to_vec::<f64>()
-            .unwrap_or_default();
+        let draws =
+            Tensor::<B, 1>::random([2], Distribution::Uniform(0.0, 16_777_216.0), device).into_data().convert::<f64>().to_vec::<f64>().unwrap_or_default();
         let hi = draws.first().copied().unwrap_or(0.0) as u64;
         let lo = draws.get(1).copied().unwrap_or(0.0) as u64;
         Self((hi << 24) ^ lo ^ 0x9E37_79B9_7F4A_7C15)

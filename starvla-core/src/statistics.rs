@@ -43,27 +43,17 @@ impl KeyStats {
     /// Checks that every vector has the same length; `what` names the key in errors.
     pub fn validate(&self, what: &str) -> Result<()> {
         let d = self.dim();
-        let fields: [(&str, usize); 5] = [
-            ("std", self.std.len()),
-            ("max", self.max.len()),
-            ("min", self.min.len()),
-            ("q01", self.q01.len()),
-            ("q99", self.q99.len()),
-        ];
+        let fields: [(&str, usize); 5] =
+            [("std", self.std.len()), ("max", self.max.len()), ("min", self.min.len()), ("q01", self.q01.len()), ("q99", self.q99.len())];
         for (name, len) in fields {
             if len != d {
-                return Err(Error::Statistics(format!(
-                    "{what}.{name} has {len} values, {what}.mean has {d}"
-                )));
+                return Err(Error::Statistics(format!("{what}.{name} has {len} values, {what}.mean has {d}")));
             }
         }
         if let Some(m) = &self.mask
             && m.len() != d
         {
-            return Err(Error::Statistics(format!(
-                "{what}.mask has {} values, {what}.mean has {d}",
-                m.len()
-            )));
+            return Err(Error::Statistics(format!("{what}.mask has {} values, {what}.mean has {d}", m.len())));
         }
         Ok(())
     }
@@ -97,20 +87,12 @@ impl DatasetStatistics {
     /// Parses the JSON text of a statistics file; `file` names it in errors.
     pub fn from_json_str(text: &str, file: &str) -> Result<Self> {
         let de = &mut serde_json::Deserializer::from_str(text);
-        let stats: Self = serde_path_to_error::deserialize(de).map_err(|e| Error::Parse {
-            file: file.to_string(),
-            message: format!("at `{}`: {}", e.path(), e.inner()),
-        })?;
+        let stats: Self =
+            serde_path_to_error::deserialize(de).map_err(|e| Error::Parse { file: file.to_string(), message: format!("at `{}`: {}", e.path(), e.inner()) })?;
         for (tag, s) in &stats.tags {
-            s.action.validate(&format!("{tag}.action")).map_err(|e| Error::Parse {
-                file: file.to_string(),
-                message: e.to_string(),
-            })?;
+            s.action.validate(&format!("{tag}.action")).map_err(|e| Error::Parse { file: file.to_string(), message: e.to_string() })?;
             if let Some(st) = &s.state {
-                st.validate(&format!("{tag}.state")).map_err(|e| Error::Parse {
-                    file: file.to_string(),
-                    message: e.to_string(),
-                })?;
+                st.validate(&format!("{tag}.state")).map_err(|e| Error::Parse { file: file.to_string(), message: e.to_string() })?;
             }
         }
         Ok(stats)
@@ -157,42 +139,22 @@ pub fn merge_key_stats(parts: &[(&KeyStats, u64)]) -> Result<KeyStats> {
     let d = first.dim();
     for (i, (p, _)) in parts.iter().enumerate() {
         if p.dim() != d {
-            return Err(Error::Statistics(format!(
-                "dataset {i} has {} dims, dataset 0 has {d}",
-                p.dim()
-            )));
+            return Err(Error::Statistics(format!("dataset {i} has {} dims, dataset 0 has {d}", p.dim())));
         }
         if p.mask_or_all() != first.mask_or_all() {
-            return Err(Error::Statistics(format!(
-                "dataset {i} masks different dimensions than dataset 0"
-            )));
+            return Err(Error::Statistics(format!("dataset {i} masks different dimensions than dataset 0")));
         }
     }
     let total: f64 = parts.iter().map(|(_, n)| *n as f64).sum();
     let weight = |n: u64| {
-        if total > 0.0 {
-            n as f64 / total
-        } else {
-            1.0 / parts.len() as f64
-        }
+        if total > 0.0 { n as f64 / total } else { 1.0 / parts.len() as f64 }
     };
     let fold = |pick: fn(&KeyStats) -> &Vec<f64>, f: fn(f64, f64) -> f64| -> Vec<f64> {
-        (0..d)
-            .map(|j| parts.iter().map(|(p, _)| pick(p)[j]).reduce(f).unwrap())
-            .collect()
+        (0..d).map(|j| parts.iter().map(|(p, _)| pick(p)[j]).reduce(f).unwrap()).collect()
     };
-    let mean: Vec<f64> = (0..d)
-        .map(|j| parts.iter().map(|(p, n)| weight(*n) * p.mean[j]).sum())
-        .collect();
-    let std: Vec<f64> = (0..d)
-        .map(|j| {
-            parts
-                .iter()
-                .map(|(p, n)| weight(*n) * (p.std[j].powi(2) + (p.mean[j] - mean[j]).powi(2)))
-                .sum::<f64>()
-                .sqrt()
-        })
-        .collect();
+    let mean: Vec<f64> = (0..d).map(|j| parts.iter().map(|(p, n)| weight(*n) * p.mean[j]).sum()).collect();
+    let std: Vec<f64> =
+        (0..d).map(|j| parts.iter().map(|(p, n)| weight(*n) * (p.std[j].powi(2) + (p.mean[j] - mean[j]).powi(2))).sum::<f64>().sqrt()).collect();
     Ok(KeyStats {
         mean,
         std,
@@ -208,22 +170,13 @@ pub fn merge_key_stats(parts: &[(&KeyStats, u64)]) -> Result<KeyStats> {
 /// Merges several embodiments' statistics of one tag (see [`merge_key_stats`]).
 pub fn merge_embodiment_stats(parts: &[&EmbodimentStats]) -> Result<EmbodimentStats> {
     let actions: Vec<_> = parts.iter().map(|p| (&p.action, p.num_transitions)).collect();
-    let states: Vec<_> = parts
-        .iter()
-        .filter_map(|p| p.state.as_ref().map(|s| (s, p.num_transitions)))
-        .collect();
+    let states: Vec<_> = parts.iter().filter_map(|p| p.state.as_ref().map(|s| (s, p.num_transitions))).collect();
     if !states.is_empty() && states.len() != parts.len() {
-        return Err(Error::Statistics(
-            "some datasets of the tag have state statistics and some do not".into(),
-        ));
+        return Err(Error::Statistics("some datasets of the tag have state statistics and some do not".into()));
     }
     Ok(EmbodimentStats {
         action: merge_key_stats(&actions)?,
-        state: if states.is_empty() {
-            None
-        } else {
-            Some(merge_key_stats(&states)?)
-        },
+        state: if states.is_empty() { None } else { Some(merge_key_stats(&states)?) },
         num_transitions: parts.iter().map(|p| p.num_transitions).sum(),
         num_trajectories: parts.iter().map(|p| p.num_trajectories).sum(),
         extra: Default::default(),

@@ -34,9 +34,7 @@ pub struct ModulePath {
 impl ModulePath {
     /// Call from `enter_module`.
     pub fn enter(&mut self, name: &str, container_type: &str) {
-        self.frames.push(
-            (!container_type.starts_with("Enum:")).then(|| (name.to_string(), container_type.to_string())),
-        );
+        self.frames.push((!container_type.starts_with("Enum:")).then(|| (name.to_string(), container_type.to_string())));
     }
 
     /// Call from `exit_module`.
@@ -52,11 +50,7 @@ impl ModulePath {
 
     /// Whether the current parameter is a `Linear` weight (stored `[in, out]` in burn).
     pub fn is_linear_weight(&self) -> bool {
-        self.frames
-            .iter()
-            .flatten()
-            .next_back()
-            .is_some_and(|(n, c)| n == "weight" && c == "Struct:Linear")
+        self.frames.iter().flatten().next_back().is_some_and(|(n, c)| n == "weight" && c == "Struct:Linear")
     }
 }
 
@@ -89,15 +83,8 @@ impl<B: Backend> ModuleVisitor<B> for Collect {
 
 /// Every float parameter of `module` by its dotted path, in PyTorch layout; `dtype` converts them
 /// (e.g. to bf16 for a smaller checkpoint), `None` keeps the module's dtype.
-pub fn collect_params<B: Backend, M: Module<B>>(
-    module: &M,
-    dtype: Option<DType>,
-) -> BTreeMap<String, HostTensor> {
-    let mut v = Collect {
-        stack: ModulePath::default(),
-        out: BTreeMap::new(),
-        dtype,
-    };
+pub fn collect_params<B: Backend, M: Module<B>>(module: &M, dtype: Option<DType>) -> BTreeMap<String, HostTensor> {
+    let mut v = Collect { stack: ModulePath::default(), out: BTreeMap::new(), dtype };
     module.visit(&mut v);
     v.out
 }
@@ -123,10 +110,7 @@ pub fn param_shapes<B: Backend, M: Module<B>>(module: &M) -> BTreeMap<String, Ve
             self.out.insert(self.stack.path(), dims);
         }
     }
-    let mut v = Shapes {
-        stack: ModulePath::default(),
-        out: BTreeMap::new(),
-    };
+    let mut v = Shapes { stack: ModulePath::default(), out: BTreeMap::new() };
     module.visit(&mut v);
     v.out
 }
@@ -154,27 +138,20 @@ fn burn_dtype(dtype: StDtype, name: &str, file: &str) -> Result<DType> {
         StDtype::I32 => DType::I32,
         StDtype::U8 => DType::U8,
         other => {
-            return Err(Error::Checkpoint {
-                file: file.to_string(),
-                message: format!("tensor `{name}` has unsupported dtype {other:?}"),
-            });
+            return Err(Error::Checkpoint { file: file.to_string(), message: format!("tensor `{name}` has unsupported dtype {other:?}") });
         }
     })
 }
 
 /// Serialises named host tensors (and string metadata) into safetensors bytes.
-pub fn to_safetensors_bytes(
-    tensors: &BTreeMap<String, HostTensor>,
-    metadata: Option<std::collections::HashMap<String, String>>,
-) -> Result<Vec<u8>> {
+pub fn to_safetensors_bytes(tensors: &BTreeMap<String, HostTensor>, metadata: Option<std::collections::HashMap<String, String>>) -> Result<Vec<u8>> {
     let mut views = Vec::with_capacity(tensors.len());
     for (name, t) in tensors {
-        let view = TensorView::new(st_dtype(t.data.dtype)?, t.shape.clone(), t.data.as_bytes())
-            .map_err(|e| Error::Unsupported(format!("tensor `{name}`: {e}")))?;
+        let view =
+            TensorView::new(st_dtype(t.data.dtype)?, t.shape.clone(), t.data.as_bytes()).map_err(|e| Error::Unsupported(format!("tensor `{name}`: {e}")))?;
         views.push((name.clone(), view));
     }
-    safetensors::serialize(views, metadata)
-        .map_err(|e| Error::Unsupported(format!("safetensors serialisation: {e}")))
+    safetensors::serialize(views, metadata).map_err(|e| Error::Unsupported(format!("safetensors serialisation: {e}")))
 }
 
 /// Writes `module`'s parameters to `path` atomically.
@@ -204,10 +181,8 @@ impl TensorSource {
 
     /// Parses safetensors bytes; `origin` names them in errors.
     pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<Self> {
-        let st = SafeTensors::deserialize(bytes).map_err(|e| Error::Checkpoint {
-            file: origin.to_string(),
-            message: format!("not a valid safetensors file: {e}"),
-        })?;
+        let st = SafeTensors::deserialize(bytes)
+            .map_err(|e| Error::Checkpoint { file: origin.to_string(), message: format!("not a valid safetensors file: {e}") })?;
         let mut tensors = BTreeMap::new();
         for (name, view) in st.tensors() {
             let dtype = burn_dtype(view.dtype(), &name, origin)?;
@@ -215,28 +190,19 @@ impl TensorSource {
             let data = TensorData::from_bytes_vec(view.data().to_vec(), shape.clone(), dtype);
             tensors.insert(name, HostTensor { shape, data });
         }
-        Ok(Self {
-            tensors,
-            origin: origin.to_string(),
-        })
+        Ok(Self { tensors, origin: origin.to_string() })
     }
 
     /// From tensors already in memory.
     pub fn from_map(tensors: BTreeMap<String, HostTensor>, origin: &str) -> Self {
-        Self {
-            tensors,
-            origin: origin.to_string(),
-        }
+        Self { tensors, origin: origin.to_string() }
     }
 
     /// Adds the tensors of another source (shards of one snapshot); a name in both is an error.
     pub fn merge(&mut self, other: TensorSource) -> Result<()> {
         for (name, t) in other.tensors {
             if self.tensors.contains_key(&name) {
-                return Err(Error::Checkpoint {
-                    file: other.origin.clone(),
-                    message: format!("tensor `{name}` also appears in {}", self.origin),
-                });
+                return Err(Error::Checkpoint { file: other.origin.clone(), message: format!("tensor `{name}` also appears in {}", self.origin) });
             }
             self.tensors.insert(name, t);
         }
@@ -287,10 +253,7 @@ impl LoadReport {
             }
             msg += &format!("unexpected tensors: {}", self.unexpected.join(", "));
         }
-        Err(Error::Checkpoint {
-            file: origin.to_string(),
-            message: msg,
-        })
+        Err(Error::Checkpoint { file: origin.to_string(), message: msg })
     }
 }
 
@@ -308,11 +271,7 @@ struct Load<'a> {
 
 impl Load<'_> {
     fn selected(&self, path: &str) -> bool {
-        self.prefixes.is_empty()
-            || self
-                .prefixes
-                .iter()
-                .any(|p| path == p || path.starts_with(&format!("{p}.")))
+        self.prefixes.is_empty() || self.prefixes.iter().any(|p| path == p || path.starts_with(&format!("{p}.")))
     }
 }
 
@@ -341,10 +300,7 @@ impl<B: Backend> ModuleMapper<B> for Load<'_> {
         if host.shape != want {
             self.error = Some(Error::Checkpoint {
                 file: self.source.origin.clone(),
-                message: format!(
-                    "tensor `{key}` has shape {:?}, the model expects {:?}",
-                    host.shape, want
-                ),
+                message: format!("tensor `{key}` has shape {:?}, the model expects {:?}", host.shape, want),
             });
             return param;
         }
@@ -352,11 +308,7 @@ impl<B: Backend> ModuleMapper<B> for Load<'_> {
         // initialised just to be overwritten (minutes and twice the memory for a 4B model). It
         // takes the device's default float dtype, as its initialiser would have.
         let device = param.lazy_device();
-        let dtype = if param.is_initialized() {
-            param.val().dtype()
-        } else {
-            Tensor::<B, 1>::empty([0], &device).dtype()
-        };
+        let dtype = if param.is_initialized() { param.val().dtype() } else { Tensor::<B, 1>::empty([0], &device).dtype() };
         let options = TensorCreationOptions::new(device).with_dtype(dtype);
         let data = host.data.clone().convert_dtype(dtype);
         let mut value = Tensor::<B, D>::from_data(data, options);
@@ -382,11 +334,7 @@ pub struct LoadOptions {
 /// Replaces `module`'s parameters with the source's tensors of the same names.
 /// Returns the module and a report of missing and unexpected names; shape mismatches and
 /// unreadable dtypes are errors that name the tensor.
-pub fn load_module<B: Backend, M: Module<B>>(
-    module: M,
-    source: &TensorSource,
-    options: &LoadOptions,
-) -> Result<(M, LoadReport)> {
+pub fn load_module<B: Backend, M: Module<B>>(module: M, source: &TensorSource, options: &LoadOptions) -> Result<(M, LoadReport)> {
     let mut loader = Load {
         stack: ModulePath::default(),
         source,
@@ -408,10 +356,7 @@ pub fn load_module<B: Backend, M: Module<B>>(
             n.starts_with(options.source_prefix.as_str())
                 && (options.only.is_empty() || {
                     let rest = &n[options.source_prefix.len()..];
-                    options
-                        .only
-                        .iter()
-                        .any(|p| rest == p || rest.starts_with(&format!("{p}.")))
+                    options.only.iter().any(|p| rest == p || rest.starts_with(&format!("{p}.")))
                 })
         })
         .map(str::to_string)

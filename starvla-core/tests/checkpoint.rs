@@ -30,21 +30,13 @@ fn net(seed: u64) -> Net<B> {
     let dev = Default::default();
     <B as burn::tensor::backend::Backend>::seed(&dev, seed);
     Net {
-        layers: (0..2)
-            .map(|_| Block {
-                proj: LinearConfig::new(3, 5).init(&dev),
-                norm: RmsNormConfig::new(5).init(&dev),
-            })
-            .collect(),
+        layers: (0..2).map(|_| Block { proj: LinearConfig::new(3, 5).init(&dev), norm: RmsNormConfig::new(5).init(&dev) }).collect(),
         head: LinearConfig::new(5, 2).with_bias(false).init(&dev),
     }
 }
 
 fn values(n: &Net<B>) -> Vec<f32> {
-    collect_params::<B, _>(n, None)
-        .values()
-        .flat_map(|t| t.data.to_vec::<f32>().unwrap())
-        .collect()
+    collect_params::<B, _>(n, None).values().flat_map(|t| t.data.to_vec::<f32>().unwrap()).collect()
 }
 
 #[test]
@@ -97,10 +89,7 @@ fn load_reports_missing_and_unexpected_by_name_and_rejects_bad_shapes() {
     let a = net(1);
     let mut tensors = collect_params::<B, _>(&a, None);
     tensors.remove("layers.1.norm.weight");
-    tensors.insert(
-        "layers.9.extra".into(),
-        HostTensor { shape: vec![1], data: TensorData::new(vec![1.0f32], [1]) },
-    );
+    tensors.insert("layers.9.extra".into(), HostTensor { shape: vec![1], data: TensorData::new(vec![1.0f32], [1]) });
     let src = TensorSource::from_map(tensors.clone(), "ckpt.safetensors");
     let (b, report) = load_module(net(2), &src, &LoadOptions::default()).unwrap();
     assert_eq!(report.missing, vec!["layers.1.norm.weight"]);
@@ -131,10 +120,7 @@ fn run_directory_round_trip_with_resume_state() {
     assert!(std::fs::read_to_string(run.root().join("config.full.yaml")).unwrap().contains("wandb_project"));
     let a = net(1);
     let state = TrainState {
-        tensors: BTreeMap::from([(
-            "adam.m.head.weight".to_string(),
-            HostTensor { shape: vec![2], data: TensorData::new(vec![0.5f32, -0.5], [2]) },
-        )]),
+        tensors: BTreeMap::from([("adam.m.head.weight".to_string(), HostTensor { shape: vec![2], data: TensorData::new(vec![0.5f32, -0.5], [2]) })]),
         meta: serde_json::json!({"step": 10, "cursor": 80}),
     };
     run.save_checkpoint(10, &collect_params::<B, _>(&a, None), Some(&state)).unwrap();

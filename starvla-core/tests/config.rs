@@ -6,10 +6,7 @@ use starvla_core::config::*;
 const LIBERO: &str = include_str!("../../configs/starvla/starvla_cotrain_libero.yaml");
 
 fn ov(key: &str, value: &str) -> Override {
-    Override {
-        key: key.into(),
-        value: value.into(),
-    }
+    Override { key: key.into(), value: value.into() }
 }
 
 #[test]
@@ -81,10 +78,7 @@ fn unknown_keys_are_errors_naming_their_full_path() {
         ("framework: {name: QwenOFT}\nsed: 1\n", "`sed`"),
         ("framework: {name: QwenOFT}\ntrainer: {optimizer: {nme: AdamW}}\n", "`trainer.optimizer.nme`"),
         ("framework: {name: QwenOFT, action_model: {action_dimm: 7}}\n", "`framework.action_model.action_dimm`"),
-        (
-            "framework: {name: QwenOFT, action_model: {diffusion_model_cfg: {num_layer: 2}}}\n",
-            "`framework.action_model.diffusion_model_cfg.num_layer`",
-        ),
+        ("framework: {name: QwenOFT, action_model: {diffusion_model_cfg: {num_layer: 2}}}\n", "`framework.action_model.diffusion_model_cfg.num_layer`"),
         ("framework: {name: QwenOFT}\ndatasets: {vla_data: {data_mixx: a}}\n", "`datasets.vla_data.data_mixx`"),
         ("framework: {name: QwenOFT}\ntrainer: {scheduler_specific_kwargs: {min_lrr: 1}}\n", "`trainer.scheduler_specific_kwargs.min_lrr`"),
     ] {
@@ -95,21 +89,13 @@ fn unknown_keys_are_errors_naming_their_full_path() {
 
 #[test]
 fn wrong_types_and_bad_values_name_the_key() {
-    let err = TrainConfig::from_yaml_str("framework: {name: QwenOFT}\ntrainer: {max_train_steps: many}\n", "f.yaml")
-        .unwrap_err()
-        .to_string();
+    let err = TrainConfig::from_yaml_str("framework: {name: QwenOFT}\ntrainer: {max_train_steps: many}\n", "f.yaml").unwrap_err().to_string();
     assert!(err.contains("trainer.max_train_steps"), "{err}");
-    let err = TrainConfig::from_yaml_str("framework: {name: X}\ntrainer: {gradient_accumulation_steps: 0}\n", "f.yaml")
-        .unwrap_err()
-        .to_string();
+    let err = TrainConfig::from_yaml_str("framework: {name: X}\ntrainer: {gradient_accumulation_steps: 0}\n", "f.yaml").unwrap_err().to_string();
     assert!(err.contains("trainer.gradient_accumulation_steps"), "{err}");
-    let err = TrainConfig::from_yaml_str("framework: {name: X}\ntrainer: {optimizer: {name: SGD}}\n", "f.yaml")
-        .unwrap_err()
-        .to_string();
+    let err = TrainConfig::from_yaml_str("framework: {name: X}\ntrainer: {optimizer: {name: SGD}}\n", "f.yaml").unwrap_err().to_string();
     assert!(err.contains("trainer.optimizer.name") && err.contains("SGD"), "{err}");
-    let err = TrainConfig::from_yaml_str("framework: {name: X}\ntrainer: {gradient_clipping: 1.0, max_grad_norm: 2.0}\n", "f.yaml")
-        .unwrap_err()
-        .to_string();
+    let err = TrainConfig::from_yaml_str("framework: {name: X}\ntrainer: {gradient_clipping: 1.0, max_grad_norm: 2.0}\n", "f.yaml").unwrap_err().to_string();
     assert!(err.contains("trainer.max_grad_norm"), "{err}");
     let err = TrainConfig::from_yaml_str("trainer: {}\n", "f.yaml").unwrap_err().to_string();
     assert!(err.contains("framework"), "{err}");

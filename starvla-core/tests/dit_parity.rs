@@ -95,9 +95,7 @@ fn feed_forward_gelu_tanh_matches_diffusers() {
 #[test]
 fn timestep_encoder_matches_diffusers_timesteps_and_embedding() {
     let src = fixture();
-    let m = TimestepEncoder {
-        timestep_embedder: starvla_core::nn::TimestepEmbeddingConfig::new(256, D).init::<B>(&Default::default()),
-    };
+    let m = TimestepEncoder { timestep_embedder: starvla_core::nn::TimestepEmbeddingConfig::new(256, D).init::<B>(&Default::default()) };
     let m = load(m, &src, "timestep_encoder");
     // Bucket 750: torch's MKL exp misrounds two frequencies (see nn_parity's timesteps test), which
     // moves the sinusoid by < 2e-6 here; the MLP output agrees to ~5e-8.
@@ -133,10 +131,7 @@ fn interleaved_dit_matches_gr00t_dit() {
     assert!(m.transformer_blocks[0].cross_attention && !m.transformer_blocks[1].cross_attention);
     let enc = get::<3>(&src, "dit.enc");
     let mask = mask(&src, "dit.mask");
-    let run = |pre| {
-        m.forward(get(&src, "dit.x"), DitEncoder::Shared(&enc), get(&src, "dit.t"), Some(&mask), pre)
-            .unwrap()
-    };
+    let run = |pre| m.forward(get(&src, "dit.x"), DitEncoder::Shared(&enc), get(&src, "dit.t"), Some(&mask), pre).unwrap();
     assert_close(run(false), get(&src, "dit.y"), 1e-5, "DiT output");
     assert_close(run(true), get(&src, "dit.y_pre"), 1e-5, "DiT pre-output");
 }
@@ -147,13 +142,8 @@ fn layerwise_all_cross_dit_matches_gr00t_dit_given_a_list() {
     let m = load(small_dit(3, 26, AttentionMode::AllCross, D), &src, "dit_layerwise");
     let layers: Vec<Tensor<B, 3>> = (0..3).map(|i| get(&src, &format!("dit_layerwise.enc{i}"))).collect();
     let mask = mask(&src, "dit_layerwise.mask");
-    let y = m
-        .forward(get(&src, "dit_layerwise.x"), DitEncoder::Layerwise(&layers), get(&src, "dit_layerwise.t"), Some(&mask), true)
-        .unwrap();
+    let y = m.forward(get(&src, "dit_layerwise.x"), DitEncoder::Layerwise(&layers), get(&src, "dit_layerwise.t"), Some(&mask), true).unwrap();
     assert_close(y, get(&src, "dit_layerwise.y_pre"), 1e-5, "layer-wise DiT");
-    let err = m
-        .forward(get(&src, "dit_layerwise.x"), DitEncoder::Layerwise(&layers[..2]), get(&src, "dit_layerwise.t"), None, true)
-        .unwrap_err()
-        .to_string();
+    let err = m.forward(get(&src, "dit_layerwise.x"), DitEncoder::Layerwise(&layers[..2]), get(&src, "dit_layerwise.t"), None, true).unwrap_err().to_string();
     assert!(err.contains("3 blocks") && err.contains("2 encoder layers"), "{err}");
 }

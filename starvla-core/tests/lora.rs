@@ -18,10 +18,7 @@ fn fixture() -> TensorSource {
 
 /// The fixture's tensors under `prefix.`, with the prefix removed.
 fn part(src: &TensorSource, prefix: &str) -> TensorSource {
-    let map = src
-        .names()
-        .filter_map(|n| n.strip_prefix(&format!("{prefix}.")).map(|s| (s.to_string(), src.get(n).unwrap().clone())))
-        .collect();
+    let map = src.names().filter_map(|n| n.strip_prefix(&format!("{prefix}.")).map(|s| (s.to_string(), src.get(n).unwrap().clone()))).collect();
     TensorSource::from_map(map, prefix)
 }
 

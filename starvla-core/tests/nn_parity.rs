@@ -34,10 +34,7 @@ fn assert_close<const D: usize>(ours: Tensor<B, D>, reference: Tensor<B, D>, tol
 }
 
 fn load<M: burn::module::Module<B>>(module: M, src: &TensorSource, prefix: &str) -> M {
-    let opts = LoadOptions {
-        source_prefix: prefix.into(),
-        ..Default::default()
-    };
+    let opts = LoadOptions { source_prefix: prefix.into(), ..Default::default() };
     let (m, report) = load_module(module, src, &opts).unwrap();
     assert!(report.missing.is_empty(), "missing {:?}", report.missing);
     assert!(!report.loaded.is_empty());
@@ -94,11 +91,8 @@ fn rotary_matches_qwen3_rotate_half() {
 fn multimodal_rotary_matches_qwen3_vl_interleaved() {
     let src = fixture();
     let dev = Default::default();
-    let rope = RotaryEmbeddingConfig::new(32)
-        .with_theta(5_000_000.0)
-        .with_mrope_section(Some([6, 5, 5]))
-        .with_mrope_layout(MropeLayout::Interleaved)
-        .init::<B>(&dev);
+    let rope =
+        RotaryEmbeddingConfig::new(32).with_theta(5_000_000.0).with_mrope_section(Some([6, 5, 5])).with_mrope_layout(MropeLayout::Interleaved).init::<B>(&dev);
     let (cos, sin) = rope.cos_sin(get_int::<3>(&src, "mrope3.positions"));
     assert_close(cos.clone(), get(&src, "mrope3.cos"), 1e-5, "cos");
     assert_close(sin.clone(), get(&src, "mrope3.sin"), 1e-5, "sin");
@@ -110,11 +104,8 @@ fn multimodal_rotary_matches_qwen3_vl_interleaved() {
 fn multimodal_rotary_matches_qwen2_5_vl_chunked() {
     let src = fixture();
     let dev = Default::default();
-    let rope = RotaryEmbeddingConfig::new(32)
-        .with_theta(1_000_000.0)
-        .with_mrope_section(Some([4, 6, 6]))
-        .with_mrope_layout(MropeLayout::Chunked)
-        .init::<B>(&dev);
+    let rope =
+        RotaryEmbeddingConfig::new(32).with_theta(1_000_000.0).with_mrope_section(Some([4, 6, 6])).with_mrope_layout(MropeLayout::Chunked).init::<B>(&dev);
     let (cos, sin) = rope.cos_sin(get_int::<3>(&src, "mrope25.positions"));
     let q = apply_rotary(get::<4>(&src, "mrope25.q"), &cos, &sin);
     assert_close(q, get(&src, "mrope25.q_rot"), 1e-5, "q_rot");
@@ -185,14 +176,7 @@ fn attention_node_gradients_equal_burns_autodiff() {
 #[test]
 fn cross_attention_with_custom_scale_matches_sdpa() {
     let src = fixture();
-    let y = attention(
-        get::<4>(&src, "attn_cross.q"),
-        get::<4>(&src, "attn_cross.k"),
-        get::<4>(&src, "attn_cross.v"),
-        None,
-        false,
-        Some(0.3),
-    );
+    let y = attention(get::<4>(&src, "attn_cross.q"), get::<4>(&src, "attn_cross.k"), get::<4>(&src, "attn_cross.v"), None, false, Some(0.3));
     assert_close(y, get(&src, "attn_cross.y"), 1e-5, "cross attention");
 }
 

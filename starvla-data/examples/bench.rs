@@ -5,10 +5,10 @@
 use std::sync::Arc;
 use std::time::Instant;
 
+use starvla_data::LeRobotDataset;
 use starvla_data::loader::{Loader, LoaderOptions};
 use starvla_data::mixture::{Mixture, MixtureEntry, MixtureOptions, SplitMix64};
-use starvla_data::sample::{sample, SampleOptions};
-use starvla_data::LeRobotDataset;
+use starvla_data::sample::{SampleOptions, sample};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();

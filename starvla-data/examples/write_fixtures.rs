@@ -13,10 +13,7 @@ use std::path::PathBuf;
 use starvla_data::lerobot::writer::VideoCodec;
 
 fn main() {
-    let dir = std::env::args()
-        .nth(1)
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/lerobot"));
+    let dir = std::env::args().nth(1).map(PathBuf::from).unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fixtures/lerobot"));
     for (name, codec) in [("written", VideoCodec::Av1), ("written_png", VideoCodec::Png)] {
         let root = dir.join(name);
         if root.exists()

@@ -13,11 +13,11 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use serde_json::{json, Value};
+use serde_json::{Value, json};
 use starvla_core::{Error, Result, RgbImage};
 
 use crate::lerobot::{LeRobotDataset, Version};
-use crate::sample::{sample, SampleOptions};
+use crate::sample::{SampleOptions, sample};
 use crate::stats::{dataset_stats, merge_by_tag};
 use crate::verify::verify;
 
@@ -74,10 +74,9 @@ pub fn run(argv: &[String], out: &mut dyn Write) -> Result<i32> {
         Some("stats") => {
             let dims: Vec<usize> = match args.get("binary-dims") {
                 None => vec![],
-                Some(s) => s
-                    .split(',')
-                    .map(|d| d.trim().parse().map_err(|_| Error::Input(format!("--binary-dims: `{d}` is not an index"))))
-                    .collect::<Result<_>>()?,
+                Some(s) => {
+                    s.split(',').map(|d| d.trim().parse().map_err(|_| Error::Input(format!("--binary-dims: `{d}` is not an index")))).collect::<Result<_>>()?
+                }
             };
             let dirs = &args.positional[1..];
             if dirs.is_empty() {
@@ -87,11 +86,7 @@ pub fn run(argv: &[String], out: &mut dyn Write) -> Result<i32> {
             let mut parts = Vec::new();
             for dir in dirs {
                 let ds = LeRobotDataset::open(dir)?;
-                let tag = args
-                    .get("tag")
-                    .map(str::to_string)
-                    .or_else(|| ds.meta.info.robot_type.clone())
-                    .unwrap_or_else(|| "default".into());
+                let tag = args.get("tag").map(str::to_string).or_else(|| ds.meta.info.robot_type.clone()).unwrap_or_else(|| "default".into());
                 parts.push((tag, dataset_stats(&ds, &dims)?));
             }
             let all = merge_by_tag(&parts)?;
@@ -107,15 +102,8 @@ pub fn run(argv: &[String], out: &mut dyn Write) -> Result<i32> {
             for p in &rep.problems {
                 writeln!(out, "{p}").map_err(io)?;
             }
-            writeln!(
-                out,
-                "{} episodes, {} frames, {} video frames decoded, {} problems",
-                rep.episodes,
-                rep.frames,
-                rep.decoded_frames,
-                rep.problems.len()
-            )
-            .map_err(io)?;
+            writeln!(out, "{} episodes, {} frames, {} video frames decoded, {} problems", rep.episodes, rep.frames, rep.decoded_frames, rep.problems.len())
+                .map_err(io)?;
             Ok(if rep.problems.is_empty() { 0 } else { 1 })
         }
         Some("sample") => {
@@ -165,11 +153,8 @@ pub fn run(argv: &[String], out: &mut dyn Write) -> Result<i32> {
 /// `info` as JSON.
 pub fn info_json(ds: &LeRobotDataset) -> Value {
     let i = &ds.meta.info;
-    let features: serde_json::Map<String, Value> = i
-        .features
-        .iter()
-        .map(|(k, f)| (k.clone(), json!({"dtype": f.dtype, "shape": f.shape, "names": f.names})))
-        .collect();
+    let features: serde_json::Map<String, Value> =
+        i.features.iter().map(|(k, f)| (k.clone(), json!({"dtype": f.dtype, "shape": f.shape, "names": f.names}))).collect();
     json!({
         "path": ds.root().display().to_string(),
         "version": i.codebase_version,

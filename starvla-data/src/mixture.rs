@@ -21,7 +21,7 @@ use starvla_core::statistics::{DatasetStatistics, EmbodimentStats};
 use starvla_core::{Error, Example, Result};
 
 use crate::lerobot::LeRobotDataset;
-use crate::sample::{sample_normalized, SampleOptions};
+use crate::sample::{SampleOptions, sample_normalized};
 use crate::stats::{dataset_stats_for, merge_by_tag, normalizer_for};
 
 /// StarVLA's `delete_pause_frame` threshold on translation actions.
@@ -115,14 +115,9 @@ pub struct MixtureEntry {
 /// Reads a registry file: mixture name -> entries.
 pub fn load_registry(path: &Path) -> Result<IndexMap<String, Vec<MixtureEntry>>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let raw: IndexMap<String, Vec<(String, f64, String)>> = serde_json::from_str(&text).map_err(|e| Error::Parse {
-        file: path.display().to_string(),
-        message: format!("expected {{name: [[dataset, weight, robot_type], ...]}}: {e}"),
-    })?;
-    Ok(raw
-        .into_iter()
-        .map(|(k, v)| (k, v.into_iter().map(|(dataset, weight, robot_type)| MixtureEntry { dataset, weight, robot_type }).collect()))
-        .collect())
+    let raw: IndexMap<String, Vec<(String, f64, String)>> = serde_json::from_str(&text)
+        .map_err(|e| Error::Parse { file: path.display().to_string(), message: format!("expected {{name: [[dataset, weight, robot_type], ...]}}: {e}") })?;
+    Ok(raw.into_iter().map(|(k, v)| (k, v.into_iter().map(|(dataset, weight, robot_type)| MixtureEntry { dataset, weight, robot_type }).collect())).collect())
 }
 
 /// The entries of mixture `name` from `registry`, or an error listing the known names.
@@ -260,9 +255,7 @@ impl Mixture {
             if smax != smin {
                 options.pad_state_dim = Some(smax);
             }
-            let traj_cumulative = cumulative(
-                ds.episodes().iter().map(|ep| if o.balance_trajectory_weights { ep.length as f64 } else { 1.0 }),
-            );
+            let traj_cumulative = cumulative(ds.episodes().iter().map(|ep| if o.balance_trajectory_weights { ep.length as f64 } else { 1.0 }));
             let steps = if cfg.delete_pause_frame == Some(true) {
                 let s = ds.moving_frames(PAUSE_EPSILON)?;
                 if s.is_empty() {
@@ -278,30 +271,15 @@ impl Mixture {
             };
             datasets.push(MixtureDataset { entry: e.clone(), dataset: ds, options, normalizer, traj_cumulative, steps });
         }
-        let weights: Vec<f64> = datasets
-            .iter()
-            .map(|d| d.entry.weight * if o.balance_dataset_weights { d.num_steps() as f64 } else { 1.0 })
-            .collect();
+        let weights: Vec<f64> = datasets.iter().map(|d| d.entry.weight * if o.balance_dataset_weights { d.num_steps() as f64 } else { 1.0 }).collect();
         let dataset_cumulative = cumulative(weights.iter().copied());
         let total = *dataset_cumulative.last().unwrap();
         if total <= 0.0 || !total.is_finite() || weights.iter().any(|w| *w < 0.0) {
             return Err(Error::config("config", "datasets.vla_data.data_mix", "mixture weights must be >= 0 and sum to a positive number"));
         }
         // GR00T's epoch length: max over datasets of len / normalised weight.
-        let epoch_len = datasets
-            .iter()
-            .zip(&weights)
-            .filter(|(_, w)| **w > 0.0)
-            .map(|(d, w)| d.num_steps() as f64 / (w / total))
-            .fold(0.0, f64::max) as usize;
-        Ok(Self {
-            datasets,
-            seed: o.seed,
-            statistics: DatasetStatistics { tags: tag_stats },
-            dataset_cumulative,
-            epoch_len,
-            failures: AtomicU64::new(0),
-        })
+        let epoch_len = datasets.iter().zip(&weights).filter(|(_, w)| **w > 0.0).map(|(d, w)| d.num_steps() as f64 / (w / total)).fold(0.0, f64::max) as usize;
+        Ok(Self { datasets, seed: o.seed, statistics: DatasetStatistics { tags: tag_stats }, dataset_cumulative, epoch_len, failures: AtomicU64::new(0) })
     }
 
     /// Items per epoch (GR00T/StarVLA): `max_i len_i / w_i` over the normalised weights, so the
@@ -348,17 +326,11 @@ impl Mixture {
                 Ok(ex) => return Ok(ex),
                 Err(e) => {
                     let n = self.failures.fetch_add(1, Ordering::Relaxed) + 1;
-                    eprintln!(
-                        "starvla-data: sample failed ({n} failures so far), retrying: {}: frame {frame}: {e}",
-                        md.entry.dataset
-                    );
+                    eprintln!("starvla-data: sample failed ({n} failures so far), retrying: {}: frame {frame}: {e}", md.entry.dataset);
                     last = Some(e);
                 }
             }
         }
-        Err(Error::Input(format!(
-            "item {index} of epoch {epoch}: {MAX_RETRIES} draws failed; last: {}",
-            last.unwrap()
-        )))
+        Err(Error::Input(format!("item {index} of epoch {epoch}: {MAX_RETRIES} draws failed; last: {}", last.unwrap())))
     }
 }

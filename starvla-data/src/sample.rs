@@ -6,7 +6,7 @@ use starvla_core::normalize::Normalizer;
 use starvla_core::{Error, Example, Matrix, Result};
 
 use crate::lerobot::LeRobotDataset;
-use crate::resize::{resize, Filter};
+use crate::resize::{Filter, resize};
 
 /// StarVLA's `action_mode`: how stored (absolute) actions become training targets, using the
 /// state at the current frame `s0` as anchor (StarVLA's `_apply_action_mode`):
@@ -32,11 +32,7 @@ impl ActionMode {
             None | Some("") | Some("abs") | Some("absolute") | Some("raw") => Ok(ActionMode::Abs),
             Some("delta") => Ok(ActionMode::Delta),
             Some("rel") | Some("relative") => Ok(ActionMode::Rel),
-            Some(other) => Err(Error::config(
-                "config",
-                "datasets.vla_data.action_mode",
-                format!("`{other}` is not one of abs, delta, rel"),
-            )),
+            Some(other) => Err(Error::config("config", "datasets.vla_data.action_mode", format!("`{other}` is not one of abs, delta, rel"))),
         }
     }
 }
@@ -134,8 +130,7 @@ pub fn mode_pairs(ds: &LeRobotDataset, opts: &SampleOptions) -> Result<Vec<(std:
         }
         return Ok(vec![(0..a, 0..s)]);
     }
-    let map: std::collections::BTreeMap<String, String> =
-        opts.action_mode_state_map.iter().map(|(k, v)| (strip(k, "action."), strip(v, "state."))).collect();
+    let map: std::collections::BTreeMap<String, String> = opts.action_mode_state_map.iter().map(|(k, v)| (strip(k, "action."), strip(v, "state."))).collect();
     let explicit = opts.action_mode_apply_keys.is_some();
     let keys: Vec<String> = match &opts.action_mode_apply_keys {
         Some(k) => k.iter().map(|k| strip(k, "action.")).collect(),
@@ -149,14 +144,9 @@ pub fn mode_pairs(ds: &LeRobotDataset, opts: &SampleOptions) -> Result<Vec<(std:
         let partner = map.get(&key).cloned().unwrap_or_else(|| key.clone());
         match states.iter().find(|(n, _)| *n == partner) {
             Some((_, sr)) if sr.len() == ar.len() => out.push((ar.clone(), sr.clone())),
-            Some((_, sr)) => {
-                return Err(cfg_err(
-                    "action_mode_state_map",
-                    format!("action `{key}` has {} values, state `{partner}` {}", ar.len(), sr.len()),
-                ))
-            }
+            Some((_, sr)) => return Err(cfg_err("action_mode_state_map", format!("action `{key}` has {} values, state `{partner}` {}", ar.len(), sr.len()))),
             None if explicit || map.contains_key(&key) => {
-                return Err(cfg_err("action_mode_state_map", format!("action `{key}` has no state slice `{partner}`")))
+                return Err(cfg_err("action_mode_state_map", format!("action `{key}` has no state slice `{partner}`")));
             }
             None => {} // StarVLA skips actions without a state partner.
         }

@@ -24,8 +24,8 @@ use starvla_core::normalize::{NormMode, Normalizer};
 use starvla_core::statistics::{DatasetStatistics, EmbodimentStats, KeyStats};
 use starvla_core::{Error, Result};
 
-use crate::lerobot::modality::Slice;
 use crate::lerobot::LeRobotDataset;
+use crate::lerobot::modality::Slice;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Bucket {
@@ -187,8 +187,7 @@ impl RunningStats {
 
 /// One pass over every frame: statistics of each group of slices (e.g. action and state).
 fn slices_stats(ds: &LeRobotDataset, groups: &[&[Slice]]) -> Result<Vec<RunningStats>> {
-    let mut stats: Vec<RunningStats> =
-        groups.iter().map(|g| RunningStats::new(g.iter().map(|s| s.end - s.start).sum())).collect();
+    let mut stats: Vec<RunningStats> = groups.iter().map(|g| RunningStats::new(g.iter().map(|s| s.end - s.start).sum())).collect();
     let mut row = Vec::new();
     for ep in ds.episodes() {
         let (_, t, r0) = ds.locate(ep.from_index)?;

@@ -79,11 +79,7 @@ fn check_totals(ds: &LeRobotDataset, rep: &mut Report) {
     let i = &ds.meta.info;
     for (what, said, seen) in [("total_episodes", i.total_episodes, rep.episodes), ("total_frames", i.total_frames, rep.frames)] {
         if said != seen {
-            rep.problems.push(Problem {
-                file: info_file.clone(),
-                episode: None,
-                message: format!("{what} is {said}, the episode metadata lists {seen}"),
-            });
+            rep.problems.push(Problem { file: info_file.clone(), episode: None, message: format!("{what} is {said}, the episode metadata lists {seen}") });
         }
     }
 }
@@ -94,10 +90,7 @@ fn check_rows(ds: &LeRobotDataset, ep: &Episode, table: &FrameTable, rows: &[usi
     let fps = ds.fps();
     let tol = ds.tolerance_s.max(1e-4);
     if rows.len() != ep.length {
-        problems.add(
-            &ep.data_path,
-            format!("metadata says {} frames (index {}..{}), the file has {}", ep.length, ep.from_index, ep.to_index, rows.len()),
-        );
+        problems.add(&ep.data_path, format!("metadata says {} frames (index {}..{}), the file has {}", ep.length, ep.from_index, ep.to_index, rows.len()));
     }
     let mut timestamps = Vec::with_capacity(rows.len());
     for (k, &r) in rows.iter().enumerate() {
@@ -125,11 +118,7 @@ fn check_rows(ds: &LeRobotDataset, ep: &Episode, table: &FrameTable, rows: &[usi
 /// Every frame of the `image` (PNG in the parquet) cameras decodes.
 fn check_parquet_images(ds: &LeRobotDataset, ep: &Episode, table: &FrameTable, rows: &[usize], problems: &mut Problems) {
     for cam in ds.keys.cameras.iter().filter(|c| ds.meta.info.features[*c].is_image()) {
-        let bad: Vec<String> = rows
-            .iter()
-            .filter_map(|&r| ds.parquet_image(ep, table, r, cam).err())
-            .map(|e| strip(&e.to_string(), &ep.data_path))
-            .collect();
+        let bad: Vec<String> = rows.iter().filter_map(|&r| ds.parquet_image(ep, table, r, cam).err()).map(|e| strip(&e.to_string(), &ep.data_path)).collect();
         problems.rep.decoded_frames += rows.len() - bad.len();
         if let Some(first) = bad.first() {
             problems.add(&ep.data_path, format!("camera `{cam}`: {} frames do not decode; first: {first}", bad.len()));
@@ -139,13 +128,7 @@ fn check_parquet_images(ds: &LeRobotDataset, ep: &Episode, table: &FrameTable, r
 
 /// Every video camera has a decodable frame at each row's timestamp (files decoded once, into
 /// `decoded`), at the size `meta/info.json` gives.
-fn check_videos(
-    ds: &LeRobotDataset,
-    ep: &Episode,
-    timestamps: &[f64],
-    decoded: &mut HashMap<PathBuf, Result<Vec<f64>, String>>,
-    problems: &mut Problems,
-) {
+fn check_videos(ds: &LeRobotDataset, ep: &Episode, timestamps: &[f64], decoded: &mut HashMap<PathBuf, Result<Vec<f64>, String>>, problems: &mut Problems) {
     let tol = ds.tolerance_s.max(1e-4);
     for (cam, v) in &ep.videos {
         let want_hw = ds.meta.info.features.get(cam).and_then(|f| f.image_hw());

@@ -67,21 +67,14 @@ impl VideoReader {
             return Err(Error::io(path, std::io::Error::new(std::io::ErrorKind::NotFound, "video file is missing")));
         }
         let input = ff::format::input(path).map_err(|e| verr(path, format!("cannot open video: {e}")))?;
-        let st = input
-            .streams()
-            .best(ff::media::Type::Video)
-            .ok_or_else(|| verr(path, "has no video stream"))?;
+        let st = input.streams().best(ff::media::Type::Video).ok_or_else(|| verr(path, "has no video stream"))?;
         let stream = st.index();
         let tb = st.time_base();
         let time_base = tb.numerator() as f64 / tb.denominator() as f64;
         let rate = st.avg_frame_rate();
         let frame_s = if rate.numerator() > 0 { rate.denominator() as f64 / rate.numerator() as f64 } else { 1.0 / 30.0 };
-        let ctx = ff::codec::context::Context::from_parameters(st.parameters())
-            .map_err(|e| verr(path, format!("bad codec parameters: {e}")))?;
-        let decoder = ctx
-            .decoder()
-            .video()
-            .map_err(|e| verr(path, format!("no decoder for this codec in the system FFmpeg: {e}")))?;
+        let ctx = ff::codec::context::Context::from_parameters(st.parameters()).map_err(|e| verr(path, format!("bad codec parameters: {e}")))?;
+        let decoder = ctx.decoder().video().map_err(|e| verr(path, format!("no decoder for this codec in the system FFmpeg: {e}")))?;
         Ok(Self { path: path.to_path_buf(), input, stream, time_base, decoder, scaler: None, position: None, eof: false, frame_s })
     }
 
@@ -128,9 +121,7 @@ impl VideoReader {
             match packet.read(&mut self.input) {
                 Ok(()) => {
                     if packet.stream() == self.stream {
-                        self.decoder
-                            .send_packet(&packet)
-                            .map_err(|e| verr(&self.path, format!("corrupt video packet: {e}")))?;
+                        self.decoder.send_packet(&packet).map_err(|e| verr(&self.path, format!("corrupt video packet: {e}")))?;
                     }
                 }
                 Err(ff::Error::Eof) => {
@@ -211,21 +202,10 @@ pub(crate) fn frame_to_rgb(
     flags: ff::software::scaling::Flags,
 ) -> Result<RgbImage, String> {
     let (w, h) = (frame.width(), frame.height());
-    let stale = scaler
-        .as_ref()
-        .is_none_or(|s| s.input().width != w || s.input().height != h || s.input().format != frame.format());
+    let stale = scaler.as_ref().is_none_or(|s| s.input().width != w || s.input().height != h || s.input().format != frame.format());
     if stale {
         *scaler = Some(
-            ff::software::scaling::Context::get(
-                frame.format(),
-                w,
-                h,
-                ff::format::Pixel::RGB24,
-                w,
-                h,
-                flags,
-            )
-            .map_err(|e| format!("no RGB conversion: {e}"))?,
+            ff::software::scaling::Context::get(frame.format(), w, h, ff::format::Pixel::RGB24, w, h, flags).map_err(|e| format!("no RGB conversion: {e}"))?,
         );
     }
     let mut rgb = ff::frame::Video::empty();

@@ -66,11 +66,7 @@ impl VlmSample {
     /// Labels for token ids produced per segment: `-100` outside the loss spans.
     pub fn labels(&self, ids_per_segment: &[Vec<u32>]) -> Result<(Vec<u32>, Vec<i64>)> {
         if ids_per_segment.len() != self.segments.len() {
-            return Err(Error::Input(format!(
-                "{} token lists for {} segments",
-                ids_per_segment.len(),
-                self.segments.len()
-            )));
+            return Err(Error::Input(format!("{} token lists for {} segments", ids_per_segment.len(), self.segments.len())));
         }
         let mut ids = Vec::new();
         let mut labels = Vec::new();
@@ -133,10 +129,7 @@ fn render(rec: Record, image_root: &Path, system: Option<&str>, what: &str) -> R
         }
     }
     if placeholders != images.len() {
-        return Err(Error::Input(format!(
-            "{what}: {placeholders} <image> placeholders for {} images",
-            images.len()
-        )));
+        return Err(Error::Input(format!("{what}: {placeholders} <image> placeholders for {} images", images.len())));
     }
     Ok(VlmSample { images, segments: segs })
 }
@@ -144,12 +137,8 @@ fn render(rec: Record, image_root: &Path, system: Option<&str>, what: &str) -> R
 /// Reads a LLaVA json file (a list of records); image paths are relative to `image_root`.
 pub fn load_llava_json(path: &Path, image_root: &Path, system: Option<&str>) -> Result<Vec<VlmSample>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let recs: Vec<Record> = serde_json::from_str(&text)
-        .map_err(|e| Error::Parse { file: path.display().to_string(), message: e.to_string() })?;
-    recs.into_iter()
-        .enumerate()
-        .map(|(i, r)| render(r, image_root, system, &format!("{} record {i}", path.display())))
-        .collect()
+    let recs: Vec<Record> = serde_json::from_str(&text).map_err(|e| Error::Parse { file: path.display().to_string(), message: e.to_string() })?;
+    recs.into_iter().enumerate().map(|(i, r)| render(r, image_root, system, &format!("{} record {i}", path.display()))).collect()
 }
 
 /// The samples of `datasets.vlm_data` (`dataformat: llava_json`): each comma-separated name of

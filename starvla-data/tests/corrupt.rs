@@ -6,7 +6,7 @@ use common::*;
 use std::path::{Path, PathBuf};
 
 use starvla_data::lerobot::LeRobotDataset;
-use starvla_data::sample::{sample, SampleOptions};
+use starvla_data::sample::{SampleOptions, sample};
 use starvla_data::verify::verify;
 
 fn copy_of(name: &str) -> (tempfile::TempDir, PathBuf) {
@@ -83,11 +83,7 @@ fn garbage_inside_mp4_is_reported() {
     std::fs::write(&file, bytes).unwrap();
     let ds = LeRobotDataset::open(&root).unwrap();
     let rep = verify(&ds);
-    assert!(
-        rep.problems.iter().any(|p| p.file.ends_with("episode_000001.mp4") && p.episode == Some(1)),
-        "{:?}",
-        rep.problems
-    );
+    assert!(rep.problems.iter().any(|p| p.file.ends_with("episode_000001.mp4") && p.episode == Some(1)), "{:?}", rep.problems);
 }
 
 #[test]
@@ -151,10 +147,7 @@ fn non_finite_values_name_file_episode_and_frame() {
     let file = root.join("data/chunk-000/episode_000002.parquet");
     // Rewrite episode 2 with a NaN in action[3] of frame 4.
     let t = starvla_data::lerobot::table::Table::read(&file, None).unwrap();
-    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&file).unwrap())
-        .unwrap()
-        .build()
-        .unwrap();
+    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&file).unwrap()).unwrap().build().unwrap();
     let batch = reader.into_iter().next().unwrap().unwrap();
     let schema = batch.schema();
     let mut cols = batch.columns().to_vec();

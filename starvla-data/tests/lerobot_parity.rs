@@ -4,10 +4,9 @@
 mod common;
 use common::*;
 
-
 use serde_json::Value;
 use starvla_data::lerobot::{LeRobotDataset, Version};
-use starvla_data::sample::{sample, SampleOptions};
+use starvla_data::sample::{SampleOptions, sample};
 use starvla_data::stats::{dataset_stats, feature_stats};
 
 fn reference(name: &str) -> Value {

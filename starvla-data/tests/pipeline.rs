@@ -7,15 +7,15 @@ use common::*;
 
 use std::sync::Arc;
 
+use starvla_core::RgbImage;
 use starvla_core::config::VlaDataConfig;
 use starvla_core::normalize::NormMode;
 use starvla_core::statistics::DatasetStatistics;
-use starvla_core::RgbImage;
-use starvla_data::lerobot::writer::{LeRobotWriter, VideoCodec, WriterConfig};
 use starvla_data::lerobot::LeRobotDataset;
+use starvla_data::lerobot::writer::{LeRobotWriter, VideoCodec, WriterConfig};
 use starvla_data::loader::{Loader, LoaderOptions};
-use starvla_data::mixture::{check_supported, load_registry, lookup, resolve, Mixture, MixtureOptions};
-use starvla_data::sample::{sample, SampleOptions};
+use starvla_data::mixture::{Mixture, MixtureOptions, check_supported, load_registry, lookup, resolve};
+use starvla_data::sample::{SampleOptions, sample};
 use starvla_data::stats::{dataset_stats, normalizer_for, write_dataset_statistics};
 use starvla_data::verify::verify;
 
@@ -104,13 +104,7 @@ fn mixture_fixture() -> (tempfile::TempDir, Arc<Mixture>) {
     std::fs::write(&reg, r#"{"both": [["v30", 1.0, "panda"], ["v21", 3.0, "panda"]]}"#).unwrap();
     let entries = lookup(&load_registry(&reg).unwrap(), "both").unwrap();
     assert!(lookup(&load_registry(&reg).unwrap(), "nope").unwrap_err().to_string().contains("both"));
-    let o = MixtureOptions {
-        action_horizon: 4,
-        balance_dataset_weights: false,
-        balance_trajectory_weights: true,
-        stats: None,
-        seed: 42,
-    };
+    let o = MixtureOptions { action_horizon: 4, balance_dataset_weights: false, balance_trajectory_weights: true, stats: None, seed: 42 };
     let cfg = vla_cfg(serde_json::json!({"include_state": true, "obs_image_size": [24, 24]}));
     (tmp, Arc::new(Mixture::open(&fixtures(), &entries, &cfg, &o).unwrap()))
 }
@@ -135,9 +129,7 @@ fn mixture_is_deterministic_and_weighted() {
     let err = starvla_data::mixture::vla_mixture(&vla_cfg(serde_json::json!({"data_mix": "mine"})), 8, 0).unwrap_err().to_string();
     assert!(err.contains("`mine`") && err.contains("x/mixtures.json does not exist") && err.contains("libero_all"), "{err}");
     let root = _t.path().to_str().unwrap();
-    let err = starvla_data::mixture::vla_mixture(&vla_cfg(serde_json::json!({"data_root_dir": root, "data_mix": "mine"})), 8, 0)
-        .unwrap_err()
-        .to_string();
+    let err = starvla_data::mixture::vla_mixture(&vla_cfg(serde_json::json!({"data_root_dir": root, "data_mix": "mine"})), 8, 0).unwrap_err().to_string();
     assert!(err.contains("mixtures.json and StarVLA's built-in") && err.contains("both"), "{err}");
     assert_eq!(resolve("both", Some(&_t.path().join("mixtures.json"))).unwrap()[1].weight, 3.0);
     let err = check_supported(&vla_cfg(serde_json::json!({"dataset_py": "umi_datasets"}))).unwrap_err().to_string();
@@ -232,7 +224,8 @@ fn modality_json_picks_slices_and_cameras() {
     assert_eq!(m.images[0], p.images[1]);
     assert_eq!(ds.keys.instruction_key, "task_index");
     // An annotation column naming another integer feature is used for the instruction.
-    let text = std::fs::read_to_string(root.join("meta/modality.json")).unwrap().replace(r#"{"original_key": "task_index"}"#, r#"{"original_key": "episode_index"}"#);
+    let text =
+        std::fs::read_to_string(root.join("meta/modality.json")).unwrap().replace(r#"{"original_key": "task_index"}"#, r#"{"original_key": "episode_index"}"#);
     std::fs::write(root.join("meta/modality.json"), text).unwrap();
     let ds = LeRobotDataset::open(&root).unwrap();
     assert_eq!(ds.keys.instruction_key, "episode_index");
@@ -244,7 +237,7 @@ fn modality_json_picks_slices_and_cameras() {
 
 #[test]
 fn resize_equals_pillow() {
-    use starvla_data::resize::{resize, Filter};
+    use starvla_data::resize::{Filter, resize};
     let (w, h, src) = read_png(&fixtures().join("video/resize_src.png"));
     let src = RgbImage::new(w, h, src).unwrap();
     for (tw, th) in [(224, 224), (20, 30), (64, 17)] {
@@ -272,7 +265,11 @@ fn llava_json_masks_all_but_assistant_spans() {
     .unwrap();
     let err = starvla_data::vlm::load_llava_json(&path, tmp.path(), None).unwrap_err().to_string();
     assert!(err.contains("record 1") && err.contains("placeholders"), "{err}");
-    std::fs::write(&path, r#"[{"image": "a.jpg", "conversations": [{"from": "human", "value": "<image>\nWhat is this?"}, {"from": "gpt", "value": "A cube."}]}]"#).unwrap();
+    std::fs::write(
+        &path,
+        r#"[{"image": "a.jpg", "conversations": [{"from": "human", "value": "<image>\nWhat is this?"}, {"from": "gpt", "value": "A cube."}]}]"#,
+    )
+    .unwrap();
     let s = starvla_data::vlm::load_llava_json(&path, tmp.path(), Some("You are a helpful assistant.")).unwrap().remove(0);
     let err = s.load_images().unwrap_err().to_string();
     assert!(err.contains("a.jpg"), "{err}");
@@ -285,7 +282,8 @@ fn llava_json_masks_all_but_assistant_spans() {
         "<|im_start|>system\nYou are a helpful assistant.<|im_end|>\n<|im_start|>user\n<|vision_start|><|image_pad|><|vision_end|>\nWhat is this?<|im_end|>\n<|im_start|>assistant\nA cube.<|im_end|>\n"
     );
     let vcfg: starvla_core::config::VlmDataConfig = serde_json::from_value(serde_json::json!({
-        "dataformat": "llava_json", "dataset_use": "data", "data_root_dir": tmp.path().display().to_string()})).unwrap();
+        "dataformat": "llava_json", "dataset_use": "data", "data_root_dir": tmp.path().display().to_string()}))
+    .unwrap();
     assert_eq!(starvla_data::vlm::vlm_samples(&vcfg, Some("You are a helpful assistant.")).unwrap()[0], s);
     let spans = s.loss_spans();
     assert_eq!(spans.len(), 1);
@@ -424,8 +422,16 @@ fn delete_pause_frame_draws_only_moving_frames() {
     };
     let mut w = LeRobotWriter::create(&root, cfg).unwrap();
     // x, y, z, gripper: frames 0-2 still, 3 moves, 4 still, 5 gripper toggles, 6-7 still.
-    let actions = [[0.0, 0.0, 0.0, 0.0], [1e-4, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.01, 0.0, 0.0],
-                   [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, -4e-4, 1.0]];
+    let actions = [
+        [0.0, 0.0, 0.0, 0.0],
+        [1e-4, 0.0, 0.0, 0.0],
+        [0.0, 0.0, 0.0, 0.0],
+        [0.0, 0.01, 0.0, 0.0],
+        [0.0, 0.0, 0.0, 0.0],
+        [0.0, 0.0, 0.0, 1.0],
+        [0.0, 0.0, 0.0, 1.0],
+        [0.0, 0.0, -4e-4, 1.0],
+    ];
     for a in &actions {
         w.add_frame(&[picture(16, 16, 0)], None, a, "wait").unwrap();
     }
@@ -451,7 +457,7 @@ fn delete_pause_frame_draws_only_moving_frames() {
 
 #[test]
 fn action_modes_convert_like_starvla() {
-    use starvla_data::sample::{action_chunk, ActionMode};
+    use starvla_data::sample::{ActionMode, action_chunk};
     let tmp = tempfile::tempdir().unwrap();
     let root = tmp.path().join("v30");
     copy_dir(&fixtures().join("v30"), &root);

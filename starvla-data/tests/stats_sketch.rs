@@ -27,12 +27,7 @@ fn quantiles_within_a_tenth_of_a_percent() {
     let mut all = RunningStats::new(4);
     for i in 0..n {
         let u = rng.next_f64();
-        let row = [
-            u * 2.0 - 1.0,
-            (u / (1.0 - u + 1e-9)).ln() * 3.0,
-            (rng.below(5) as f64) * 0.25 - 0.5,
-            (rng.next_f64() - 0.5) * 1e-4,
-        ];
+        let row = [u * 2.0 - 1.0, (u / (1.0 - u + 1e-9)).ln() * 3.0, (rng.below(5) as f64) * 0.25 - 0.5, (rng.next_f64() - 0.5) * 1e-4];
         for (c, v) in cols.iter_mut().zip(row) {
             c.push(v);
         }
@@ -65,10 +60,7 @@ fn variable_length_list_columns_read_as_vectors() {
     let item = Arc::new(Field::new("item", DataType::Float32, true));
     let values = Float32Array::from(vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
     let list = ListArray::new(item.clone(), OffsetBuffer::from_lengths([3, 3]), Arc::new(values), None);
-    let schema = Arc::new(Schema::new(vec![
-        Field::new("action", DataType::List(item), true),
-        Field::new("index", DataType::Int64, true),
-    ]));
+    let schema = Arc::new(Schema::new(vec![Field::new("action", DataType::List(item), true), Field::new("index", DataType::Int64, true)]));
     let cols: Vec<ArrayRef> = vec![Arc::new(list), Arc::new(Int64Array::from(vec![0, 1]))];
     let batch = RecordBatch::try_new(schema.clone(), cols).unwrap();
     let mut w = parquet::arrow::ArrowWriter::try_new(std::fs::File::create(&path).unwrap(), schema, None).unwrap();

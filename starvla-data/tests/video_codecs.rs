@@ -5,7 +5,7 @@ use common::*;
 
 use std::path::PathBuf;
 
-use starvla_data::video::{DecoderPool, VideoReader, DEFAULT_TOLERANCE_S};
+use starvla_data::video::{DEFAULT_TOLERANCE_S, DecoderPool, VideoReader};
 
 fn dir() -> PathBuf {
     fixtures().join("video")

@@ -14,9 +14,9 @@ use starvla_core::registry::Registry;
 use starvla_core::{ActionHead, Backbone, BackboneRequest, Example, Framework, Losses, Result};
 
 use crate::heads::fast::{FastTokenizer, QwenFast};
-use crate::qwen3_vl::{Precision, QwenBackbone};
 use crate::heads::flow::RtcOptions;
 use crate::heads::{FlowMatchingHead, OftHead, OftHeadConfig, PiVariant, gr00t_head_config, pi_head_config};
+use crate::qwen3_vl::{Precision, QwenBackbone};
 use crate::vit::{VitBackbone, VitBackboneConfig};
 
 /// A backbone (`qwen_vl_interface`, StarVLA's attribute name, so its `learning_rate` and
@@ -39,24 +39,10 @@ impl<B: Backend, V: Backbone<B> + Module<B> + ModuleDisplay, H: ActionHead<B> + 
 
     fn run(&self, examples: &[Example], training: bool) -> Result<(starvla_core::BackboneOutput<B>, ActionBatch<B>)> {
         validate_batch(examples)?;
-        let prompt_suffixes = examples
-            .iter()
-            .map(|ex| self.action_model.prompt_suffix(ex))
-            .collect::<Result<Vec<_>>>()?;
-        let request = BackboneRequest {
-            examples,
-            prompt_suffixes,
-            named_tokens: self.action_model.named_tokens(),
-        };
+        let prompt_suffixes = examples.iter().map(|ex| self.action_model.prompt_suffix(ex)).collect::<Result<Vec<_>>>()?;
+        let request = BackboneRequest { examples, prompt_suffixes, named_tokens: self.action_model.named_tokens() };
         let out = self.qwen_vl_interface.encode(&request)?;
-        let batch = ActionBatch::from_examples(
-            examples,
-            self.action_horizon,
-            self.action_dim,
-            self.state_dim,
-            training,
-            &self.device(),
-        )?;
+        let batch = ActionBatch::from_examples(examples, self.action_horizon, self.action_dim, self.state_dim, training, &self.device())?;
         Ok((out, batch))
     }
 }
@@ -217,9 +203,7 @@ fn build_vit_oft<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<An
     let head_cfg = OftHeadConfig::new(0, 0, action_dim, horizon);
     let backbone = vit_config(cfg, vec![head_cfg.placeholder.clone()]).init::<B>(device)?;
     let h = backbone.hidden_size();
-    let head = OftHeadConfig::new(h, am.action_hidden_dim.unwrap_or(2 * h), action_dim, horizon)
-        .with_state_as_text(oft_state_as_text(cfg))
-        .init(device);
+    let head = OftHeadConfig::new(h, am.action_hidden_dim.unwrap_or(2 * h), action_dim, horizon).with_state_as_text(oft_state_as_text(cfg)).init(device);
     Ok(AnyFramework::VitOft(Vla {
         qwen_vl_interface: backbone,
         action_model: head,
@@ -240,19 +224,19 @@ pub const QWEN_OFT_PLACEHOLDER: &str = "🔍";
 /// disagreeing value is warned about, as StarVLA overwrites it); `datasets.vla_data.CoT_prompt` is the prompt template.
 pub fn qwen_backbone<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<QwenBackbone<B>> {
     let file = "config";
-    let q = cfg.framework.qwenvl.as_ref().ok_or_else(|| {
-        starvla_core::Error::config(file, "framework.qwenvl", format!("{} needs a Qwen-VL backbone", cfg.framework.name))
-    })?;
-    let dir = q.base_vlm.as_ref().ok_or_else(|| {
-        starvla_core::Error::config(file, "framework.qwenvl.base_vlm", "is missing: set it to a local HF snapshot directory")
-    })?;
+    let q = cfg
+        .framework
+        .qwenvl
+        .as_ref()
+        .ok_or_else(|| starvla_core::Error::config(file, "framework.qwenvl", format!("{} needs a Qwen-VL backbone", cfg.framework.name)))?;
+    let dir = q
+        .base_vlm
+        .as_ref()
+        .ok_or_else(|| starvla_core::Error::config(file, "framework.qwenvl.base_vlm", "is missing: set it to a local HF snapshot directory"))?;
     let precision = backbone_precision::<B>(q.use_bf16.unwrap_or(false), device);
     let dir = std::path::Path::new(dir);
-    let backbone = if q.random_init.unwrap_or(false) {
-        QwenBackbone::random_from_dir(dir, precision, device)?
-    } else {
-        QwenBackbone::from_dir(dir, precision, device)?
-    };
+    let backbone =
+        if q.random_init.unwrap_or(false) { QwenBackbone::random_from_dir(dir, precision, device)? } else { QwenBackbone::from_dir(dir, precision, device)? };
     // StarVLA overwrites these keys with the loaded model's sizes (its own LIBERO config says
     // 2048 for the 4B model's 2560), so a disagreeing value is reported, not fatal.
     for (key, given, actual) in [
@@ -280,11 +264,7 @@ pub fn backbone_precision<B: Backend>(use_bf16: bool, device: &B::Device) -> Pre
         return Precision::Bf16;
     }
     static SAID: std::sync::Once = std::sync::Once::new();
-    SAID.call_once(|| {
-        eprintln!(
-            "starvla: note: framework.qwenvl.use_bf16 is true, but this backend has no bf16 tensors; the Qwen-VL backbone runs in f32"
-        )
-    });
+    SAID.call_once(|| eprintln!("starvla: note: framework.qwenvl.use_bf16 is true, but this backend has no bf16 tensors; the Qwen-VL backbone runs in f32"));
     Precision::F32
 }
 

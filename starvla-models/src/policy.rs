@@ -127,16 +127,10 @@ impl<B: Backend, M: Framework<B>> Policy<B, M> {
         let mut normalizers = IndexMap::new();
         for (tag, s) in &stats.tags {
             if s.action.dim() > model.action_dim() {
-                return Err(Error::Statistics(format!(
-                    "`{tag}` has {} action dims, the model predicts {}",
-                    s.action.dim(),
-                    model.action_dim()
-                )));
+                return Err(Error::Statistics(format!("`{tag}` has {} action dims, the model predicts {}", s.action.dim(), model.action_dim())));
             }
             if vla.include_state && s.state.is_none() {
-                return Err(Error::Statistics(format!(
-                    "`{tag}` has no state statistics, but the run trained with datasets.vla_data.include_state"
-                )));
+                return Err(Error::Statistics(format!("`{tag}` has no state statistics, but the run trained with datasets.vla_data.include_state")));
             }
             normalizers.insert(tag.clone(), Normalizer::new(s, action_norm, state_norm)?);
         }
@@ -196,12 +190,7 @@ impl<B: Backend, M: Framework<B>> Policy<B, M> {
         if keys.len() != examples.len() {
             return Err(Error::Input(format!("{} embodiment keys for {} examples", keys.len(), examples.len())));
         }
-        let prepared = examples
-            .iter()
-            .zip(keys)
-            .enumerate()
-            .map(|(i, (ex, key))| self.prepare(i, ex, key))
-            .collect::<Result<Vec<_>>>()?;
+        let prepared = examples.iter().zip(keys).enumerate().map(|(i, (ex, key))| self.prepare(i, ex, key)).collect::<Result<Vec<_>>>()?;
         let out = self.model.predict_action(&prepared)?;
         let [b, t, d] = out.dims();
         let flat = out.into_data().convert::<f32>().to_vec::<f32>().map_err(|e| Error::Input(format!("reading actions: {e:?}")))?;
@@ -215,9 +204,10 @@ impl<B: Backend, M: Framework<B>> Policy<B, M> {
         let images = ex.images.iter().map(|im| training_image(im, self.info.image_size)).collect();
         let mut out = Example::new(images, ex.instruction.clone()).with_robot_tag(key.to_string());
         if self.info.state_dim.is_some() {
-            let mut state = ex.state.clone().ok_or_else(|| {
-                Error::Input(format!("example {i} has no `state`, but the model trained with it (datasets.vla_data.include_state)"))
-            })?;
+            let mut state = ex
+                .state
+                .clone()
+                .ok_or_else(|| Error::Input(format!("example {i} has no `state`, but the model trained with it (datasets.vla_data.include_state)")))?;
             if let Some(sn) = &norm.state {
                 sn.normalize(&mut state).map_err(|e| Error::Input(format!("example {i} state: {e}")))?;
             }
@@ -239,9 +229,7 @@ impl<B: Backend, M: Framework<B>> Policy<B, M> {
     }
 
     fn normalizer(&self, key: &str) -> Result<&Normalizer> {
-        self.normalizers
-            .get(key)
-            .ok_or_else(|| Error::Input(format!("unknown unnorm_key `{key}`; this checkpoint has: {}", self.info.unnorm_keys.join(", "))))
+        self.normalizers.get(key).ok_or_else(|| Error::Input(format!("unknown unnorm_key `{key}`; this checkpoint has: {}", self.info.unnorm_keys.join(", "))))
     }
 }
 

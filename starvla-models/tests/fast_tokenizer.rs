@@ -18,33 +18,15 @@ fn meta() -> serde_json::Value {
 }
 
 fn floats(v: &serde_json::Value) -> Vec<f64> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect()
+    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
 }
 
 fn chunks(v: &serde_json::Value, t: usize, d: usize) -> Vec<Matrix> {
-    floats(v)
-        .chunks(t * d)
-        .map(|c| Matrix::new(t, d, c.iter().map(|&x| x as f32).collect()).unwrap())
-        .collect()
+    floats(v).chunks(t * d).map(|c| Matrix::new(t, d, c.iter().map(|&x| x as f32).collect()).unwrap()).collect()
 }
 
 fn python_tokens(m: &serde_json::Value) -> Vec<Vec<u32>> {
-    m["fast"]["test_tokens"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|r| {
-            r.as_array()
-                .unwrap()
-                .iter()
-                .map(|x| x.as_u64().unwrap() as u32)
-                .collect()
-        })
-        .collect()
+    m["fast"]["test_tokens"].as_array().unwrap().iter().map(|r| r.as_array().unwrap().iter().map(|x| x.as_u64().unwrap() as u32).collect()).collect()
 }
 
 #[test]
@@ -55,10 +37,7 @@ fn dct_and_inverse_match_scipy_ortho() {
         let t = case["shape"][0].as_u64().unwrap() as usize;
         let d = case["shape"][1].as_u64().unwrap() as usize;
         let x = floats(&case["x"]);
-        for (ours, reference) in [
-            (dct_ortho(&x, t, d), floats(&case["dct"])),
-            (idct_ortho(&x, t, d), floats(&case["idct"])),
-        ] {
+        for (ours, reference) in [(dct_ortho(&x, t, d), floats(&case["dct"])), (idct_ortho(&x, t, d), floats(&case["idct"]))] {
             for (a, b) in ours.iter().zip(&reference) {
                 worst = worst.max((a - b).abs());
             }
@@ -79,18 +58,11 @@ fn python_written_directory_gives_the_same_tokens_and_actions() {
     let test = chunks(&m["fast"]["test"], t, d);
     let decoded_ref = floats(&m["fast"]["test_decoded"]);
     for (i, (chunk, want)) in test.iter().zip(&expected).enumerate() {
-        assert_eq!(
-            &tok.encode(chunk).unwrap(),
-            want,
-            "tokens of test chunk {i}"
-        );
+        assert_eq!(&tok.encode(chunk).unwrap(), want, "tokens of test chunk {i}");
         let back = tok.decode(want).unwrap();
         for (j, v) in back.as_slice().iter().enumerate() {
             let r = decoded_ref[i * t * d + j];
-            assert!(
-                (*v as f64 - r).abs() < 1e-6,
-                "chunk {i} value {j}: {v} vs {r}"
-            );
+            assert!((*v as f64 - r).abs() < 1e-6, "chunk {i} value {j}: {v} vs {r}");
         }
     }
 }
@@ -102,17 +74,10 @@ fn fitting_here_reproduces_the_python_bpe() {
     let train = chunks(&m["fast"]["train"], t, d);
     let tok = FastTokenizer::fit(&train, 10.0, 256).unwrap();
     assert_eq!(tok.min_token, m["fast"]["min_token"].as_i64().unwrap());
-    assert_eq!(
-        tok.bpe_vocab_size() as u64,
-        m["fast"]["bpe_vocab_size"].as_u64().unwrap()
-    );
+    assert_eq!(tok.bpe_vocab_size() as u64, m["fast"]["bpe_vocab_size"].as_u64().unwrap());
     let test = chunks(&m["fast"]["test"], t, d);
     for (i, (chunk, want)) in test.iter().zip(&python_tokens(&m)).enumerate() {
-        assert_eq!(
-            &tok.encode(chunk).unwrap(),
-            want,
-            "tokens of test chunk {i}"
-        );
+        assert_eq!(&tok.encode(chunk).unwrap(), want, "tokens of test chunk {i}");
     }
     // Saved and loaded back, it still agrees.
     let dir = tempfile::tempdir().unwrap();
@@ -130,20 +95,14 @@ fn encode_then_decode_stays_within_the_quantisation_bound() {
     let tok = FastTokenizer::fit(&chunks(&m["fast"]["train"], t, d), 10.0, 256).unwrap();
     let bound = tok.quantisation_bound();
     let mut worst = 0f64;
-    for chunk in chunks(&m["fast"]["test"], t, d)
-        .iter()
-        .chain(&chunks(&m["fast"]["train"], t, d)[..50])
-    {
+    for chunk in chunks(&m["fast"]["test"], t, d).iter().chain(&chunks(&m["fast"]["train"], t, d)[..50]) {
         let back = tok.decode(&tok.encode(chunk).unwrap()).unwrap();
         for (a, b) in back.as_slice().iter().zip(chunk.as_slice()) {
             worst = worst.max((a - b).abs() as f64);
         }
     }
     println!("FAST round trip: max abs error {worst:.4} (bound 0.5/scale*sqrt(T) = {bound:.4})");
-    assert!(
-        worst <= bound + 1e-6,
-        "error {worst} above the bound {bound}"
-    );
+    assert!(worst <= bound + 1e-6, "error {worst} above the bound {bound}");
 }
 
 #[test]
@@ -152,35 +111,20 @@ fn malformed_sequences_are_named_errors() {
     let tok = FastTokenizer::from_dir(&fixtures().join("fast_tokenizer"), 8, 3).unwrap();
     let good = python_tokens(&m)[0].clone();
     let short = tok.decode(&good[..good.len() - 1]).unwrap_err().to_string();
-    assert!(
-        short.contains("FAST decode") && short.contains("a [8, 3] chunk needs 24"),
-        "{short}"
-    );
+    assert!(short.contains("FAST decode") && short.contains("a [8, 3] chunk needs 24"), "{short}");
     let empty = tok.decode(&[]).unwrap_err().to_string();
     assert!(empty.contains("0 DCT coefficients"), "{empty}");
     let mut long = good.clone();
     long.extend_from_slice(&good);
-    assert!(
-        tok.decode(&long)
-            .unwrap_err()
-            .to_string()
-            .contains("48 DCT coefficients")
-    );
+    assert!(tok.decode(&long).unwrap_err().to_string().contains("48 DCT coefficients"));
     let oov = tok.decode(&[5000]).unwrap_err().to_string();
     assert!(oov.contains("outside the BPE vocabulary"), "{oov}");
     // Wrong chunk shapes and model/tokenizer mismatches are named too.
     let err = tok.encode(&Matrix::zeros(4, 3)).unwrap_err().to_string();
     assert!(err.contains("the tokenizer takes [8, 3]"), "{err}");
-    let err = FastTokenizer::from_dir(&fixtures().join("fast_tokenizer"), 16, 3)
-        .unwrap_err()
-        .to_string();
-    assert!(
-        err.contains("time_horizon") && err.contains("processor_config.json"),
-        "{err}"
-    );
-    let err = FastTokenizer::from_dir(Path::new("/nonexistent/fast"), 8, 3)
-        .unwrap_err()
-        .to_string();
+    let err = FastTokenizer::from_dir(&fixtures().join("fast_tokenizer"), 16, 3).unwrap_err().to_string();
+    assert!(err.contains("time_horizon") && err.contains("processor_config.json"), "{err}");
+    let err = FastTokenizer::from_dir(Path::new("/nonexistent/fast"), 8, 3).unwrap_err().to_string();
     assert!(err.contains("no processor_config.json"), "{err}");
 }
 

@@ -46,12 +46,7 @@ fn check(src: &TensorSource, prefix: &str, h: &FlowMatchingHead<B>, layers: Vec<
     let noise = get::<3>(src, &p("noise"));
     let t: Vec<f32> = get::<1>(src, &p("t")).into_data().to_vec().unwrap();
     let [b, horizon, d] = actions.dims();
-    let cond = Condition {
-        layers,
-        mask,
-        state: Some(get(src, &p("state"))),
-        action_mask: Tensor::ones([b, 1, d], &Default::default()),
-    };
+    let cond = Condition { layers, mask, state: Some(get(src, &p("state"))), action_mask: Tensor::ones([b, 1, d], &Default::default()) };
     let loss = h.loss_at(actions.clone(), noise.clone(), &t, &cond).unwrap();
     // Buckets 937 and 42: torch's MKL exp rounds 2 of the 128 timestep frequencies the other way
     // (see starvla-core's timestep.rs), which moves the sinusoid by < 3e-5; after the timestep

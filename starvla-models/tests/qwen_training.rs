@@ -62,51 +62,27 @@ fn target(color: usize, dir: usize) -> Matrix {
 
 fn example(color: usize, dir: usize, variant: u32) -> Example {
     // 32x32 (one visual token after the 2x2 merge), a deterministic speckle per variant.
-    let base = if color == 0 {
-        [200u8, 40, 40]
-    } else {
-        [40u8, 40, 200]
-    };
+    let base = if color == 0 { [200u8, 40, 40] } else { [40u8, 40, 200] };
     let mut data = Vec::with_capacity(32 * 32 * 3);
     for i in 0..32 * 32u32 {
         let n = (i.wrapping_mul(2654435761).wrapping_add(variant * 97) >> 27) as u8;
         data.extend(base.iter().map(|&c| c.saturating_add(n)));
     }
-    let instruction = if dir == 0 {
-        "move the gripper left"
-    } else {
-        "move the gripper right"
-    };
-    Example::new(vec![RgbImage::new(32, 32, data).unwrap()], instruction)
-        .with_action(target(color, dir))
+    let instruction = if dir == 0 { "move the gripper left" } else { "move the gripper right" };
+    Example::new(vec![RgbImage::new(32, 32, data).unwrap()], instruction).with_action(target(color, dir))
 }
 
 fn task(variant: u32) -> Vec<Example> {
-    (0..4)
-        .map(|k| example(k / 2, k % 2, variant + k as u32))
-        .collect()
+    (0..4).map(|k| example(k / 2, k % 2, variant + k as u32)).collect()
 }
 
 /// Full-batch AdamW until the loss is `factor` times below its start (or `max_steps`); returns the
 /// model, the first and the last loss.
-fn train(
-    mut model: AnyFramework<AB>,
-    examples: &[Example],
-    lr: f64,
-    max_steps: usize,
-    factor: f64,
-) -> (AnyFramework<AB>, f64, f64) {
-    let mut optim = AdamWConfig::new()
-        .with_weight_decay(0.0)
-        .init::<AB, AnyFramework<AB>>();
+fn train(mut model: AnyFramework<AB>, examples: &[Example], lr: f64, max_steps: usize, factor: f64) -> (AnyFramework<AB>, f64, f64) {
+    let mut optim = AdamWConfig::new().with_weight_decay(0.0).init::<AB, AnyFramework<AB>>();
     let (mut first, mut last) = (f64::NAN, f64::NAN);
     for step in 0..max_steps {
-        let loss = model
-            .forward(examples)
-            .unwrap()
-            .action_loss()
-            .unwrap()
-            .clone();
+        let loss = model.forward(examples).unwrap().action_loss().unwrap().clone();
         last = loss.clone().into_scalar_f64();
         if step == 0 {
             first = last;
@@ -126,15 +102,9 @@ fn train(
 
 fn max_error(pred: burn::tensor::Tensor<NdArray<f32>, 3>, examples: &[Example]) -> f32 {
     let p: Vec<f32> = pred.into_data().iter::<f32>().collect();
-    let want: Vec<f32> = examples
-        .iter()
-        .flat_map(|e| e.action.as_ref().unwrap().as_slice().to_vec())
-        .collect();
+    let want: Vec<f32> = examples.iter().flat_map(|e| e.action.as_ref().unwrap().as_slice().to_vec()).collect();
     assert_eq!(p.len(), want.len());
-    p.iter()
-        .zip(&want)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f32::max)
+    p.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max)
 }
 
 #[test]
@@ -169,56 +139,32 @@ fn qwen_fast_learns_the_task_and_decodes_its_answers() {
     assert!(saved.join("processor_config.json").exists() && saved.join("tokenizer.json").exists());
     if let AnyFramework::QwenFast(f) = &model {
         for ex in &examples[..4] {
-            println!(
-                "answer tokens: {:?}",
-                f.action_ids(ex.action.as_ref().unwrap()).unwrap()
-            );
+            println!("answer tokens: {:?}", f.action_ids(ex.action.as_ref().unwrap()).unwrap());
         }
     }
     // To 200x below the start: the answer's end tokens are easy, the action tokens must be sure.
     let (model, first, last) = train(model, &examples, 2e-3, 300, 200.0);
-    println!(
-        "QwenFast CE: {first:.4} -> {last:.4} ({:.1}x)",
-        first / last
-    );
+    println!("QwenFast CE: {first:.4} -> {last:.4} ({:.1}x)", first / last);
     assert!(last * 5.0 <= first, "loss fell only {first} -> {last}");
     let held_out = task(100);
     let valid = model.valid();
     let err = max_error(valid.predict_action(&held_out).unwrap(), &held_out);
     // Exactly right tokens leave only the quantisation error: 0.5 / scale * sqrt(T) = 0.1.
-    println!(
-        "QwenFast held-out max abs action error {err:.4} (tolerance 0.1, the quantisation bound)"
-    );
+    println!("QwenFast held-out max abs action error {err:.4} (tolerance 0.1, the quantisation bound)");
     assert!(err <= 0.1 + 1e-4, "max abs error {err}");
 
     // The saved tokenizer loads through the config key and tokenises identically.
-    let AnyFramework::QwenFast(fast) = &valid else {
-        panic!("QwenFast")
-    };
-    let reloaded = seeded_build(
-        &cfg(
-            "QwenFast",
-            &format!(", fast_tokenizer: '{}'", saved.display()),
-        ),
-        6,
-    );
-    let AnyFramework::QwenFast(reloaded) = &reloaded else {
-        panic!("QwenFast")
-    };
+    let AnyFramework::QwenFast(fast) = &valid else { panic!("QwenFast") };
+    let reloaded = seeded_build(&cfg("QwenFast", &format!(", fast_tokenizer: '{}'", saved.display())), 6);
+    let AnyFramework::QwenFast(reloaded) = &reloaded else { panic!("QwenFast") };
     for ex in &examples {
         let a = ex.action.as_ref().unwrap();
         assert_eq!(fast.action_ids(a).unwrap(), reloaded.action_ids(a).unwrap());
     }
     // Answers that do not decode are errors naming why, never zeros.
-    let err = fast
-        .decode_answer(&[fast.end_token])
-        .unwrap_err()
-        .to_string();
+    let err = fast.decode_answer(&[fast.end_token]).unwrap_err().to_string();
     assert!(err.contains("0 DCT coefficients"), "{err}");
-    let err = fast
-        .decode_answer(&[3, fast.end_token])
-        .unwrap_err()
-        .to_string();
+    let err = fast.decode_answer(&[3, fast.end_token]).unwrap_err().to_string();
     assert!(err.contains("token 3 is not an action token"), "{err}");
 }
 
@@ -279,16 +225,8 @@ fn mean(xs: &[f64]) -> f64 {
 /// Full-batch AdamW on the (noisy) flow-matching loss: runs until the mean of the last 10 losses
 /// is `factor` times below the mean of the first 10 (or `max_steps`); returns the model and both
 /// means.
-fn train_flow(
-    mut model: AnyFramework<AB>,
-    examples: &[Example],
-    lr: f64,
-    max_steps: usize,
-    factor: f64,
-) -> (AnyFramework<AB>, f64, f64, usize) {
-    let mut optim = AdamWConfig::new()
-        .with_weight_decay(0.0)
-        .init::<AB, AnyFramework<AB>>();
+fn train_flow(mut model: AnyFramework<AB>, examples: &[Example], lr: f64, max_steps: usize, factor: f64) -> (AnyFramework<AB>, f64, f64, usize) {
+    let mut optim = AdamWConfig::new().with_weight_decay(0.0).init::<AB, AnyFramework<AB>>();
     let mut losses = Vec::new();
     for step in 0..max_steps {
         let loss = model.forward(examples).unwrap().action_loss().unwrap().clone();
@@ -326,10 +264,7 @@ fn check_flow_learns(label: &str, cfg: &TrainConfig, seed: u64, lr: f64, max_ste
     println!("{label} flow MSE (mean of 10): {first:.4} -> {last:.4} ({:.1}x) in {steps} steps", first / last);
     assert!(last * 5.0 <= first, "{label}: loss fell only {first} -> {last}");
     let held_out = task(100);
-    let batch: Vec<Example> = held_out
-        .iter()
-        .flat_map(|e| std::iter::repeat_n(e.clone(), SAMPLES))
-        .collect();
+    let batch: Vec<Example> = held_out.iter().flat_map(|e| std::iter::repeat_n(e.clone(), SAMPLES)).collect();
     let valid = model.valid();
     let p: Vec<f32> = valid.predict_action(&batch).unwrap().into_data().iter::<f32>().collect();
     let n = T * D;
@@ -386,11 +321,7 @@ fn head_parameter_counts_at_starvla_default_sizes() {
     let oft = OftHeadConfig::new(h, 2 * h, 7, 8).init::<NdArray<f32>>(&Default::default());
     let n_oft = oft.num_params();
     println!("OFT head (Qwen3-VL-4B, H={h}, hidden 2H, D=7): {n_oft} parameters");
-    let expected = 2 * h
-        + (h * 2 * h + 2 * h)
-        + 2 * (2 * 2 * h + 2 * h * 2 * h + 2 * h)
-        + 2 * 2 * h
-        + (2 * h * 7 + 7);
+    let expected = 2 * h + (h * 2 * h + 2 * h) + 2 * (2 * 2 * h + 2 * h * 2 * h + 2 * h) + 2 * 2 * h + (2 * h * 7 + 7);
     assert_eq!(n_oft, expected);
     // FAST, built: QwenFast on the tiny snapshot (untied embeddings) adds its 2048 action tokens
     // after the tokenizer's last id; the embedding and the LM head each grow by the rows past the

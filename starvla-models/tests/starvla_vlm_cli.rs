@@ -16,29 +16,14 @@ fn json_and_dump_hidden() {
         .arg(fx.join("model_a"))
         .arg("--image")
         .arg(fx.join("img_128x128.png"))
-        .args([
-            "--prompt",
-            "Put the bowl on the plate.",
-            "--max-new-tokens",
-            "5",
-            "--json",
-        ])
+        .args(["--prompt", "Put the bowl on the plate.", "--max-new-tokens", "5", "--json"])
         .arg("--dump-hidden")
         .arg(&dump)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let ids: Vec<i64> = v["input_ids"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_i64().unwrap())
-        .collect();
+    let ids: Vec<i64> = v["input_ids"].as_array().unwrap().iter().map(|x| x.as_i64().unwrap()).collect();
     assert_eq!(v["generated_ids"].as_array().unwrap().len(), 5);
     assert!(v["text"].is_string());
     // The second fixture prompt is this very prompt; its reference ids end the padded row.
@@ -46,40 +31,19 @@ fn json_and_dump_hidden() {
     let t = r.get("input_ids").unwrap();
     let reference: Vec<i64> = t.data.iter::<i64>().skip(t.shape[1]).collect();
     assert_eq!(&reference[reference.len() - ids.len()..], &ids[..]);
-    let gen_ref: Vec<i64> = r
-        .get("generated_ids")
-        .unwrap()
-        .data
-        .iter::<i64>()
-        .skip(16)
-        .take(5)
-        .collect();
-    let generated: Vec<i64> = v["generated_ids"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_i64().unwrap())
-        .collect();
-    assert_eq!(
-        generated, gen_ref,
-        "unpadded greedy tokens equal the padded batch's"
-    );
+    let gen_ref: Vec<i64> = r.get("generated_ids").unwrap().data.iter::<i64>().skip(16).take(5).collect();
+    let generated: Vec<i64> = v["generated_ids"].as_array().unwrap().iter().map(|x| x.as_i64().unwrap()).collect();
+    assert_eq!(generated, gen_ref, "unpadded greedy tokens equal the padded batch's");
 
     let d = TensorSource::from_file(&dump).unwrap();
     for i in 0..=3 {
-        let h = d
-            .get(&format!("hidden.{i}"))
-            .unwrap_or_else(|| panic!("hidden.{i} missing"));
+        let h = d.get(&format!("hidden.{i}")).unwrap_or_else(|| panic!("hidden.{i} missing"));
         assert_eq!(h.shape, vec![1, ids.len(), 64]);
     }
     assert_eq!(d.get("input_ids").unwrap().shape, vec![1, ids.len()]);
 
-    let bad = Command::new(env!("CARGO_BIN_EXE_starvla-vlm"))
-        .arg("--model")
-        .arg(fx.join("model_a"))
-        .args(["--prompt", "x", "--backend", "cuda"])
-        .output()
-        .unwrap();
+    let bad =
+        Command::new(env!("CARGO_BIN_EXE_starvla-vlm")).arg("--model").arg(fx.join("model_a")).args(["--prompt", "x", "--backend", "cuda"]).output().unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("not compiled in"));
 }

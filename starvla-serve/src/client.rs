@@ -67,7 +67,9 @@ impl PolicyClient {
             Some(k) => format!("Authorization: Api-Key {k}\r\n"),
             None => String::new(),
         };
-        let head = format!("GET {path} HTTP/1.1\r\nHost: {authority}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n{auth}\r\n");
+        let head = format!(
+            "GET {path} HTTP/1.1\r\nHost: {authority}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n{auth}\r\n"
+        );
         let mut c = Self { stream, reader: FrameReader::new(Role::Client, MAX_REPLY), metadata: Value::Nil, next_id: 0, frame: Vec::new() };
         c.stream.write_all(head.as_bytes()).map_err(|e| bad(e.to_string()))?;
         // The response head; bytes behind it (the metadata frame) go to the frame reader.

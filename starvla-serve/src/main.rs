@@ -8,8 +8,8 @@
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
-use starvla_serve::batching::BatchConfig;
 use starvla_models::policy::Policy;
+use starvla_serve::batching::BatchConfig;
 use starvla_serve::server::{ServerConfig, serve};
 use starvla_serve::{Error, Result};
 
@@ -137,13 +137,14 @@ where
     let step = policy.info().checkpoint.as_ref().map_or(0, |c| c.1);
     let addr: SocketAddr = format!("{}:{}", args.host, args.port)
         .parse()
-        .or_else(|_| std::net::ToSocketAddrs::to_socket_addrs(&(args.host.as_str(), args.port)).map_err(|e| e.to_string()).and_then(|mut a| a.next().ok_or_else(|| "no address".to_string())))
+        .or_else(|_| {
+            std::net::ToSocketAddrs::to_socket_addrs(&(args.host.as_str(), args.port))
+                .map_err(|e| e.to_string())
+                .and_then(|mut a| a.next().ok_or_else(|| "no address".to_string()))
+        })
         .map_err(|e| Error::Request(format!("--host {}: {e}", args.host)))?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(args.threads.max(1))
-        .enable_all()
-        .build()
-        .map_err(|e| Error::Transport(e.to_string()))?;
+    let rt =
+        tokio::runtime::Builder::new_multi_thread().worker_threads(args.threads.max(1)).enable_all().build().map_err(|e| Error::Transport(e.to_string()))?;
     rt.block_on(async move {
         let listener = tokio::net::TcpListener::bind(addr).await.map_err(|e| Error::Transport(format!("binding {addr}: {e}")))?;
         eprintln!(

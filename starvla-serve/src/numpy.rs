@@ -247,7 +247,11 @@ fn header(map: &[(Value, Value)], what: &str) -> Result<Header> {
         let shape = match map_get(map, "shape") {
             Some(Value::Array(dims)) => dims
                 .iter()
-                .map(|d| d.as_u64().map(|d| d as usize).ok_or_else(|| Error::Request(format!("{what}: ndarray shape {dims:?} is not a list of non-negative integers"))))
+                .map(|d| {
+                    d.as_u64()
+                        .map(|d| d as usize)
+                        .ok_or_else(|| Error::Request(format!("{what}: ndarray shape {dims:?} is not a list of non-negative integers")))
+                })
                 .collect::<Result<Vec<_>>>()?,
             _ => return Err(Error::Request(format!("{what}: ndarray without a `shape` list"))),
         };

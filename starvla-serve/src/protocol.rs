@@ -210,10 +210,14 @@ fn build(b: &[u8], pos: &mut usize) -> Value {
     };
     let array = |pos: &mut usize, n: usize| Value::Array((0..n).map(|_| build(b, pos)).collect());
     let map = |pos: &mut usize, n: usize| {
-        Value::Map((0..n).map(|_| {
-            let k = build(b, pos);
-            (k, build(b, pos))
-        }).collect())
+        Value::Map(
+            (0..n)
+                .map(|_| {
+                    let k = build(b, pos);
+                    (k, build(b, pos))
+                })
+                .collect(),
+        )
     };
     let ext = |pos: &mut usize, len: usize| {
         let ty = take(pos, 1)[0] as i8;
@@ -442,19 +446,23 @@ fn parse_images(v: &mut Value, what: &str) -> Result<Vec<RgbImage>> {
         if list.is_empty() {
             return Err(Error::Request(format!("{what}: the image list is empty")));
         }
-        return list.iter_mut().enumerate().map(|(j, x)| parse_image(x, &format!("{what}[{j}]"))).flat_map(|r| match r {
-            Ok(v) => v.into_iter().map(Ok).collect::<Vec<_>>(),
-            Err(e) => vec![Err(e)],
-        }).collect();
+        return list
+            .iter_mut()
+            .enumerate()
+            .map(|(j, x)| parse_image(x, &format!("{what}[{j}]")))
+            .flat_map(|r| match r {
+                Ok(v) => v.into_iter().map(Ok).collect::<Vec<_>>(),
+                Err(e) => vec![Err(e)],
+            })
+            .collect();
     }
     parse_image(v, what)
 }
 
 fn parse_image(v: &mut Value, what: &str) -> Result<Vec<RgbImage>> {
     let kind = type_name(v);
-    let arr = NdArray::take_from_value(v, what)?.ok_or_else(|| {
-        Error::Request(format!("{what}: expected a uint8 HxWx3 numpy array (msgpack-numpy), got a {kind}"))
-    })?;
+    let arr = NdArray::take_from_value(v, what)?
+        .ok_or_else(|| Error::Request(format!("{what}: expected a uint8 HxWx3 numpy array (msgpack-numpy), got a {kind}")))?;
     if arr.dtype != DType::U8 {
         return Err(Error::Request(format!("{what}: images must be uint8 (`|u1`), got dtype `{}`", arr.dtype.as_str())));
     }
@@ -463,9 +471,7 @@ fn parse_image(v: &mut Value, what: &str) -> Result<Vec<RgbImage>> {
         [h, w, 3] => Ok(vec![RgbImage::new(w, h, arr.data).map_err(|e| Error::Request(format!("{what}: {e}")))?]),
         [n, h, w, 3] => {
             let per = h * w * 3;
-            (0..n)
-                .map(|j| RgbImage::new(w, h, arr.data[j * per..(j + 1) * per].to_vec()).map_err(|e| Error::Request(format!("{what}[{j}]: {e}"))))
-                .collect()
+            (0..n).map(|j| RgbImage::new(w, h, arr.data[j * per..(j + 1) * per].to_vec()).map_err(|e| Error::Request(format!("{what}[{j}]: {e}")))).collect()
         }
         _ => Err(bad_shape()),
     }
@@ -547,12 +553,7 @@ fn actions_value(actions: &[Matrix], squeeze: bool) -> Value {
 
 /// The reply to a served inference request.
 pub fn ok_reply(req: &InferRequest, actions: &[Matrix], timing: Timing) -> Value {
-    let mut m = vec![
-        (s("status"), s("ok")),
-        (s("ok"), Value::Boolean(true)),
-        (s("type"), s("inference_result")),
-        (s("request_id"), req.request_id.clone()),
-    ];
+    let mut m = vec![(s("status"), s("ok")), (s("ok"), Value::Boolean(true)), (s("type"), s("inference_result")), (s("request_id"), req.request_id.clone())];
     match req.style {
         Style::StarVla => m.push((s("data"), Value::Map(vec![(s("actions"), actions_value(actions, false))]))),
         Style::Openpi => m.push((s("actions"), actions_value(actions, true))),

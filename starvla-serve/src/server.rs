@@ -138,7 +138,8 @@ async fn peek_head(stream: &TcpStream) -> Result<Option<Head>> {
             Ok(httparse::Status::Complete(len)) => {
                 let get = |name: &str| {
                     // Repeated headers are joined, as HTTP allows for comma lists.
-                    let vals: Vec<String> = req.headers.iter().filter(|h| h.name.eq_ignore_ascii_case(name)).map(|h| String::from_utf8_lossy(h.value).trim().to_string()).collect();
+                    let vals: Vec<String> =
+                        req.headers.iter().filter(|h| h.name.eq_ignore_ascii_case(name)).map(|h| String::from_utf8_lossy(h.value).trim().to_string()).collect();
                     (!vals.is_empty()).then(|| vals.join(", "))
                 };
                 return Ok(Some(Head {
@@ -210,7 +211,8 @@ async fn connection(mut stream: TcpStream, peer: SocketAddr, shared: Arc<Shared>
     let mut consumed = vec![0u8; head.len];
     stream.read_exact(&mut consumed).await.map_err(|e| Error::Transport(format!("handshake with {peer}: {e}")))?;
     // The 101 response and the metadata message in one write.
-    let mut out = format!("HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Accept: {accept}\r\n\r\n").into_bytes();
+    let mut out =
+        format!("HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Accept: {accept}\r\n\r\n").into_bytes();
     out.extend_from_slice(&ws::frame(ws::opcode::BINARY, &shared.metadata));
     stream.write_all(&out).await.map_err(|e| Error::Transport(format!("handshake with {peer}: {e}")))?;
 

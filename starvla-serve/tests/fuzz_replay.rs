@@ -124,14 +124,29 @@ fn seeded_mutations_never_panic() {
 fn fast_reader_matches_rmpv_on_every_marker() {
     use rmpv::Value;
     let v = Value::Map(vec![
-        (Value::from("ints"), Value::Array([0i64, 1, 127, 128, 255, 256, 65535, 65536, 1 << 32, -1, -32, -33, -128, -129, -32768, -32769, i64::MIN].map(Value::from).to_vec())),
+        (
+            Value::from("ints"),
+            Value::Array([0i64, 1, 127, 128, 255, 256, 65535, 65536, 1 << 32, -1, -32, -33, -128, -129, -32768, -32769, i64::MIN].map(Value::from).to_vec()),
+        ),
         (Value::from("u64"), Value::from(u64::MAX)),
         (Value::from("floats"), Value::Array(vec![Value::F32(1.5), Value::F32(f32::NAN), Value::F64(-2.25), Value::F64(f64::INFINITY)])),
         (Value::from("misc"), Value::Array(vec![Value::Nil, Value::Boolean(true), Value::Boolean(false)])),
-        (Value::from("str"), Value::Array(vec![Value::from(""), Value::from("x".repeat(31)), Value::from("y".repeat(32)), Value::from("z".repeat(300)), Value::from("w".repeat(70_000))])),
+        (
+            Value::from("str"),
+            Value::Array(vec![
+                Value::from(""),
+                Value::from("x".repeat(31)),
+                Value::from("y".repeat(32)),
+                Value::from("z".repeat(300)),
+                Value::from("w".repeat(70_000)),
+            ]),
+        ),
         (Value::Binary(b"bin".to_vec()), Value::Array(vec![Value::Binary(vec![]), Value::Binary(vec![7; 300]), Value::Binary(vec![9; 70_000])])),
         (Value::from("ext"), Value::Array([1usize, 2, 4, 8, 16, 3, 300, 70_000].iter().map(|&n| Value::Ext(-5, vec![1; n])).collect())),
-        (Value::from("nest"), Value::Array(vec![Value::Array((0..20).map(Value::from).collect()), Value::Map((0..20).map(|i| (Value::from(i), Value::Nil)).collect())])),
+        (
+            Value::from("nest"),
+            Value::Array(vec![Value::Array((0..20).map(Value::from).collect()), Value::Map((0..20).map(|i| (Value::from(i), Value::Nil)).collect())]),
+        ),
     ]);
     let bytes = encode_value(&v);
     same_as_rmpv(&bytes);

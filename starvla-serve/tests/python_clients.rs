@@ -54,22 +54,12 @@ impl Drop for Served {
 
 /// Starts the binary on port 0 and reads the port it bound from its start-up line.
 fn serve(ckpt: &Path, extra: &[&str]) -> Served {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_starvla-serve"))
-        .arg("--ckpt")
-        .arg(ckpt)
-        .args(["--port", "0"])
-        .args(extra)
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child =
+        Command::new(env!("CARGO_BIN_EXE_starvla-serve")).arg("--ckpt").arg(ckpt).args(["--port", "0"]).args(extra).stderr(Stdio::piped()).spawn().unwrap();
     let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
     let line = lines.next().expect("server printed nothing").unwrap();
-    let port = line
-        .split("ws://127.0.0.1:")
-        .nth(1)
-        .and_then(|r| r.split(' ').next())
-        .and_then(|p| p.parse().ok())
-        .unwrap_or_else(|| panic!("no port in `{line}`"));
+    let port =
+        line.split("ws://127.0.0.1:").nth(1).and_then(|r| r.split(' ').next()).and_then(|p| p.parse().ok()).unwrap_or_else(|| panic!("no port in `{line}`"));
     // Keep draining stderr so the server never blocks on a full pipe.
     std::thread::spawn(move || for _ in lines {});
     Served { child, port }
@@ -117,10 +107,7 @@ fn python_clients_against_the_binary() {
     let url = format!("ws://127.0.0.1:{}", server.port);
     let mut rust = PolicyClient::connect(&url, None).unwrap();
     let got = run_py("envelope_client_check.py", &["127.0.0.1".into(), port.clone()]);
-    let exs = [
-        Example::new(vec![test_image(1), test_image(2)], "pick up the block"),
-        Example::new(vec![test_image(3), test_image(4)], "touch the left side"),
-    ];
+    let exs = [Example::new(vec![test_image(1), test_image(2)], "pick up the block"), Example::new(vec![test_image(3), test_image(4)], "touch the left side")];
     let want = rust.predict(&exs, Some("widowx")).unwrap().actions;
     for (i, w) in want.iter().enumerate() {
         assert_close(&matrix(&got["actions"][i]), w, 1e-6, &format!("envelope client example {i}"));
@@ -192,4 +179,3 @@ fn example_adapters_and_every_example_on_a_fake_env() {
         assert!(String::from_utf8_lossy(&out.stdout).contains("fake episode"), "{script}");
     }
 }
-

@@ -13,12 +13,12 @@ use rmpv::Value;
 use starvla_core::Framework;
 use starvla_core::example::Matrix;
 use starvla_core::normalize::{KeyNormalizer, NormMode};
+use starvla_models::policy::Policy;
 use starvla_serve::batching::BatchConfig;
 use starvla_serve::client::PolicyClient;
 use starvla_serve::numpy::{NdArray, map_get};
-use starvla_models::policy::Policy;
 use starvla_serve::predictor::StandIn;
-use starvla_serve::protocol::{encode_value, encode_infer};
+use starvla_serve::protocol::{encode_infer, encode_value};
 use starvla_serve::server::{RunningServer, ServerConfig};
 use tokio_tungstenite::tungstenite::{self, Message};
 
@@ -150,12 +150,14 @@ fn malformed_inputs_get_error_replies_and_others_keep_working() {
     let mut bad = Raw::connect(&server.url());
     let mut rng = 0x1234_5678_u64;
     let mut random = |n: usize| -> Vec<u8> {
-        (0..n).map(|_| {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            rng as u8
-        }).collect()
+        (0..n)
+            .map(|_| {
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                rng as u8
+            })
+            .collect()
     };
     let good = good_request(1);
     let cases: Vec<(&str, Message, &str)> = vec![
@@ -168,8 +170,16 @@ fn malformed_inputs_get_error_replies_and_others_keep_working() {
         ("object dtype", Message::Binary(request_with_image(image_value("|O", &[4, 4, 3], vec![0; 48])).into()), "object, void or complex"),
         ("wrong shape", Message::Binary(request_with_image(image_value("|u1", &[4, 4], vec![0; 16])).into()), "expected [H, W, 3]"),
         ("short data", Message::Binary(request_with_image(image_value("|u1", &[4, 4, 3], vec![0; 40])).into()), "needs 48 bytes"),
-        ("missing lang", Message::Binary(encode_value(&Value::Map(vec![(Value::from("examples"), Value::Array(vec![Value::Map(vec![])]))])).into()), "examples[0].image: missing"),
-        ("unknown type", Message::Binary(encode_value(&Value::Map(vec![(Value::from("type"), Value::from("reset"))])).into()), "unsupported message type `reset`"),
+        (
+            "missing lang",
+            Message::Binary(encode_value(&Value::Map(vec![(Value::from("examples"), Value::Array(vec![Value::Map(vec![])]))])).into()),
+            "examples[0].image: missing",
+        ),
+        (
+            "unknown type",
+            Message::Binary(encode_value(&Value::Map(vec![(Value::from("type"), Value::from("reset"))])).into()),
+            "unsupported message type `reset`",
+        ),
         ("unknown unnorm_key", Message::Binary(encode_infer(&Value::from(9), &[example(9)], Some("ur5")).into()), "unknown unnorm_key `ur5`"),
         ("deep nesting", Message::Binary([vec![0x91; 100], vec![0xc0]].concat().into()), "nested deeper"),
         ("huge declared array", Message::Binary(vec![0xdd, 0xff, 0xff, 0xff, 0xff].into()), "declares"),
@@ -325,7 +335,9 @@ impl Wire {
         let mut s = TcpStream::connect(addr).unwrap();
         s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
         let key = "dGhlIHNhbXBsZSBub25jZQ==";
-        let head = format!("GET / HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: keep-alive, Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n");
+        let head = format!(
+            "GET / HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: keep-alive, Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n"
+        );
         s.write_all(&[head.as_bytes(), pipelined].concat()).unwrap();
         let mut w = Wire { s, reader: starvla_serve::ws::FrameReader::new(starvla_serve::ws::Role::Client, 1 << 30) };
         // The response head ends at the first blank line; RFC 6455's sample key gives this accept.

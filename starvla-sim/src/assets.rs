@@ -27,17 +27,9 @@ pub fn aloha_dir() -> Result<PathBuf> {
 /// A file below the asset root, with an error naming `setup.sh` if it is missing.
 pub fn file(what: &'static str, relative: &str) -> Result<PathBuf> {
     let path = root().join(relative);
-    if path.is_file() {
-        Ok(path)
-    } else {
-        Err(SimError::Assets { what, path })
-    }
+    if path.is_file() { Ok(path) } else { Err(SimError::Assets { what, path }) }
 }
 
 fn existing(what: &'static str, path: PathBuf) -> Result<PathBuf> {
-    if path.is_dir() {
-        Ok(path)
-    } else {
-        Err(SimError::Assets { what, path })
-    }
+    if path.is_dir() { Ok(path) } else { Err(SimError::Assets { what, path }) }
 }

@@ -134,11 +134,7 @@ fn cmd_bench_render(opts: &Options) -> Result<()> {
     let size = opts.number("size", Some(224usize))?;
     let frames = opts.number("frames", Some(100usize))?;
     let fps = bench_render(env.as_mut(), size, frames)?;
-    println!(
-        "{}: {frames} frames at {size}x{size}: {fps:.1} frames/s ({:.2} ms/frame, incl. one control step each)",
-        env.info().name,
-        1000.0 / fps
-    );
+    println!("{}: {frames} frames at {size}x{size}: {fps:.1} frames/s ({:.2} ms/frame, incl. one control step each)", env.info().name, 1000.0 / fps);
     Ok(())
 }
 

@@ -79,12 +79,7 @@ type Frame = (starvla_core::RgbImage, Vec<f32>, Vec<f32>);
 
 /// One expert episode from `seed`: frames (image, state, action) and whether it succeeded.
 /// With `full_horizon` it runs to the horizon and succeeded if any step did.
-fn expert_episode(
-    env: &mut dyn Env,
-    cam: &mut crate::render::Renderer,
-    seed: u64,
-    full_horizon: bool,
-) -> Result<(Vec<Frame>, bool)> {
+fn expert_episode(env: &mut dyn Env, cam: &mut crate::render::Renderer, seed: u64, full_horizon: bool) -> Result<(Vec<Frame>, bool)> {
     env.reset(seed)?;
     let mut frames = Vec::new();
     let mut succeeded = false;
@@ -164,9 +159,7 @@ pub fn record(cfg: &DemoConfig) -> Result<DemoReport> {
         let (frames, success) = expert_episode(env.as_mut(), &mut cam, seed, full_horizon)?;
         if success {
             for (image, state, action) in &frames {
-                writer
-                    .add_frame(std::slice::from_ref(image), Some(state), action, info.instruction)
-                    .map_err(data_err)?;
+                writer.add_frame(std::slice::from_ref(image), Some(state), action, info.instruction).map_err(data_err)?;
             }
             writer.save_episode().map_err(data_err)?;
             report.frames += frames.len();

@@ -24,11 +24,7 @@ pub enum SimError {
     Assets { what: &'static str, path: PathBuf },
     /// A model has no element of that kind and name.
     #[error("{model}: no {kind} named `{name}`")]
-    Name {
-        model: String,
-        kind: &'static str,
-        name: String,
-    },
+    Name { model: String, kind: &'static str, name: String },
     /// A task name is not known.
     #[error("unknown task `{name}`; known: {known}")]
     UnknownTask { name: String, known: String },
@@ -52,9 +48,6 @@ pub enum SimError {
 impl SimError {
     /// An I/O error at `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        SimError::Io {
-            path: path.into(),
-            source,
-        }
+        SimError::Io { path: path.into(), source }
     }
 }

@@ -169,12 +169,7 @@ fn episode(
     env.reset(seed)?;
     policy.reset();
     let info = env.info().clone();
-    let mut exec = Executor {
-        ensemble: cfg.ensemble,
-        execute: cfg.execute,
-        chunks: Vec::new(),
-        queue: Default::default(),
-    };
+    let mut exec = Executor { ensemble: cfg.ensemble, execute: cfg.execute, chunks: Vec::new(), queue: Default::default() };
     let mut queries = 0;
     let mut max_reward: Option<f64> = None;
     let length = cfg.episode_length(info.horizon);
@@ -185,20 +180,10 @@ fn episode(
         let image = if query || frames.is_some() { Some(tasks::observe(env, cam)?) } else { None };
         if let (true, Some(image)) = (query, &image) {
             let state = env.state();
-            let chunk = policy.predict(&Observation {
-                image,
-                state: &state,
-                instruction: info.instruction,
-                robot_tag: info.robot_tag,
-            })?;
+            let chunk = policy.predict(&Observation { image, state: &state, instruction: info.instruction, robot_tag: info.robot_tag })?;
             queries += 1;
             if let Some(bad) = chunk.iter().find(|a| a.len() != info.action_dim) {
-                return Err(SimError::Policy(format!(
-                    "{}: the policy predicts {}-D actions, the task takes {}",
-                    info.name,
-                    bad.len(),
-                    info.action_dim
-                )));
+                return Err(SimError::Policy(format!("{}: the policy predicts {}-D actions, the task takes {}", info.name, bad.len(), info.action_dim)));
             }
             exec.push(step, chunk)?;
         }
@@ -251,9 +236,7 @@ fn write_video(frames: &[RgbImage], fps: u32, action_dim: usize, path: &PathBuf)
 /// Errors for options this build cannot honour (rollout videos need the `video` feature).
 pub fn check_options(cfg: &EvalConfig) -> Result<()> {
     if cfg.videos > 0 && !cfg!(feature = "video") {
-        return Err(SimError::Input(
-            "--videos: rollout videos are mp4 (FFmpeg), and this build has none (starvla-sim without its `video` feature)".into(),
-        ));
+        return Err(SimError::Input("--videos: rollout videos are mp4 (FFmpeg), and this build has none (starvla-sim without its `video` feature)".into()));
     }
     Ok(())
 }

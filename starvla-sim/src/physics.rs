@@ -55,19 +55,10 @@ impl Physics {
     pub fn from_xml(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref().to_path_buf();
         if !path.is_file() {
-            return Err(SimError::io(
-                &path,
-                std::io::Error::new(std::io::ErrorKind::NotFound, "MJCF file not found"),
-            ));
+            return Err(SimError::io(&path, std::io::Error::new(std::io::ErrorKind::NotFound, "MJCF file not found")));
         }
-        let model = MjModel::from_xml(&path).map_err(|e| SimError::Model {
-            path: path.clone(),
-            message: e.to_string(),
-        })?;
-        let data = MjData::try_new(Box::new(model)).map_err(|e| SimError::Model {
-            path: path.clone(),
-            message: e.to_string(),
-        })?;
+        let model = MjModel::from_xml(&path).map_err(|e| SimError::Model { path: path.clone(), message: e.to_string() })?;
+        let data = MjData::try_new(Box::new(model)).map_err(|e| SimError::Model { path: path.clone(), message: e.to_string() })?;
         Ok(Self { data, path })
     }
 
@@ -256,13 +247,7 @@ impl Physics {
     /// left as loaded).
     pub fn set_weld_data(&mut self, values: &[f64]) {
         let model = self.model_mut();
-        let welds: Vec<usize> = model
-            .eq_type()
-            .iter()
-            .enumerate()
-            .filter(|(_, t)| **t == MjtEq::mjEQ_WELD)
-            .map(|(i, _)| i)
-            .collect();
+        let welds: Vec<usize> = model.eq_type().iter().enumerate().filter(|(_, t)| **t == MjtEq::mjEQ_WELD).map(|(i, _)| i).collect();
         // SAFETY: values only, sizes unchanged.
         let eq = unsafe { model.eq_data_mut() };
         for i in welds {
@@ -279,11 +264,7 @@ impl Physics {
 
     /// Contacts of the current state: `(geom1, geom2, efc_address)` each.
     pub fn contacts(&self) -> Vec<(usize, usize, i32)> {
-        self.data
-            .contact()
-            .iter()
-            .map(|c| (c.geom[0] as usize, c.geom[1] as usize, c.efc_address))
-            .collect()
+        self.data.contact().iter().map(|c| (c.geom[0] as usize, c.geom[1] as usize, c.efc_address)).collect()
     }
 
     /// Constraint force of an `efc` row.

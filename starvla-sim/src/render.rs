@@ -33,25 +33,15 @@ impl Renderer {
             vis.global.offwidth = vis.global.offwidth.max(width as i32);
             vis.global.offheight = vis.global.offheight.max(height as i32);
         }
-        let inner = MjRenderer::builder()
-            .width(width as u32)
-            .height(height as u32)
-            .camera(MjvCamera::new_fixed(cam))
-            .build(physics.model())
-            .map_err(|e| {
-                SimError::Render(format!(
-                    "{}: could not create a {width}x{height} EGL renderer: {e} \
+        let inner = MjRenderer::builder().width(width as u32).height(height as u32).camera(MjvCamera::new_fixed(cam)).build(physics.model()).map_err(|e| {
+            SimError::Render(format!(
+                "{}: could not create a {width}x{height} EGL renderer: {e} \
                      (needs libEGL and a driver: on a CPU machine `apt-get install libegl1 \
                      libegl-mesa0 libgl1-mesa-dri`, see starvla-sim/SYSTEM_PACKAGES.txt)",
-                    physics.path().display()
-                ))
-            })?;
-        Ok(Self {
-            inner,
-            width,
-            height,
-            camera: camera.to_string(),
-        })
+                physics.path().display()
+            ))
+        })?;
+        Ok(Self { inner, width, height, camera: camera.to_string() })
     }
 
     pub fn width(&self) -> usize {
@@ -66,16 +56,9 @@ impl Renderer {
 
     /// Renders the current state of `physics`.
     pub fn render(&mut self, physics: &mut Physics) -> Result<RgbImage> {
-        self.inner
-            .sync_data(physics.data_mut())
-            .map_err(|e| SimError::Render(format!("camera `{}`: {e}", self.camera)))?;
-        self.inner
-            .render()
-            .map_err(|e| SimError::Render(format!("camera `{}`: {e}", self.camera)))?;
-        let rgb = self
-            .inner
-            .rgb_flat()
-            .ok_or_else(|| SimError::Render("RGB output disabled".into()))?;
+        self.inner.sync_data(physics.data_mut()).map_err(|e| SimError::Render(format!("camera `{}`: {e}", self.camera)))?;
+        self.inner.render().map_err(|e| SimError::Render(format!("camera `{}`: {e}", self.camera)))?;
+        let rgb = self.inner.rgb_flat().ok_or_else(|| SimError::Render("RGB output disabled".into()))?;
         RgbImage::new(self.width, self.height, rgb.to_vec()).map_err(|e| SimError::Render(e.to_string()))
     }
 }
@@ -95,12 +78,8 @@ pub fn save_png(image: &RgbImage, path: &Path) -> Result<()> {
     let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), image.width() as u32, image.height() as u32);
     encoder.set_color(png::ColorType::Rgb);
     encoder.set_depth(png::BitDepth::Eight);
-    let mut writer = encoder
-        .write_header()
-        .map_err(|e| SimError::Input(format!("{}: {e}", path.display())))?;
-    writer
-        .write_image_data(image.as_bytes())
-        .map_err(|e| SimError::Input(format!("{}: {e}", path.display())))?;
+    let mut writer = encoder.write_header().map_err(|e| SimError::Input(format!("{}: {e}", path.display())))?;
+    writer.write_image_data(image.as_bytes()).map_err(|e| SimError::Input(format!("{}: {e}", path.display())))?;
     writer.finish().map_err(|e| SimError::Input(format!("{}: {e}", path.display())))?;
     Ok(())
 }

@@ -78,10 +78,7 @@ impl NumpyRng {
         let word = |i: usize| (w[2 * i] as u64) | ((w[2 * i + 1] as u64) << 32);
         let initstate = ((word(0) as u128) << 64) | word(1) as u128;
         let initseq = ((word(2) as u128) << 64) | word(3) as u128;
-        let mut rng = Self {
-            state: 0,
-            inc: (initseq << 1) | 1,
-        };
+        let mut rng = Self { state: 0, inc: (initseq << 1) | 1 };
         rng.step();
         rng.state = rng.state.wrapping_add(initstate);
         rng.step();
@@ -195,10 +192,8 @@ mod tests {
     /// `.bit_generator.random_raw()` (see fixtures/sim/numpy_rng.py).
     #[test]
     fn matches_numpy() {
-        let fixture: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/sim/numpy_rng.json")).unwrap(),
-        )
-        .unwrap();
+        let fixture: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/sim/numpy_rng.json")).unwrap()).unwrap();
         for case in fixture.as_array().unwrap() {
             let seed = case["seed"].as_u64().unwrap();
             let mut rng = NumpyRng::new(seed);

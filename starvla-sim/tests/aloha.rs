@@ -11,8 +11,8 @@
 //!   `starvla-sim expert-check`, see the crate docs).
 
 use starvla_sim::rng::RandomState;
-use starvla_sim::tasks::aloha::{sampling, AlohaEnv, AlohaTask, MAX_REWARD};
 use starvla_sim::tasks::Env;
+use starvla_sim::tasks::aloha::{AlohaEnv, AlohaTask, MAX_REWARD, sampling};
 
 fn fixture() -> serde_json::Value {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/aloha/gym_aloha_reference.json");
@@ -114,11 +114,8 @@ fn replaying_gym_aloha_actions_succeeds_and_our_expert_plans_the_same_trajectory
         assert_eq!(best, MAX_REWARD, "{task} seed {seed}: gym-aloha's joint actions replayed here");
         // our plan (MuJoCo 3.17) against the Python reference's (MuJoCo 3.8.1)
         let plan = env.expert_plan().unwrap();
-        let worst = plan.joint_actions[..actions.len()]
-            .iter()
-            .zip(&actions)
-            .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
-            .fold(0.0f64, f64::max);
+        let worst =
+            plan.joint_actions[..actions.len()].iter().zip(&actions).flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs())).fold(0.0f64, f64::max);
         println!("{task} seed {seed}: expert joint trajectory max |ours - python| = {worst:.2e}");
         assert!(worst < 0.05, "{task} seed {seed}: expert trajectories differ by {worst}");
     }

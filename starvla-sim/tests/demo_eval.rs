@@ -9,11 +9,11 @@
 use std::collections::HashMap;
 
 use starvla_data::LeRobotDataset;
+use starvla_sim::Result;
 use starvla_sim::demo::{DemoConfig, full_horizon_by_default, read_report, record};
 use starvla_sim::eval::{EvalConfig, evaluate};
 use starvla_sim::policy::{Controller, Observation};
 use starvla_sim::tasks;
-use starvla_sim::Result;
 
 const TASK: &str = "reach-v3";
 const SIZE: usize = 64;
@@ -54,7 +54,18 @@ impl Controller for ReplayPolicy {
 fn demonstrations_replay_and_evaluate_to_success() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("demos");
-    let report = record(&DemoConfig { task: TASK.into(), episodes: 2, first_seed: 5, size: SIZE, out: data.clone(), codec: starvla_data::lerobot::writer::VideoCodec::Av1, max_seconds: None, handover_jitter: 0.0, full_horizon: Some(false) }).unwrap();
+    let report = record(&DemoConfig {
+        task: TASK.into(),
+        episodes: 2,
+        first_seed: 5,
+        size: SIZE,
+        out: data.clone(),
+        codec: starvla_data::lerobot::writer::VideoCodec::Av1,
+        max_seconds: None,
+        handover_jitter: 0.0,
+        full_horizon: Some(false),
+    })
+    .unwrap();
     assert_eq!(report.seeds, vec![5, 6]);
     assert!(report.failed_seeds.is_empty() && !report.stopped_by_time_limit);
 
@@ -71,8 +82,7 @@ fn demonstrations_replay_and_evaluate_to_success() {
     let mut episodes = HashMap::new();
     for (ep, seed) in ds.episodes().iter().zip(&seeds) {
         assert_eq!(ep.tasks, vec!["Reach a goal position".to_string()]);
-        let actions: Vec<Vec<f32>> =
-            (ep.from_index..ep.to_index).map(|i| ds.action_chunk(i, 1, true).unwrap().row(0).to_vec()).collect();
+        let actions: Vec<Vec<f32>> = (ep.from_index..ep.to_index).map(|i| ds.action_chunk(i, 1, true).unwrap().row(0).to_vec()).collect();
         let first_state = ds.state(ep.from_index).unwrap().unwrap();
         let image = &ds.images(ep.from_index).unwrap()[0];
         assert_eq!((image.width(), image.height()), (SIZE, SIZE));
@@ -209,7 +219,18 @@ fn a_time_limit_keeps_the_episodes_recorded_so_far() {
     let data = dir.path().join("demos");
     let codec = starvla_data::lerobot::writer::VideoCodec::Png;
     // A zero budget still records one episode, then stops and writes a readable dataset.
-    let report = record(&DemoConfig { task: TASK.into(), episodes: 3, first_seed: 5, size: 32, out: data.clone(), codec, max_seconds: Some(0.0), handover_jitter: 0.0, full_horizon: Some(false) }).unwrap();
+    let report = record(&DemoConfig {
+        task: TASK.into(),
+        episodes: 3,
+        first_seed: 5,
+        size: 32,
+        out: data.clone(),
+        codec,
+        max_seconds: Some(0.0),
+        handover_jitter: 0.0,
+        full_horizon: Some(false),
+    })
+    .unwrap();
     assert_eq!(report.seeds, vec![5]);
     assert!(report.stopped_by_time_limit);
     let ds = LeRobotDataset::open(&data).unwrap();
@@ -221,7 +242,17 @@ fn a_time_limit_keeps_the_episodes_recorded_so_far() {
 fn full_horizon_records_past_the_first_success() {
     let dir = tempfile::tempdir().unwrap();
     let codec = starvla_data::lerobot::writer::VideoCodec::Png;
-    let cfg = |out, full_horizon| DemoConfig { task: TASK.into(), episodes: 1, first_seed: 5, size: 16, out, codec, max_seconds: None, handover_jitter: 0.0, full_horizon: Some(full_horizon) };
+    let cfg = |out, full_horizon| DemoConfig {
+        task: TASK.into(),
+        episodes: 1,
+        first_seed: 5,
+        size: 16,
+        out,
+        codec,
+        max_seconds: None,
+        handover_jitter: 0.0,
+        full_horizon: Some(full_horizon),
+    };
     let short = record(&cfg(dir.path().join("short"), false)).unwrap();
     let full = record(&cfg(dir.path().join("full"), true)).unwrap();
     let horizon = tasks::make(TASK).unwrap().info().horizon;

@@ -11,8 +11,8 @@
 //!
 //! And our ported scripted policy succeeds as often as the Python one over 50 seeds (2 points).
 
-use starvla_sim::tasks::metaworld::SawyerEnv;
 use starvla_sim::tasks::Env;
+use starvla_sim::tasks::metaworld::SawyerEnv;
 
 const SAME: &str = "3.17.0";
 const PUBLISHED: &str = "3.3.0";
@@ -36,8 +36,7 @@ fn max_abs(a: &[f64], b: &[f64]) -> f64 {
 /// Likewise door-close (the handle on the hinge), door-lock (the lock after the free settling
 /// steps of its reset), box-close (the lid link, turned by the lid's settled orientation),
 /// disassemble (the nut's handle site, likewise).
-const OBJECT_FROM_PHYSICS: &[&str] =
-    &["door-open-v3", "peg-insert-side-v3", "door-close-v3", "door-lock-v3", "box-close-v3", "disassemble-v3"];
+const OBJECT_FROM_PHYSICS: &[&str] = &["door-open-v3", "peg-insert-side-v3", "door-close-v3", "door-lock-v3", "box-close-v3", "disassemble-v3"];
 
 /// How far the whole reset observation may be from the published package's (MuJoCo 3.3.0) where
 /// objects settle during the 50-step hand reset (or the reset's own free steps) and so differ

@@ -6,10 +6,8 @@ use starvla_sim::{Kind, Physics, assets};
 
 #[test]
 fn sawyer_scene_matches_python_mujoco_after_500_steps() {
-    let fixture: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/sim/physics_parity.json")).unwrap(),
-    )
-    .unwrap();
+    let fixture: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/sim/physics_parity.json")).unwrap()).unwrap();
     assert_eq!(fixture["mujoco_version"], "3.17.0");
     let model = assets::file("the metaworld 3.1.1 package", fixture["model"].as_str().unwrap()).unwrap();
     let mut physics = Physics::from_xml(model).unwrap();

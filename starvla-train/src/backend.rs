@@ -16,11 +16,7 @@ impl BackendChoice {
             "cpu" | "ndarray" => Ok(Self::Cpu),
             "wgpu" => Ok(Self::Wgpu),
             "cuda" => Ok(Self::Cuda),
-            other => Err(Error::Unknown {
-                kind: "backend",
-                name: other.to_string(),
-                known: "cpu, wgpu, cuda".into(),
-            }),
+            other => Err(Error::Unknown { kind: "backend", name: other.to_string(), known: "cpu, wgpu, cuda".into() }),
         }
     }
 

@@ -34,11 +34,8 @@ pub const ROBOT_TAG: &str = "builtin_reach";
 
 const COLOURS: [[u8; 3]; 3] = [[220, 40, 40], [40, 200, 60], [50, 70, 230]];
 /// Instructions and the goal offset (in block widths) and final gripper state of each.
-const SKILLS: [(&str, f32, f32); 3] = [
-    ("pick up the block", 0.0, 1.0),
-    ("touch the left side of the block", -1.0, 0.0),
-    ("touch the right side of the block", 1.0, 0.0),
-];
+const SKILLS: [(&str, f32, f32); 3] =
+    [("pick up the block", 0.0, 1.0), ("touch the left side of the block", -1.0, 0.0), ("touch the right side of the block", 1.0, 0.0)];
 const SIZE: usize = 32;
 const CELL: usize = 8;
 
@@ -55,10 +52,7 @@ pub fn reach_example(seed: u64, horizon: usize) -> Example {
             img[(y * SIZE + x) * 3..(y * SIZE + x) * 3 + 3].copy_from_slice(&rgb);
         }
     }
-    let goal = [
-        (cx as f32 + CELL as f32 * (0.5 + dx)) / SIZE as f32,
-        (cy + CELL / 2) as f32 / SIZE as f32,
-    ];
+    let goal = [(cx as f32 + CELL as f32 * (0.5 + dx)) / SIZE as f32, (cy + CELL / 2) as f32 / SIZE as f32];
     let rows: Vec<Vec<f32>> = (1..=horizon)
         .map(|t| {
             let f = t as f32 / horizon as f32;
@@ -80,10 +74,7 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 
 /// Statistics of the action rows of `examples`; `binary_dims` are masked out of normalisation.
 pub fn action_statistics(examples: &[Example], binary_dims: &[usize]) -> Result<KeyStats> {
-    let first = examples
-        .first()
-        .ok_or_else(|| Error::Input("no examples".into()))?
-        .require_action(0)?;
+    let first = examples.first().ok_or_else(|| Error::Input("no examples".into()))?.require_action(0)?;
     let d = first.cols();
     let mut cols: Vec<Vec<f64>> = vec![Vec::new(); d];
     for (i, ex) in examples.iter().enumerate() {
@@ -165,11 +156,7 @@ fn check_config(cfg: &TrainConfig) -> Result<&starvla_core::config::VlaDataConfi
             format!("the builtin_reach task has 3 action dims (x, y, gripper), not {}", am.action_dim),
         ));
     }
-    let vla = cfg
-        .datasets
-        .vla_data
-        .as_ref()
-        .ok_or_else(|| Error::config("config", "datasets.vla_data", "missing"))?;
+    let vla = cfg.datasets.vla_data.as_ref().ok_or_else(|| Error::config("config", "datasets.vla_data", "missing"))?;
     if vla.include_state {
         return Err(Error::config("config", "datasets.vla_data.include_state", "the builtin_reach task has no state"));
     }
@@ -192,13 +179,7 @@ impl BuiltinData {
         let mut statistics = DatasetStatistics::default();
         statistics.tags.insert(
             ROBOT_TAG.to_string(),
-            EmbodimentStats {
-                action: stats,
-                state: None,
-                num_transitions: train_n,
-                num_trajectories: train_n,
-                extra: Default::default(),
-            },
+            EmbodimentStats { action: stats, state: None, num_transitions: train_n, num_trajectories: train_n, extra: Default::default() },
         );
         Ok(Self { train_set, heldout_raw, heldout, statistics })
     }
@@ -282,10 +263,5 @@ fn evaluate_in_task_units<B: burn::tensor::backend::Backend, M: Framework<B>>(mo
         }
     }
     let b = chunks.len().max(1) as f64;
-    Ok(TaskUnitScores {
-        heldout_mse: se / n,
-        mean_baseline_mse: se_base / n,
-        reach_accuracy: reached as f64 / b,
-        gripper_accuracy: grip as f64 / b,
-    })
+    Ok(TaskUnitScores { heldout_mse: se / n, mean_baseline_mse: se_base / n, reach_accuracy: reached as f64 / b, gripper_accuracy: grip as f64 / b })
 }

@@ -87,12 +87,7 @@ pub struct InMemorySource {
 
 impl InMemorySource {
     pub fn new(examples: Vec<Example>, batch_size: usize, seed: u64) -> Self {
-        Self {
-            examples,
-            batch_size,
-            seed,
-            cursor: 0,
-        }
+        Self { examples, batch_size, seed, cursor: 0 }
     }
 
     pub fn len(&self) -> usize {
@@ -143,8 +138,6 @@ pub fn conversation_source(cfg: &starvla_core::config::TrainConfig) -> Result<Op
     #[cfg(not(feature = "lerobot"))]
     {
         let _ = vlm;
-        Err(starvla_core::Error::Unsupported(
-            "datasets.vlm_data: reading VLM data needs the `lerobot` feature of starvla-train (starvla-data)".into(),
-        ))
+        Err(starvla_core::Error::Unsupported("datasets.vlm_data: reading VLM data needs the `lerobot` feature of starvla-train (starvla-data)".into()))
     }
 }

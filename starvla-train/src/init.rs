@@ -66,13 +66,7 @@ pub fn attach_adapters<B: Backend, M: Module<B>>(cfg: &TrainConfig, model: M, pr
     }
     let (model, adapted) = attach_lora::<B, M>(model, spec)?;
     if progress {
-        eprintln!(
-            "LoRA r={} alpha={} on {} projections (e.g. {})",
-            spec.r,
-            spec.lora_alpha,
-            adapted.len(),
-            adapted.first().map(String::as_str).unwrap_or("")
-        );
+        eprintln!("LoRA r={} alpha={} on {} projections (e.g. {})", spec.r, spec.lora_alpha, adapted.len(), adapted.first().map(String::as_str).unwrap_or(""));
     }
     Ok(model)
 }

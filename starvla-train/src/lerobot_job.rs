@@ -29,11 +29,7 @@ impl MixtureSource {
     pub fn new(mixture: Arc<Mixture>, options: LoaderOptions) -> Result<Self> {
         let per_epoch = (mixture.len() / options.batch_size.max(1)) as u64;
         if per_epoch == 0 {
-            return Err(Error::Input(format!(
-                "the mixture has {} samples per epoch, fewer than one batch of {}",
-                mixture.len(),
-                options.batch_size
-            )));
+            return Err(Error::Input(format!("the mixture has {} samples per epoch, fewer than one batch of {}", mixture.len(), options.batch_size)));
         }
         Ok(Self { mixture, options, loader: None, per_epoch, cursor: 0 })
     }
@@ -43,11 +39,7 @@ impl BatchSource for MixtureSource {
     fn next_batch(&mut self) -> Result<Vec<Example>> {
         loop {
             if self.loader.is_none() {
-                let o = LoaderOptions {
-                    epoch: self.cursor / self.per_epoch,
-                    start_batch: (self.cursor % self.per_epoch) as usize,
-                    ..self.options
-                };
+                let o = LoaderOptions { epoch: self.cursor / self.per_epoch, start_batch: (self.cursor % self.per_epoch) as usize, ..self.options };
                 self.loader = Some(Loader::new(self.mixture.clone(), o));
             }
             match self.loader.as_mut().and_then(Iterator::next) {
@@ -91,9 +83,10 @@ const HELDOUT_FRAMES: u64 = 256;
 
 /// Samples of the held-out dataset `dir`, normalised with the training statistics.
 fn heldout_examples(dir: &std::path::Path, cfg: &starvla_core::config::VlaDataConfig, mixture: &Mixture, horizon: usize, seed: u64) -> Result<Vec<Example>> {
-    let tag = mixture.statistics.single_tag().ok_or_else(|| {
-        Error::Input("a held-out dataset needs a single-embodiment mixture (its statistics normalise it)".into())
-    })?;
+    let tag = mixture
+        .statistics
+        .single_tag()
+        .ok_or_else(|| Error::Input("a held-out dataset needs a single-embodiment mixture (its statistics normalise it)".into()))?;
     let root = dir.parent().unwrap_or(std::path::Path::new("."));
     let name = dir.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
     let entry = MixtureEntry { dataset: name, weight: 1.0, robot_type: tag.to_string() };
@@ -137,24 +130,14 @@ pub fn run_mixture_with<AB: AutodiffBackend>(
         None => (0..b as u64).map(|i| mixture.get(u64::MAX, i)).collect::<Result<Vec<_>>>()?,
     };
     #[cfg(feature = "sim")]
-    let mut hook = evaluator
-        .as_ref()
-        .map(|e| move |step: u64, m: &<AnyFramework<AB> as AutodiffModule<AB>>::InnerModule| e.evaluate(step, m));
+    let mut hook = evaluator.as_ref().map(|e| move |step: u64, m: &<AnyFramework<AB> as AutodiffModule<AB>>::InnerModule| e.evaluate(step, m));
     #[cfg(feature = "sim")]
     let hook = hook.as_mut().map(|h| h as crate::trainer::ClosedLoopHook<'_, _>);
     #[cfg(not(feature = "sim"))]
     let hook = None;
     let mut source = MixtureSource::new(mixture, LoaderOptions::from_config(vla, 0))?;
     let outcome = match crate::data::conversation_source(&cfg)? {
-        Some(vlm) => train_with_closed_loop::<AB, _>(
-            &cfg,
-            model,
-            &mut crate::data::CoTrainSource::new(source, vlm),
-            Some(&eval_batch),
-            &run,
-            options,
-            hook,
-        )?,
+        Some(vlm) => train_with_closed_loop::<AB, _>(&cfg, model, &mut crate::data::CoTrainSource::new(source, vlm), Some(&eval_batch), &run, options, hook)?,
         None => train_with_closed_loop::<AB, _>(&cfg, model, &mut source, Some(&eval_batch), &run, options, hook)?,
     };
     let final_batch = heldout_batch.as_deref().unwrap_or(&eval_batch);
@@ -178,11 +161,7 @@ pub fn run_mixture_with<AB: AutodiffBackend>(
 /// (state wanted and configured, action width within the model's).
 fn resolve_against_data<AB: AutodiffBackend>(cfg: &TrainConfig, device: &AB::Device) -> Result<(TrainConfig, Arc<Mixture>, usize)> {
     let mut cfg = cfg.clone();
-    let vla = cfg
-        .datasets
-        .vla_data
-        .as_mut()
-        .ok_or_else(|| Error::config("config", "datasets.vla_data", "missing"))?;
+    let vla = cfg.datasets.vla_data.as_mut().ok_or_else(|| Error::config("config", "datasets.vla_data", "missing"))?;
     vla.obs_image_size = Some(vla.image_size());
     let vla = vla.clone();
     // The horizon the framework will predict decides the chunk the loader cuts.
@@ -194,11 +173,7 @@ fn resolve_against_data<AB: AutodiffBackend>(cfg: &TrainConfig, device: &AB::Dev
         vit.num_cameras.get_or_insert(probe.images.len());
     }
     if vla.include_state && cfg.framework.action_model.state_dim().is_none() {
-        return Err(Error::config(
-            "config",
-            "framework.action_model.state_dim",
-            "datasets.vla_data.include_state is true: set the state dimension",
-        ));
+        return Err(Error::config("config", "framework.action_model.state_dim", "datasets.vla_data.include_state is true: set the state dimension"));
     }
     let width = probe.action.as_ref().map_or(0, |a| a.cols());
     if width > cfg.framework.action_model.padded_action_dim() {
@@ -213,9 +188,7 @@ fn resolve_against_data<AB: AutodiffBackend>(cfg: &TrainConfig, device: &AB::Dev
     }
     #[cfg(not(feature = "sim"))]
     if cfg.trainer.sim_eval.is_some() {
-        return Err(Error::Unsupported(
-            "trainer.sim_eval: closed-loop evaluation needs the `sim` feature of starvla-train (starvla-sim, MuJoCo)".into(),
-        ));
+        return Err(Error::Unsupported("trainer.sim_eval: closed-loop evaluation needs the `sim` feature of starvla-train (starvla-sim, MuJoCo)".into()));
     }
     Ok((cfg, mixture, horizon))
 }

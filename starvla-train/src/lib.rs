@@ -28,15 +28,15 @@ pub mod backend;
 pub mod builtin_reach;
 pub mod data;
 pub mod default_job;
+pub mod init;
 #[cfg(feature = "lerobot")]
 pub mod lerobot_job;
-pub mod init;
 pub mod metrics;
+pub mod optim;
 pub mod plot;
 pub mod progress;
 #[cfg(feature = "sim")]
 pub mod sim_demos;
 #[cfg(feature = "sim")]
 pub mod sim_eval;
-pub mod optim;
 pub mod trainer;

@@ -39,20 +39,17 @@ fn parse_cli(args: &[String]) -> Result<Cli> {
     let mut cli = Cli {
         config: None,
         backend: BackendChoice::Cpu,
-        max_steps: std::env::var("STARVLA_MAX_STEPS").ok().map(|v| {
-            v.parse().map_err(|_| Error::config("environment", "STARVLA_MAX_STEPS", format!("not a step count: {v}")))
-        }).transpose()?,
+        max_steps: std::env::var("STARVLA_MAX_STEPS")
+            .ok()
+            .map(|v| v.parse().map_err(|_| Error::config("environment", "STARVLA_MAX_STEPS", format!("not a step count: {v}"))))
+            .transpose()?,
         make_demos: std::env::var("STARVLA_DEMOS").ok().map(|v| count("environment", "STARVLA_DEMOS", &v)).transpose()?,
         heldout_demos: None,
         overrides: Vec::new(),
     };
     let mut i = 0;
     while i < args.len() {
-        let value = |i: usize| {
-            args.get(i + 1)
-                .cloned()
-                .ok_or_else(|| Error::config("command line", args[i].clone(), "needs a value"))
-        };
+        let value = |i: usize| args.get(i + 1).cloned().ok_or_else(|| Error::config("command line", args[i].clone(), "needs a value"));
         match args[i].as_str() {
             "-h" | "--help" => {
                 println!("{USAGE}");
@@ -157,11 +154,7 @@ fn run(args: &[String]) -> Result<()> {
                  the built-in reach task instead (configs/builtin_reach.yaml): a VitOFT policy learns it from \
                  scratch and is evaluated on held-out scenes (about 3 minutes on 2 CPU cores)."
             );
-            TrainConfig::from_yaml_with_overrides(
-                starvla_train::builtin_reach::BUILTIN_CONFIG,
-                "configs/builtin_reach.yaml (embedded)",
-                &overrides,
-            )?
+            TrainConfig::from_yaml_with_overrides(starvla_train::builtin_reach::BUILTIN_CONFIG, "configs/builtin_reach.yaml (embedded)", &overrides)?
         }
     };
     if cli.heldout_demos.is_some() && cli.make_demos.is_none() {
@@ -173,17 +166,12 @@ fn run(args: &[String]) -> Result<()> {
     }
     let builtin = cfg.datasets.vla_data.as_ref().is_some_and(|v| v.data_mix == BUILTIN_MIX);
     if !builtin && !cfg!(feature = "lerobot") {
-        return Err(Error::Unsupported(
-            "datasets.vla_data: LeRobot datasets need the `lerobot` feature of starvla-train".into(),
-        ));
+        return Err(Error::Unsupported("datasets.vla_data: LeRobot datasets need the `lerobot` feature of starvla-train".into()));
     }
     if !cli.backend.compiled() {
         return Err(cli.backend.not_compiled());
     }
-    let options = TrainOptions {
-        max_steps: cli.max_steps,
-        progress: true,
-    };
+    let options = TrainOptions { max_steps: cli.max_steps, progress: true };
     // Demonstrations first (CPU rendering), so a config error surfaces before the backend starts.
     #[cfg(feature = "sim")]
     let heldout = match cli.make_demos {
@@ -191,7 +179,8 @@ fn run(args: &[String]) -> Result<()> {
             if builtin {
                 return Err(Error::config("command line", "--make-demos", "the builtin_reach task makes its own data"));
             }
-            let request = starvla_train::sim_demos::DemoRequest { episodes: n, heldout: cli.heldout_demos.unwrap_or(starvla_train::default_job::DEFAULT_HELDOUT_DEMOS) };
+            let request =
+                starvla_train::sim_demos::DemoRequest { episodes: n, heldout: cli.heldout_demos.unwrap_or(starvla_train::default_job::DEFAULT_HELDOUT_DEMOS) };
             starvla_train::sim_demos::prepare(&cfg, request, true)?.heldout
         }
         None => None,

@@ -48,10 +48,7 @@ pub fn read_metrics(path: &Path) -> Result<Vec<LogLine>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let mut by_step = BTreeMap::new();
     for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-        let l: LogLine = serde_json::from_str(line).map_err(|e| Error::Parse {
-            file: format!("{}:{}", path.display(), i + 1),
-            message: e.to_string(),
-        })?;
+        let l: LogLine = serde_json::from_str(line).map_err(|e| Error::Parse { file: format!("{}:{}", path.display(), i + 1), message: e.to_string() })?;
         by_step.insert(l.step, l);
     }
     Ok(by_step.into_values().collect())

@@ -68,11 +68,7 @@ impl ParamGroups {
 
     /// As [`new`](Self::new); with LoRA, the base weights under `lora.base_modules` are frozen
     /// as well, except the adapters and `lora.modules_to_save`.
-    pub fn with_lora<B: Backend, M: burn::module::Module<B>>(
-        model: &M,
-        cfg: &TrainerConfig,
-        lora: Option<&LoraConfig>,
-    ) -> Result<Self> {
+    pub fn with_lora<B: Backend, M: burn::module::Module<B>>(model: &M, cfg: &TrainerConfig, lora: Option<&LoraConfig>) -> Result<Self> {
         let params = param_paths::<B, M>(model);
         if let Some(l) = lora {
             for (key, list) in [("lora.base_modules", &l.base_modules), ("lora.modules_to_save", &l.modules_to_save)] {
@@ -84,30 +80,18 @@ impl ParamGroups {
             }
         }
         let lora_frozen = |path: &str| {
-            lora.is_some_and(|l| {
-                l.base_modules.iter().any(|b| under(path, b))
-                    && !is_lora_param(path)
-                    && !l.modules_to_save.iter().any(|m| under(path, m))
-            })
+            lora.is_some_and(|l| l.base_modules.iter().any(|b| under(path, b)) && !is_lora_param(path) && !l.modules_to_save.iter().any(|m| under(path, m)))
         };
         for f in &cfg.freeze_modules {
             if !params.iter().any(|(p, _, _)| under(p, f)) {
-                return Err(Error::config(
-                    "trainer",
-                    "trainer.freeze_modules",
-                    format!("no parameters under module path `{f}`"),
-                ));
+                return Err(Error::config("trainer", "trainer.freeze_modules", format!("no parameters under module path `{f}`")));
             }
         }
         let mut names: Vec<String> = Vec::new();
         let mut lrs = Vec::new();
         for (name, lr) in cfg.lr_groups() {
             if !params.iter().any(|(p, _, _)| under(p, name)) {
-                return Err(Error::config(
-                    "trainer",
-                    format!("trainer.learning_rate.{name}"),
-                    format!("no parameters under module path `{name}`"),
-                ));
+                return Err(Error::config("trainer", format!("trainer.learning_rate.{name}"), format!("no parameters under module path `{name}`")));
             }
             names.push(name.to_string());
             lrs.push(lr);
@@ -130,13 +114,7 @@ impl ParamGroups {
             }
             assignment.insert(path.clone(), group);
         }
-        Ok(Self {
-            names,
-            lrs,
-            assignment,
-            counts,
-            frozen_count,
-        })
+        Ok(Self { names, lrs, assignment, counts, frozen_count })
     }
 
     /// Whether the parameter at `path` trains.
@@ -159,11 +137,7 @@ impl ParamGroups {
                 self.stack.exit();
             }
             fn map_float<const D: usize>(&mut self, param: Param<Tensor<B, D>>) -> Param<Tensor<B, D>> {
-                if self.groups.trains(&self.stack.path()) {
-                    param
-                } else {
-                    param.set_require_grad(false)
-                }
+                if self.groups.trains(&self.stack.path()) { param } else { param.set_require_grad(false) }
             }
         }
         model.map(&mut Stop { stack: ModulePath::default(), groups: self })
@@ -200,11 +174,7 @@ pub struct StepStats<B: Backend> {
 impl<B: Backend> StepStats<B> {
     /// `(grad_norm, clip_coef)` on the host.
     pub fn read(&self) -> (f64, f64) {
-        let v = Tensor::cat(vec![self.grad_norm.clone(), self.clip_coef.clone()], 0)
-            .into_data()
-            .convert::<f64>()
-            .to_vec::<f64>()
-            .unwrap_or_default();
+        let v = Tensor::cat(vec![self.grad_norm.clone(), self.clip_coef.clone()], 0).into_data().convert::<f64>().to_vec::<f64>().unwrap_or_default();
         (v.first().copied().unwrap_or(f64::NAN), v.get(1).copied().unwrap_or(f64::NAN))
     }
 }
@@ -267,18 +237,10 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
                 }
             }
         }
-        let mut norm = Norm::<B> {
-            stack: ModulePath::default(),
-            groups: &self.groups,
-            grads: &grads,
-            sum: None,
-        };
+        let mut norm = Norm::<B> { stack: ModulePath::default(), groups: &self.groups, grads: &grads, sum: None };
         model.visit(&mut norm);
         let device = model.devices().into_iter().next().unwrap_or_default();
-        let grad_norm = norm
-            .sum
-            .map(|s| s.sqrt())
-            .unwrap_or_else(|| Tensor::<B::InnerBackend, 1>::zeros([1], &device).cast(DType::F32));
+        let grad_norm = norm.sum.map(|s| s.sqrt()).unwrap_or_else(|| Tensor::<B::InnerBackend, 1>::zeros([1], &device).cast(DType::F32));
         // torch's clip_grad_norm_: max_norm / (norm + 1e-6), at most 1 (NaN stays NaN).
         let clip_coef = match self.clip_norm {
             Some(max) => grad_norm.clone().add_scalar(1e-6).recip().mul_scalar(max).clamp_max(1.0),
@@ -328,14 +290,7 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
                 Param::from_mapped_value(id, Tensor::from_inner(updated).require_grad(), mapper)
             }
         }
-        let mut update = Update {
-            stack: ModulePath::default(),
-            opt: self,
-            grads: &mut grads,
-            lr_factor,
-            clip: &clip_coef,
-            host_coef,
-        };
+        let mut update = Update { stack: ModulePath::default(), opt: self, grads: &mut grads, lr_factor, clip: &clip_coef, host_coef };
         let model = model.map(&mut update);
         Ok((model, StepStats { grad_norm, clip_coef }))
     }
@@ -373,14 +328,8 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
         let g = match host_coef {
             Some(coef) => g.cast(DType::F32).mul_scalar(coef),
             None => {
-                let step = gpu::AdamWStep {
-                    lr: lr as f32,
-                    beta1: b1 as f32,
-                    beta2: b2 as f32,
-                    eps: self.eps as f32,
-                    weight_decay: self.weight_decay as f32,
-                    t,
-                };
+                let step =
+                    gpu::AdamWStep { lr: lr as f32, beta1: b1 as f32, beta2: b2 as f32, eps: self.eps as f32, weight_decay: self.weight_decay as f32, t };
                 if let Some(out) = gpu::fused_adamw(&g, clip, &st.m, &st.v, st.master.as_ref(), &p, step) {
                     self.state.insert(path.to_string(), Moments { t, ..st });
                     return out.reshape(shape);
@@ -411,10 +360,7 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
             for (kind, t) in [("exp_avg", Some(&s.m)), ("exp_avg_sq", Some(&s.v)), ("master", s.master.as_ref())] {
                 let Some(t) = t else { continue };
                 let data = t.clone().into_data();
-                tensors.insert(
-                    format!("{kind}.{path}"),
-                    HostTensor { shape: data.shape.to_vec(), data },
-                );
+                tensors.insert(format!("{kind}.{path}"), HostTensor { shape: data.shape.to_vec(), data });
             }
             steps.insert(path.clone(), s.t);
         }
@@ -431,22 +377,15 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
         self.state.clear();
         for (path, &t) in steps {
             if !self.groups.assignment.contains_key(path) {
-                return Err(Error::Checkpoint {
-                    file: "train_state".into(),
-                    message: format!("optimizer state for unknown parameter `{path}`"),
-                });
+                return Err(Error::Checkpoint { file: "train_state".into(), message: format!("optimizer state for unknown parameter `{path}`") });
             }
             let get = |kind: &str| -> Result<Tensor<B::InnerBackend, 1>> {
                 let name = format!("{kind}.{path}");
-                let h = tensors.get(&name).ok_or_else(|| Error::Checkpoint {
-                    file: "train_state".into(),
-                    message: format!("missing optimizer tensor `{name}`"),
-                })?;
+                let h = tensors
+                    .get(&name)
+                    .ok_or_else(|| Error::Checkpoint { file: "train_state".into(), message: format!("missing optimizer tensor `{name}`") })?;
                 let n = h.shape.iter().product::<usize>();
-                Ok(Tensor::from_data(
-                    TensorData::new(h.data.clone().convert::<f32>().to_vec::<f32>().unwrap(), [n]),
-                    device,
-                ))
+                Ok(Tensor::from_data(TensorData::new(h.data.clone().convert::<f32>().to_vec::<f32>().unwrap(), [n]), device))
             };
             let master = if tensors.contains_key(&format!("master.{path}")) { Some(get("master")?) } else { None };
             self.state.insert(path.clone(), Moments { m: get("exp_avg")?, v: get("exp_avg_sq")?, t, master });

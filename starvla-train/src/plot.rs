@@ -15,8 +15,8 @@ use plotters::prelude::*;
 use starvla_core::atomic::write_atomic;
 use starvla_core::{Error, Result};
 
-pub use crate::metrics::read_metrics;
 use crate::metrics::LogLine;
+pub use crate::metrics::read_metrics;
 
 const W: u32 = 900;
 const PANEL_H: u32 = 300;
@@ -35,9 +35,7 @@ fn font() -> Result<()> {
 
 /// `[lo, hi]` of positive finite values, padded by a factor of 1.5 each way for a log axis.
 fn log_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
-    let (lo, hi) = values
-        .filter(|v| v.is_finite() && *v > 0.0)
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    let (lo, hi) = values.filter(|v| v.is_finite() && *v > 0.0).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
     if !lo.is_finite() { 1e-3..1.0 } else { lo / 1.5..hi * 1.5 }
 }
 
@@ -62,12 +60,9 @@ fn panel<'a, 'b>(area: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift
 /// Panel 1: the objective as a line, the held-out action MSE as dots joined by a line.
 fn loss_panel(area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>, lines: &[LogLine], x_max: f64) -> Result<()> {
     let loss: Vec<(f64, f64)> = lines.iter().filter(|l| l.loss > 0.0 && l.loss.is_finite()).map(|l| (l.step as f64, l.loss)).collect();
-    let eval: Vec<(f64, f64)> =
-        lines.iter().filter_map(|l| l.eval_action_mse.filter(|m| *m > 0.0 && m.is_finite()).map(|m| (l.step as f64, m))).collect();
+    let eval: Vec<(f64, f64)> = lines.iter().filter_map(|l| l.eval_action_mse.filter(|m| *m > 0.0 && m.is_finite()).map(|m| (l.step as f64, m))).collect();
     let y = log_range(loss.iter().chain(&eval).map(|p| p.1));
-    let mut chart = panel(area, "Training objective and held-out action error")
-        .build_cartesian_2d(0f64..x_max, y.log_scale())
-        .map_err(perr)?;
+    let mut chart = panel(area, "Training objective and held-out action error").build_cartesian_2d(0f64..x_max, y.log_scale()).map_err(perr)?;
     chart
         .configure_mesh()
         .x_desc("optimizer step")
@@ -102,43 +97,30 @@ fn closed_loop_panel(area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shif
         Some((_, c)) => format!("Closed-loop success on {} ({} episodes per evaluation)", c.task, c.episodes),
         None => "Closed-loop success (no trainer.sim_eval in this run)".to_string(),
     };
-    let mut chart = panel(area, &title).build_cartesian_2d(0f64..x_max, 0f64..100f64)
-        .map_err(perr)?;
-    chart
-        .configure_mesh()
-        .x_desc("optimizer step")
-        .y_desc("success rate (%)")
-        .label_style((FONT, 14))
-        .axis_desc_style((FONT, 15))
-        .draw()
-        .map_err(perr)?;
+    let mut chart = panel(area, &title).build_cartesian_2d(0f64..x_max, 0f64..100f64).map_err(perr)?;
+    chart.configure_mesh().x_desc("optimizer step").y_desc("success rate (%)").label_style((FONT, 14)).axis_desc_style((FONT, 15)).draw().map_err(perr)?;
     if evals.is_empty() {
         return Ok(());
     }
     let green = RGBColor(44, 160, 44);
     chart
-        .draw_series(evals.iter().map(|(x, c)| {
-            ErrorBar::new_vertical(*x, 100.0 * c.ci95[0], 100.0 * c.success_rate, 100.0 * c.ci95[1], green.stroke_width(2), 10)
-        }))
+        .draw_series(
+            evals.iter().map(|(x, c)| ErrorBar::new_vertical(*x, 100.0 * c.ci95[0], 100.0 * c.success_rate, 100.0 * c.ci95[1], green.stroke_width(2), 10)),
+        )
         .map_err(perr)?
         .label("success rate, 95% Wilson interval")
         .legend(move |(x, y)| PathElement::new(vec![(x, y - 6), (x, y + 6)], green.stroke_width(2)));
-    chart
-        .draw_series(LineSeries::new(evals.iter().map(|(x, c)| (*x, 100.0 * c.success_rate)), green.stroke_width(1)))
-        .map_err(perr)?;
+    chart.draw_series(LineSeries::new(evals.iter().map(|(x, c)| (*x, 100.0 * c.success_rate)), green.stroke_width(1))).map_err(perr)?;
     legend(&mut chart)
 }
 
 /// Panel 3: the learning rate of the `base` group (else the first group).
 fn lr_panel(area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>, lines: &[LogLine], x_max: f64) -> Result<()> {
-    let lr: Vec<(f64, f64)> = lines
-        .iter()
-        .map(|l| (l.step as f64, l.lr.get("base").copied().or_else(|| l.lr.values().next().copied()).unwrap_or(0.0)))
-        .collect();
+    let lr: Vec<(f64, f64)> =
+        lines.iter().map(|l| (l.step as f64, l.lr.get("base").copied().or_else(|| l.lr.values().next().copied()).unwrap_or(0.0))).collect();
     let hi = lr.iter().map(|p| p.1).fold(0.0f64, f64::max);
     let hi = if hi > 0.0 { hi * 1.1 } else { 1.0 };
-    let mut chart = panel(area, "Learning rate (base group)").build_cartesian_2d(0f64..x_max, 0f64..hi)
-        .map_err(perr)?;
+    let mut chart = panel(area, "Learning rate (base group)").build_cartesian_2d(0f64..x_max, 0f64..hi).map_err(perr)?;
     chart
         .configure_mesh()
         .x_desc("optimizer step")
@@ -226,9 +208,7 @@ mod tests {
         let mut buf = vec![0; reader.output_buffer_size().unwrap()];
         let info = reader.next_frame(&mut buf).unwrap();
         assert_eq!((info.width, info.height), (W, 3 * PANEL_H));
-        let has = |panel: u32, rgb: [u8; 3]| {
-            (panel * PANEL_H..(panel + 1) * PANEL_H).any(|y| (0..W).any(|x| buf[((y * W + x) * 3) as usize..][..3] == rgb))
-        };
+        let has = |panel: u32, rgb: [u8; 3]| (panel * PANEL_H..(panel + 1) * PANEL_H).any(|y| (0..W).any(|x| buf[((y * W + x) * 3) as usize..][..3] == rgb));
         assert!(has(0, [31, 119, 180]) && has(0, [214, 39, 40]), "loss panel");
         assert!(has(1, [44, 160, 44]) && !has(0, [44, 160, 44]), "closed-loop panel");
         assert!(has(2, [148, 103, 189]), "learning-rate panel");

@@ -31,11 +31,7 @@ impl Progress {
     pub fn new(start: u64, total: u64, enabled: bool) -> Self {
         let bar = (enabled && std::io::stderr().is_terminal()).then(|| {
             let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
-            bar.set_style(
-                ProgressStyle::with_template("[{bar:24}] step {pos}/{len}  {msg}  ETA {eta}")
-                    .expect("a valid template")
-                    .progress_chars("#>."),
-            );
+            bar.set_style(ProgressStyle::with_template("[{bar:24}] step {pos}/{len}  {msg}  ETA {eta}").expect("a valid template").progress_chars("#>."));
             bar.set_position(start);
             bar
         });
@@ -55,12 +51,7 @@ impl Progress {
 
     /// The log line for step `done` (what a non-terminal gets at logging steps).
     pub fn line(&self, done: u64, loss: f64, lr: f64, samples_per_s: f64, extra: &str) -> String {
-        format!(
-            "step {done}/{}  {}  ETA {}",
-            self.total,
-            Self::values(loss, lr, samples_per_s, extra),
-            format_duration(self.eta(done))
-        )
+        format!("step {done}/{}  {}  ETA {}", self.total, Self::values(loss, lr, samples_per_s, extra), format_duration(self.eta(done)))
     }
 
     /// Called every step; `logging` says whether this is a logging step. On a terminal a

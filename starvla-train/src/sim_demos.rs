@@ -76,10 +76,7 @@ fn ensure(root: &Path, name: &str, task: &str, n: usize, first_seed: u64, size: 
         )));
     }
     if dir.exists() {
-        return Err(Error::Input(format!(
-            "{}: exists but is not a starvla-sim recording (no meta/starvla_sim.json); not overwriting it",
-            dir.display()
-        )));
+        return Err(Error::Input(format!("{}: exists but is not a starvla-sim recording (no meta/starvla_sim.json); not overwriting it", dir.display())));
     }
     std::fs::create_dir_all(root).map_err(|e| Error::io(root, e))?;
     let tmp = root.join(format!(".{name}.partial-{}", std::process::id()));
@@ -105,12 +102,7 @@ fn ensure(root: &Path, name: &str, task: &str, n: usize, first_seed: u64, size: 
     .map_err(sim_error)?;
     std::fs::rename(&tmp, &dir).map_err(|e| Error::io(&dir, e))?;
     if progress {
-        eprintln!(
-            "  {} frames in {:.0} s ({} expert failures skipped)",
-            report.frames,
-            started.elapsed().as_secs_f64(),
-            report.failed_seeds.len()
-        );
+        eprintln!("  {} frames in {:.0} s ({} expert failures skipped)", report.frames, started.elapsed().as_secs_f64(), report.failed_seeds.len());
     }
     Ok((dir, report.frames))
 }
@@ -127,10 +119,7 @@ fn register(root: &Path, name: &str, entries: serde_json::Value) -> Result<()> {
         match serde_json::from_str::<serde_json::Value>(&text) {
             Ok(serde_json::Value::Object(m)) => m,
             _ => {
-                return Err(Error::Parse {
-                    file: path.display().to_string(),
-                    message: "expected {name: [[dataset, weight, robot_type], ...]}".into(),
-                });
+                return Err(Error::Parse { file: path.display().to_string(), message: "expected {name: [[dataset, weight, robot_type], ...]}".into() });
             }
         }
     } else {
@@ -146,14 +135,12 @@ fn register(root: &Path, name: &str, entries: serde_json::Value) -> Result<()> {
 
 /// Records (or reuses) the demonstrations `cfg` trains on and points `data_mix` at them.
 pub fn prepare(cfg: &TrainConfig, request: DemoRequest, progress: bool) -> Result<PreparedDemos> {
-    let sim = cfg.trainer.sim_eval.as_ref().ok_or_else(|| {
-        Error::config("config", "trainer.sim_eval", "demonstrations are recorded for `trainer.sim_eval.task`; set it")
-    })?;
-    let vla = cfg
-        .datasets
-        .vla_data
+    let sim = cfg
+        .trainer
+        .sim_eval
         .as_ref()
-        .ok_or_else(|| Error::config("config", "datasets.vla_data", "missing: it says where the demonstrations go"))?;
+        .ok_or_else(|| Error::config("config", "trainer.sim_eval", "demonstrations are recorded for `trainer.sim_eval.task`; set it"))?;
+    let vla = cfg.datasets.vla_data.as_ref().ok_or_else(|| Error::config("config", "datasets.vla_data", "missing: it says where the demonstrations go"))?;
     if request.episodes == 0 {
         return Err(Error::Input("--make-demos: at least one episode".into()));
     }
@@ -161,11 +148,7 @@ pub fn prepare(cfg: &TrainConfig, request: DemoRequest, progress: bool) -> Resul
     if let Some([h, w]) = vla.obs_image_size
         && h != w
     {
-        return Err(Error::config(
-            "config",
-            "datasets.vla_data.obs_image_size",
-            format!("[{h}, {w}]: the simulator's cameras are square"),
-        ));
+        return Err(Error::config("config", "datasets.vla_data.obs_image_size", format!("[{h}, {w}]: the simulator's cameras are square")));
     }
     let env = starvla_sim::tasks::make(&sim.task).map_err(|e| Error::config("config", "trainer.sim_eval.task", e.to_string()))?;
     let (task, robot_tag) = (env.info().name.to_string(), env.info().robot_tag.to_string());
@@ -174,8 +157,7 @@ pub fn prepare(cfg: &TrainConfig, request: DemoRequest, progress: bool) -> Resul
     let train_name = format!("{task}_{size}px_{}eps", request.episodes);
     let (train, mut frames) = ensure(&root, &train_name, &task, request.episodes, TRAIN_FIRST_SEED, size, progress)?;
     let heldout = if request.heldout > 0 {
-        let (dir, f) =
-            ensure(&root, &format!("{task}_{size}px_heldout{}", request.heldout), &task, request.heldout, HELDOUT_FIRST_SEED, size, progress)?;
+        let (dir, f) = ensure(&root, &format!("{task}_{size}px_heldout{}", request.heldout), &task, request.heldout, HELDOUT_FIRST_SEED, size, progress)?;
         frames += f;
         Some(dir)
     } else {

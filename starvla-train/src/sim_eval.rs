@@ -6,12 +6,12 @@
 use std::path::{Path, PathBuf};
 
 use burn::tensor::backend::Backend;
-use starvla_core::config::{SimEvalConfig, TrainConfig};
 use starvla_core::config::datasets::DEFAULT_OBS_IMAGE_SIZE;
+use starvla_core::config::{SimEvalConfig, TrainConfig};
 use starvla_core::statistics::DatasetStatistics;
 use starvla_core::{Error, Framework, Result};
-use starvla_sim::eval::{EvalConfig, evaluate};
 use starvla_models::policy::Policy;
+use starvla_sim::eval::{EvalConfig, evaluate};
 use starvla_sim::policy::{InProcess, check_absolute_actions};
 
 use crate::metrics::ClosedLoop;
@@ -36,11 +36,7 @@ pub struct SimEvaluator {
 /// The square camera size the simulator renders for `cfg`: `trainer.sim_eval.size`, else the
 /// data's image size (`obs_image_size`, default 224) height.
 pub fn camera_size(cfg: &TrainConfig) -> usize {
-    cfg.trainer
-        .sim_eval
-        .as_ref()
-        .and_then(|s| s.size)
-        .unwrap_or_else(|| cfg.datasets.vla_data.as_ref().map_or(DEFAULT_OBS_IMAGE_SIZE, |v| v.image_size())[0])
+    cfg.trainer.sim_eval.as_ref().and_then(|s| s.size).unwrap_or_else(|| cfg.datasets.vla_data.as_ref().map_or(DEFAULT_OBS_IMAGE_SIZE, |v| v.image_size())[0])
 }
 
 fn sim_error(e: starvla_sim::SimError) -> Error {
@@ -79,24 +75,10 @@ impl SimEvaluator {
             return Err(Error::config(
                 "config",
                 "trainer.sim_eval.task",
-                format!(
-                    "{} takes {}-D actions; the training data's embodiment `{}` has {}",
-                    info.name,
-                    info.action_dim,
-                    robot_tag,
-                    data_dim
-                ),
+                format!("{} takes {}-D actions; the training data's embodiment `{}` has {}", info.name, info.action_dim, robot_tag, data_dim),
             ));
         }
-        Ok(Some(Self {
-            cfg: sim,
-            run_cfg: cfg.clone(),
-            stats: stats.clone(),
-            robot_tag,
-            size: camera_size(cfg),
-            root: run_root.to_path_buf(),
-            progress,
-        }))
+        Ok(Some(Self { cfg: sim, run_cfg: cfg.clone(), stats: stats.clone(), robot_tag, size: camera_size(cfg), root: run_root.to_path_buf(), progress }))
     }
 
     /// Rollout videos per evaluation: `trainer.sim_eval.videos` where this build encodes mp4s.

@@ -12,8 +12,8 @@ use burn::tensor::{Tensor, TensorData, backend::Backend};
 use serde_json::json;
 use starvla_core::checkpoint::{RunDir, TrainState};
 use starvla_core::config::{LoraSave, TrainConfig};
-use starvla_core::nn::{is_lora_param, merge_lora};
 use starvla_core::framework::IntoScalarF64;
+use starvla_core::nn::{is_lora_param, merge_lora};
 use starvla_core::tensor_io::{HostTensor, LoadOptions, TensorSource, collect_params, load_module};
 use starvla_core::{Error, Example, Framework, Losses, Result};
 
@@ -71,21 +71,13 @@ pub const CURVES_FILE: &str = "training_curves.png";
 const ADAPTER_PREFIX: &str = "lora_adapter.";
 
 fn adapter_tensors(state: &TrainState) -> BTreeMap<String, HostTensor> {
-    state
-        .tensors
-        .iter()
-        .filter_map(|(k, v)| k.strip_prefix(ADAPTER_PREFIX).map(|p| (p.to_string(), v.clone())))
-        .collect()
+    state.tensors.iter().filter_map(|(k, v)| k.strip_prefix(ADAPTER_PREFIX).map(|p| (p.to_string(), v.clone()))).collect()
 }
 
 /// The model file's tensors, and the extra tensors the train state must carry: without LoRA
 /// every parameter; with `lora.save: merged` the merged model (adapters go to the train state
 /// so a resume can unmerge); with `lora.save: adapters` only the parameters that train.
-fn checkpoint_tensors<AB, M>(
-    cfg: &TrainConfig,
-    model: &M,
-    groups: &crate::optim::ParamGroups,
-) -> (BTreeMap<String, HostTensor>, BTreeMap<String, HostTensor>)
+fn checkpoint_tensors<AB, M>(cfg: &TrainConfig, model: &M, groups: &crate::optim::ParamGroups) -> (BTreeMap<String, HostTensor>, BTreeMap<String, HostTensor>)
 where
     AB: AutodiffBackend,
     M: AutodiffModule<AB>,
@@ -95,11 +87,7 @@ where
         None => (collect_params::<AB::InnerBackend, _>(&valid, None), BTreeMap::new()),
         Some(LoraSave::Merged) => {
             let all = collect_params::<AB::InnerBackend, _>(&valid, None);
-            let adapters = all
-                .iter()
-                .filter(|(k, _)| is_lora_param(k))
-                .map(|(k, v)| (format!("{ADAPTER_PREFIX}{k}"), v.clone()))
-                .collect();
+            let adapters = all.iter().filter(|(k, _)| is_lora_param(k)).map(|(k, v)| (format!("{ADAPTER_PREFIX}{k}"), v.clone())).collect();
             let (merged, _) = merge_lora::<AB::InnerBackend, _>(valid);
             (collect_params::<AB::InnerBackend, _>(&merged, None), adapters)
         }
@@ -112,10 +100,7 @@ where
 
 fn train_state<B: AutodiffBackend>(opt: &GroupedAdamW<B>, step: u64, cursor: u64) -> TrainState {
     let (tensors, adam_steps) = opt.state_dict();
-    TrainState {
-        tensors,
-        meta: json!({"step": step, "data_cursor": cursor, "adam_steps": adam_steps}),
-    }
+    TrainState { tensors, meta: json!({"step": step, "data_cursor": cursor, "adam_steps": adam_steps}) }
 }
 
 /// Trains `model` on `data` as `cfg.trainer` says, writing into `run`.
@@ -166,11 +151,7 @@ impl<B: Backend> StepOutput<B> {
             .to_vec::<f64>()
             .unwrap_or_default();
         let at = |i: usize| v.get(i).copied().unwrap_or(f64::NAN);
-        StepValues {
-            objective: at(0),
-            grad_norm: at(1),
-            losses: self.losses.keys().enumerate().map(|(i, k)| (k.clone(), at(2 + i))).collect(),
-        }
+        StepValues { objective: at(0), grad_norm: at(1), losses: self.losses.keys().enumerate().map(|(i, k)| (k.clone(), at(2 + i))).collect() }
     }
 }
 
@@ -203,9 +184,8 @@ where
         samples += batch.len();
         let mut losses = model.forward(&batch)?;
         if cfg.datasets.vlm_data.is_some() {
-            let conversations = data.next_vlm_batch()?.ok_or_else(|| {
-                Error::config("config", "datasets.vlm_data", "is set but the trainer was given no VLM data source")
-            })?;
+            let conversations =
+                data.next_vlm_batch()?.ok_or_else(|| Error::config("config", "datasets.vlm_data", "is set but the trainer was given no VLM data source"))?;
             losses.insert(Losses::<AB>::VLM, model.vlm_loss(&conversations)?);
         }
         let total = losses.weighted_total(|n| t.loss_scale.weight(n))?;
@@ -282,14 +262,12 @@ fn resume_optimizer<AB: AutodiffBackend>(
     device: &burn::tensor::Device<AB::InnerBackend>,
 ) -> Result<()> {
     let meta_file = || run.state_meta_path(step).display().to_string();
-    let adam_steps: BTreeMap<String, u64> = serde_json::from_value(state.meta["adam_steps"].clone())
-        .map_err(|e| Error::Checkpoint { file: meta_file(), message: e.to_string() })?;
+    let adam_steps: BTreeMap<String, u64> =
+        serde_json::from_value(state.meta["adam_steps"].clone()).map_err(|e| Error::Checkpoint { file: meta_file(), message: e.to_string() })?;
     let moments: BTreeMap<String, HostTensor> =
         state.tensors.iter().filter(|(k, _)| !k.starts_with(ADAPTER_PREFIX)).map(|(k, v)| (k.clone(), v.clone())).collect();
     opt.load_state_dict(&moments, &adam_steps, device)?;
-    let cursor = state.meta["data_cursor"]
-        .as_u64()
-        .ok_or_else(|| Error::Checkpoint { file: meta_file(), message: "no `data_cursor`".into() })?;
+    let cursor = state.meta["data_cursor"].as_u64().ok_or_else(|| Error::Checkpoint { file: meta_file(), message: "no `data_cursor`".into() })?;
     data.seek(cursor);
     Ok(())
 }
@@ -316,13 +294,7 @@ where
 }
 
 fn print_groups(groups: &ParamGroups) {
-    let parts: Vec<String> = groups
-        .names
-        .iter()
-        .zip(&groups.lrs)
-        .zip(&groups.counts)
-        .map(|((n, lr), c)| format!("{n}: {c} at lr {lr:e}"))
-        .collect();
+    let parts: Vec<String> = groups.names.iter().zip(&groups.lrs).zip(&groups.counts).map(|((n, lr), c)| format!("{n}: {c} at lr {lr:e}")).collect();
     eprintln!("parameters: {} trained ({}), {} frozen", groups.trainable(), parts.join(", "), groups.frozen_count);
 }
 
@@ -418,10 +390,7 @@ where
         let rate = *log.rate_ema.insert(log.rate_ema.map_or(rate, |r| 0.9 * r + 0.1 * rate));
         if let Some(v) = &values {
             if !v.objective.is_finite() {
-                return Err(Error::Input(format!(
-                    "the loss is {} at step {done}; stopping (the last checkpoint is kept)",
-                    v.objective
-                )));
+                return Err(Error::Input(format!("the loss is {} at step {done}; stopping (the last checkpoint is kept)", v.objective)));
             }
             if !v.grad_norm.is_finite() {
                 return Err(Error::Input(format!(

@@ -8,8 +8,8 @@ use burn::tensor::backend::Backend;
 use starvla_core::checkpoint::RunDir;
 use starvla_core::config::{Override, TrainConfig};
 use starvla_models::frameworks::build;
-use starvla_train::data::{CoTrainSource, InMemorySource, conversation_source};
 use starvla_train::builtin_reach::reach_example;
+use starvla_train::data::{CoTrainSource, InMemorySource, conversation_source};
 use starvla_train::trainer::{TrainOptions, train};
 
 type AB = Autodiff<NdArray<f32>>;

@@ -38,7 +38,15 @@ fn default_job_runs_shortened_and_reuses_its_demonstrations() {
     assert!(data.join("button-press-topdown-v3_64px_heldout1/meta/info.json").is_file());
 
     let run = dir.path().join("runs/default-job");
-    for f in ["config.yaml", "dataset_statistics.json", "metrics.jsonl", "training_curves.png", "report.json", "checkpoints/steps_3_model.safetensors", "checkpoints/steps_4_model.safetensors"] {
+    for f in [
+        "config.yaml",
+        "dataset_statistics.json",
+        "metrics.jsonl",
+        "training_curves.png",
+        "report.json",
+        "checkpoints/steps_3_model.safetensors",
+        "checkpoints/steps_4_model.safetensors",
+    ] {
         assert!(run.join(f).is_file(), "{f} missing");
     }
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("report.json")).unwrap()).unwrap();
@@ -48,8 +56,7 @@ fn default_job_runs_shortened_and_reuses_its_demonstrations() {
     let closed = &report["closed_loop"];
     assert_eq!((closed["task"].as_str(), closed["episodes"].as_u64()), (Some("button-press-topdown-v3"), Some(1)));
     // The simulator's results: protocol (capped episode length) and the one episode.
-    let results: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("sim_eval/steps_4/results.json")).unwrap()).unwrap();
+    let results: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("sim_eval/steps_4/results.json")).unwrap()).unwrap();
     assert_eq!(results["protocol"]["horizon"], 30);
     assert_eq!(results["protocol"]["policy"]["kind"], "in-training");
     assert_eq!(results["protocol"]["seeds"], serde_json::json!([1000]));

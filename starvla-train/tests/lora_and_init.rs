@@ -13,8 +13,8 @@ use starvla_core::nn::{attach_lora, is_lora_param, merge_lora};
 use starvla_core::tensor_io::{LoadOptions, collect_params, load_module};
 use starvla_core::{Example, Framework, Result};
 use starvla_models::frameworks::{AnyFramework, build};
-use starvla_train::data::BatchSource;
 use starvla_train::builtin_reach::reach_example;
+use starvla_train::data::BatchSource;
 use starvla_train::trainer::{CURVES_FILE, TrainOptions, train};
 
 type AB = Autodiff<NdArray<f32>>;
@@ -110,10 +110,7 @@ fn lora_trains_adapters_and_the_head_only_and_merges_exactly() {
     let adapted = model(&c, true);
     let batch: Vec<Example> = (100..104).map(|i| reach_example(i, 4)).collect();
     // Before any step the adapted model is the base model.
-    assert_eq!(
-        plain.valid().predict_action(&batch).unwrap().into_data(),
-        adapted.valid().predict_action(&batch).unwrap().into_data()
-    );
+    assert_eq!(plain.valid().predict_action(&batch).unwrap().into_data(), adapted.valid().predict_action(&batch).unwrap().into_data());
     let before = params(&adapted);
     let trained = run(&c, adapted, tmp.path(), None);
     let after = params(&trained);

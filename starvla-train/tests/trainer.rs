@@ -8,8 +8,8 @@ use starvla_core::config::{Override, TrainConfig};
 use starvla_core::tensor_io::{LoadOptions, collect_params, load_module};
 use starvla_core::{Example, Matrix, Result};
 use starvla_models::frameworks::{AnyFramework, build};
-use starvla_train::data::BatchSource;
 use starvla_train::builtin_reach::reach_example;
+use starvla_train::data::BatchSource;
 use starvla_train::trainer::{TrainOptions, train};
 
 type AB = Autodiff<NdArray<f32>>;
@@ -35,10 +35,7 @@ seed: 3
 ";
 
 fn cfg(overrides: &[(&str, &str)]) -> TrainConfig {
-    let ov: Vec<Override> = overrides
-        .iter()
-        .map(|(k, v)| Override { key: k.to_string(), value: v.to_string() })
-        .collect();
+    let ov: Vec<Override> = overrides.iter().map(|(k, v)| Override { key: k.to_string(), value: v.to_string() }).collect();
     TrainConfig::from_yaml_with_overrides(CFG, "test.yaml", &ov).unwrap()
 }
 
@@ -81,16 +78,11 @@ fn model(cfg: &TrainConfig) -> AnyFramework<AB> {
 }
 
 fn params(m: &AnyFramework<AB>) -> std::collections::BTreeMap<String, Vec<f32>> {
-    collect_params::<NdArray<f32>, _>(&m.valid(), None)
-        .into_iter()
-        .map(|(k, v)| (k, v.data.to_vec::<f32>().unwrap()))
-        .collect()
+    collect_params::<NdArray<f32>, _>(&m.valid(), None).into_iter().map(|(k, v)| (k, v.data.to_vec::<f32>().unwrap())).collect()
 }
 
 fn max_diff(a: &std::collections::BTreeMap<String, Vec<f32>>, b: &std::collections::BTreeMap<String, Vec<f32>>) -> f32 {
-    a.iter()
-        .flat_map(|(k, va)| va.iter().zip(&b[k]).map(|(x, y)| (x - y).abs()))
-        .fold(0.0, f32::max)
+    a.iter().flat_map(|(k, va)| va.iter().zip(&b[k]).map(|(x, y)| (x - y).abs())).fold(0.0, f32::max)
 }
 
 fn run(cfg: &TrainConfig, source: &mut dyn BatchSource, dir: &std::path::Path, stop: Option<u64>) -> AnyFramework<AB> {
@@ -199,10 +191,7 @@ fn a_nan_loss_stops_with_the_step_and_keeps_the_last_checkpoint() {
     }
     let c = cfg(&[]);
     let dir = RunDir::create(tmp.path()).unwrap();
-    let err = train::<AB, _>(&c, model(&c), &mut Poison { good, bad: ex, cursor: 0 }, None, &dir, &TrainOptions::default())
-        .err()
-        .unwrap()
-        .to_string();
+    let err = train::<AB, _>(&c, model(&c), &mut Poison { good, bad: ex, cursor: 0 }, None, &dir, &TrainOptions::default()).err().unwrap().to_string();
     assert!(err.contains("NaN") && err.contains("step 5"), "{err}");
     assert_eq!(dir.latest_step().unwrap(), Some(3));
     let (_, report) = load_module(model(&c), &dir.load_model(3).unwrap(), &LoadOptions::default()).unwrap();

@@ -2,11 +2,11 @@
 //! training -> StarVLA run directory -> reload the checkpoint and reproduce the predictions.
 
 use burn::backend::{Autodiff, NdArray};
+use starvla_core::Framework;
 use starvla_core::checkpoint::{RunDir, resolve_weights};
 use starvla_core::config::{Override, TrainConfig};
 use starvla_core::statistics::DatasetStatistics;
 use starvla_core::tensor_io::{LoadOptions, TensorSource, load_module};
-use starvla_core::Framework;
 use starvla_models::frameworks::build;
 use starvla_train::builtin_reach::{BUILTIN_CONFIG, ROBOT_TAG, reach_example, run_builtin};
 use starvla_train::trainer::TrainOptions;

@@ -145,9 +145,7 @@ impl ActionModelConfig {
     /// The chunk length: `action_horizon`, else `future_action_window_size + 1`, else `default`.
     /// When both are given and disagree, `action_horizon` wins (as in StarVLA's compat layer).
     pub fn horizon_or(&self, default: usize) -> usize {
-        self.action_horizon
-            .or(self.future_action_window_size.map(|f| f + 1))
-            .unwrap_or(default)
+        self.action_horizon.or(self.future_action_window_size.map(|f| f + 1)).unwrap_or(default)
     }
 
     /// The state dimension, `None` when the model takes no state.
@@ -229,13 +227,7 @@ impl DiffusionModelConfig {
     /// The attention layout: `attention_mode`, else from `interleave_self_attention`, else `default`.
     pub fn attention_mode_or(&self, default: AttentionMode) -> AttentionMode {
         self.attention_mode
-            .or(self.use_canonical_forward.or(self.interleave_self_attention).map(|i| {
-                if i {
-                    AttentionMode::Interleaved
-                } else {
-                    AttentionMode::AllCross
-                }
-            }))
+            .or(self.use_canonical_forward.or(self.interleave_self_attention).map(|i| if i { AttentionMode::Interleaved } else { AttentionMode::AllCross }))
             .unwrap_or(default)
     }
 }
@@ -295,12 +287,6 @@ fn default_max_guidance() -> f64 {
 impl RtcOptions {
     /// StarVLA's defaults with the given delay and mode.
     pub fn new(inference_delay: usize, mode: RtcMode) -> Self {
-        Self {
-            inference_delay,
-            mode,
-            suffix_length: None,
-            prefix_attention_schedule: default_schedule(),
-            max_guidance_weight: default_max_guidance(),
-        }
+        Self { inference_delay, mode, suffix_length: None, prefix_attention_schedule: default_schedule(), max_guidance_weight: default_max_guidance() }
     }
 }

@@ -15,10 +15,7 @@ enum NumOrStr {
 pub fn f64_lenient<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     match NumOrStr::deserialize(d)? {
         NumOrStr::Num(v) => Ok(v),
-        NumOrStr::Str(s) => s
-            .trim()
-            .parse()
-            .map_err(|_| D::Error::custom(format!("expected a number, got the string {s:?}"))),
+        NumOrStr::Str(s) => s.trim().parse().map_err(|_| D::Error::custom(format!("expected a number, got the string {s:?}"))),
     }
 }
 
@@ -30,9 +27,7 @@ pub fn opt_f64_lenient<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D
 }
 
 /// A map of name -> f64 with lenient values (StarVLA's `learning_rate` groups).
-pub fn lr_map_lenient<'de, D: Deserializer<'de>>(
-    d: D,
-) -> Result<indexmap::IndexMap<String, f64>, D::Error> {
+pub fn lr_map_lenient<'de, D: Deserializer<'de>>(d: D) -> Result<indexmap::IndexMap<String, f64>, D::Error> {
     #[derive(Deserialize)]
     struct W(#[serde(deserialize_with = "f64_lenient")] f64);
     let m = indexmap::IndexMap::<String, W>::deserialize(d)?;
@@ -77,11 +72,7 @@ pub fn module_list<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<String>, D::Er
 
 /// `"a, b.c,"` -> `["a", "b.c"]`.
 pub fn split_modules(s: &str) -> Vec<String> {
-    s.split(',')
-        .map(str::trim)
-        .filter(|p| !p.is_empty())
-        .map(str::to_string)
-        .collect()
+    s.split(',').map(str::trim).filter(|p| !p.is_empty()).map(str::to_string).collect()
 }
 
 /// Writes a module list back as StarVLA's comma-separated string.

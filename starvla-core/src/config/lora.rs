@@ -75,11 +75,7 @@ impl LoraConfig {
 
     /// The factor on the update: `alpha / r`, or `alpha / sqrt(r)` with rsLoRA.
     pub fn scaling(&self) -> f64 {
-        if self.use_rslora {
-            self.lora_alpha / (self.r as f64).sqrt()
-        } else {
-            self.lora_alpha / self.r as f64
-        }
+        if self.use_rslora { self.lora_alpha / (self.r as f64).sqrt() } else { self.lora_alpha / self.r as f64 }
     }
 
     /// A spec with the given rank, alpha and targets (no dropout).

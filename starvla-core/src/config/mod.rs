@@ -18,10 +18,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 pub use datasets::{DatasetsConfig, VlaDataConfig, VlmDataConfig};
-pub use framework::{
-    ActionModelConfig, AttentionMode, DiffusionModelConfig, FrameworkConfig, PrefixSchedule, QwenVlConfig, RtcMode, RtcOptions,
-    VitConfig,
-};
+pub use framework::{ActionModelConfig, AttentionMode, DiffusionModelConfig, FrameworkConfig, PrefixSchedule, QwenVlConfig, RtcMode, RtcOptions, VitConfig};
 pub use lora::{LoraConfig, LoraSave};
 pub use overrides::{Override, apply_override, parse_override_args};
 pub use trainer::{LossScale, OptimizerConfig, Schedule, SchedulerKwargs, SchedulerType, SimEvalConfig, TrainerConfig};
@@ -101,10 +98,7 @@ fn d_run_id() -> String {
 
 /// Parses YAML text into a JSON-like tree; `file` names it in errors.
 pub fn yaml_to_tree(text: &str, file: &str) -> Result<Value> {
-    let tree: Value = serde_saphyr::from_str(text).map_err(|e| Error::Parse {
-        file: file.to_string(),
-        message: e.to_string(),
-    })?;
+    let tree: Value = serde_saphyr::from_str(text).map_err(|e| Error::Parse { file: file.to_string(), message: e.to_string() })?;
     Ok(if tree.is_null() { Value::Object(Default::default()) } else { tree })
 }
 
@@ -162,11 +156,7 @@ impl TrainConfig {
             // serde reports an unknown field at its parent's path: put the field on the path.
             // The path ends at the offending key (an unknown field included).
             let key = if path == "." { "<root>".to_string() } else { path };
-            let message = if inner.starts_with("unknown field") {
-                format!("unknown key ({inner})")
-            } else {
-                inner
-            };
+            let message = if inner.starts_with("unknown field") { format!("unknown key ({inner})") } else { inner };
             Error::config(file, key, message)
         })?;
         cfg.ignored = ignored;
@@ -187,11 +177,7 @@ impl TrainConfig {
         if let Some(m) = am.max_action_dim
             && m < am.action_dim
         {
-            return Err(Error::config(
-                file,
-                "framework.action_model.max_action_dim",
-                format!("{m} is smaller than action_dim {}", am.action_dim),
-            ));
+            return Err(Error::config(file, "framework.action_model.max_action_dim", format!("{m} is smaller than action_dim {}", am.action_dim)));
         }
         Ok(())
     }
@@ -213,9 +199,6 @@ impl TrainConfig {
 
     /// One line per ignored key, for the log.
     pub fn ignored_report(&self) -> Vec<String> {
-        self.ignored
-            .iter()
-            .map(|(k, why)| format!("config key `{k}` has no effect here: {why}"))
-            .collect()
+        self.ignored.iter().map(|(k, why)| format!("config key `{k}` has no effect here: {why}")).collect()
     }
 }

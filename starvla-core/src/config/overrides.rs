@@ -21,29 +21,16 @@ pub fn parse_override_args(args: &[String]) -> Result<Vec<Override>> {
     while i < args.len() {
         let arg = &args[i];
         let Some(flag) = arg.strip_prefix("--") else {
-            return Err(Error::config(
-                "command line",
-                arg.clone(),
-                "expected `--key value`",
-            ));
+            return Err(Error::config("command line", arg.clone(), "expected `--key value`"));
         };
         if let Some((k, v)) = flag.split_once('=') {
-            out.push(Override {
-                key: k.to_string(),
-                value: v.to_string(),
-            });
+            out.push(Override { key: k.to_string(), value: v.to_string() });
             i += 1;
         } else if i + 1 < args.len() && !args[i + 1].starts_with("--") {
-            out.push(Override {
-                key: flag.to_string(),
-                value: args[i + 1].clone(),
-            });
+            out.push(Override { key: flag.to_string(), value: args[i + 1].clone() });
             i += 2;
         } else {
-            out.push(Override {
-                key: flag.to_string(),
-                value: "true".to_string(),
-            });
+            out.push(Override { key: flag.to_string(), value: "true".to_string() });
             i += 1;
         }
         if out.last().is_some_and(|o| o.key.is_empty() || o.key.split('.').any(str::is_empty)) {
@@ -71,19 +58,13 @@ pub fn apply_override(tree: &mut Value, ov: &Override) -> Result<()> {
             *node = Value::Object(Map::new());
         }
         let Value::Object(map) = node else {
-            return Err(Error::config(
-                "command line",
-                ov.key.clone(),
-                format!("`{}` is not a map", parts[..depth].join(".")),
-            ));
+            return Err(Error::config("command line", ov.key.clone(), format!("`{}` is not a map", parts[..depth].join("."))));
         };
         if depth + 1 == parts.len() {
             map.insert(part.to_string(), value);
             return Ok(());
         }
-        node = map
-            .entry(part.to_string())
-            .or_insert_with(|| Value::Object(Map::new()));
+        node = map.entry(part.to_string()).or_insert_with(|| Value::Object(Map::new()));
     }
     Ok(())
 }

@@ -135,33 +135,22 @@ impl TrainerConfig {
 
     /// Named parameter groups (module path, learning rate) in file order, `base` excluded.
     pub fn lr_groups(&self) -> impl Iterator<Item = (&str, f64)> {
-        self.learning_rate
-            .iter()
-            .filter(|(k, _)| k.as_str() != "base")
-            .map(|(k, v)| (k.as_str(), *v))
+        self.learning_rate.iter().filter(|(k, _)| k.as_str() != "base").map(|(k, v)| (k.as_str(), *v))
     }
 
     /// The global-norm clip, reconciling `gradient_clipping` and `max_grad_norm`.
     pub fn clip_norm(&self) -> Result<Option<f64>> {
         match (self.gradient_clipping, self.max_grad_norm) {
-            (Some(a), Some(b)) if (a - b).abs() > 1e-12 => Err(Error::config(
-                "trainer",
-                "trainer.max_grad_norm",
-                format!("{b} disagrees with trainer.gradient_clipping = {a}; set one of them"),
-            )),
+            (Some(a), Some(b)) if (a - b).abs() > 1e-12 => {
+                Err(Error::config("trainer", "trainer.max_grad_norm", format!("{b} disagrees with trainer.gradient_clipping = {a}; set one of them")))
+            }
             (a, b) => Ok(a.or(b).filter(|v| *v > 0.0)),
         }
     }
 
     /// The learning-rate schedule of this config.
     pub fn schedule(&self) -> Result<Schedule> {
-        Schedule::new(
-            self.lr_scheduler_type,
-            self.num_warmup_steps,
-            self.max_train_steps,
-            self.base_lr(),
-            &self.scheduler_specific_kwargs,
-        )
+        Schedule::new(self.lr_scheduler_type, self.num_warmup_steps, self.max_train_steps, self.base_lr(), &self.scheduler_specific_kwargs)
     }
 
     /// Checks values that types alone cannot.
@@ -242,48 +231,26 @@ pub struct Schedule {
 }
 
 impl Schedule {
-    pub fn new(
-        kind: SchedulerType,
-        warmup: u64,
-        total: u64,
-        base_lr: f64,
-        kw: &SchedulerKwargs,
-    ) -> Result<Self> {
+    pub fn new(kind: SchedulerType, warmup: u64, total: u64, base_lr: f64, kw: &SchedulerKwargs) -> Result<Self> {
         let min_lr_rate = match (kind, kw.min_lr, kw.min_lr_rate) {
             (SchedulerType::CosineWithMinLr, Some(_), Some(_)) => {
-                return Err(Error::config(
-                    "trainer",
-                    "trainer.scheduler_specific_kwargs",
-                    "set exactly one of min_lr and min_lr_rate",
-                ));
+                return Err(Error::config("trainer", "trainer.scheduler_specific_kwargs", "set exactly one of min_lr and min_lr_rate"));
             }
             (SchedulerType::CosineWithMinLr, Some(m), None) if base_lr > 0.0 => m / base_lr,
             (SchedulerType::CosineWithMinLr, Some(_), None) => 0.0,
             (SchedulerType::CosineWithMinLr, None, Some(r)) => r,
             (SchedulerType::CosineWithMinLr, None, None) => {
-                return Err(Error::config(
-                    "trainer",
-                    "trainer.scheduler_specific_kwargs.min_lr",
-                    "cosine_with_min_lr needs min_lr or min_lr_rate",
-                ));
+                return Err(Error::config("trainer", "trainer.scheduler_specific_kwargs.min_lr", "cosine_with_min_lr needs min_lr or min_lr_rate"));
             }
             _ => 0.0,
         };
-        Ok(Self {
-            kind,
-            warmup,
-            total,
-            min_lr_rate,
-            num_cycles: kw.num_cycles.unwrap_or(0.5),
-        })
+        Ok(Self { kind, warmup, total, min_lr_rate, num_cycles: kw.num_cycles.unwrap_or(0.5) })
     }
 
     /// The multiplier at optimizer step `step` (0-based, before the step's update).
     pub fn factor(&self, step: u64) -> f64 {
         let warm = |s: u64| s as f64 / (self.warmup.max(1)) as f64;
-        let progress = |s: u64| {
-            (s.saturating_sub(self.warmup)) as f64 / (self.total.saturating_sub(self.warmup).max(1)) as f64
-        };
+        let progress = |s: u64| (s.saturating_sub(self.warmup)) as f64 / (self.total.saturating_sub(self.warmup).max(1)) as f64;
         match self.kind {
             SchedulerType::Constant => 1.0,
             SchedulerType::ConstantWithWarmup => {
@@ -297,9 +264,7 @@ impl Schedule {
                 if step < self.warmup {
                     warm(step)
                 } else {
-                    ((self.total.saturating_sub(step)) as f64
-                        / (self.total.saturating_sub(self.warmup).max(1)) as f64)
-                        .max(0.0)
+                    ((self.total.saturating_sub(step)) as f64 / (self.total.saturating_sub(self.warmup).max(1)) as f64).max(0.0)
                 }
             }
             SchedulerType::Cosine | SchedulerType::CosineWithMinLr => {
@@ -308,11 +273,7 @@ impl Schedule {
                 }
                 let p = progress(step);
                 let c = 0.5 * (1.0 + (std::f64::consts::PI * self.num_cycles * 2.0 * p).cos());
-                if self.kind == SchedulerType::Cosine {
-                    c.max(0.0)
-                } else {
-                    (c * (1.0 - self.min_lr_rate) + self.min_lr_rate).max(0.0)
-                }
+                if self.kind == SchedulerType::Cosine { c.max(0.0) } else { (c * (1.0 - self.min_lr_rate) + self.min_lr_rate).max(0.0) }
             }
         }
     }
@@ -374,23 +335,14 @@ fn d_eps() -> f64 {
 
 impl Default for OptimizerConfig {
     fn default() -> Self {
-        Self {
-            name: d_adamw(),
-            betas: d_betas(),
-            eps: d_eps(),
-            weight_decay: 0.0,
-        }
+        Self { name: d_adamw(), betas: d_betas(), eps: d_eps(), weight_decay: 0.0 }
     }
 }
 
 impl OptimizerConfig {
     pub fn validate(&self) -> Result<()> {
         if !self.name.eq_ignore_ascii_case("adamw") {
-            return Err(Error::config(
-                "trainer",
-                "trainer.optimizer.name",
-                format!("unsupported optimizer `{}`; only AdamW", self.name),
-            ));
+            return Err(Error::config("trainer", "trainer.optimizer.name", format!("unsupported optimizer `{}`; only AdamW", self.name)));
         }
         if self.betas.iter().any(|b| !(0.0..1.0).contains(b)) {
             return Err(Error::config("trainer", "trainer.optimizer.betas", "each beta must be in [0, 1)"));

@@ -5,10 +5,10 @@
 //! step needs no host synchronisation; a non-finite factor (a NaN or infinite gradient norm)
 //! leaves parameter, moments and master untouched, and the trainer reports it.
 
+use burn_cubecl::CubeRuntime;
 use burn_cubecl::cubecl;
 use burn_cubecl::cubecl::prelude::*;
 use burn_cubecl::tensor::CubeTensor;
-use burn_cubecl::CubeRuntime;
 
 /// Host-side numbers of one AdamW step.
 #[derive(Debug, Clone, Copy)]
@@ -136,8 +136,22 @@ pub fn adamw_step<R: CubeRuntime>(
         ($g:ty, $master:expr) => {
             unsafe {
                 adamw_master_kernel::launch_unchecked::<$g, R>(
-                    client, count, dim, arr(grad), arr(clip), arr(m), arr(v), arr($master), arr(param_out),
-                    s.lr, s.beta1, s.beta2, s.eps, s.decay, s.bias_correction1, s.bias_correction2_sqrt,
+                    client,
+                    count,
+                    dim,
+                    arr(grad),
+                    arr(clip),
+                    arr(m),
+                    arr(v),
+                    arr($master),
+                    arr(param_out),
+                    s.lr,
+                    s.beta1,
+                    s.beta2,
+                    s.eps,
+                    s.decay,
+                    s.bias_correction1,
+                    s.bias_correction2_sqrt,
                 )
             }
         };
@@ -149,8 +163,22 @@ pub fn adamw_step<R: CubeRuntime>(
         (Some(ma), DType::F32) => with_master!(f32, ma),
         (None, DType::F32) => unsafe {
             adamw_kernel::launch_unchecked::<R>(
-                client, count, dim, arr(grad), arr(clip), arr(m), arr(v), arr(param_in), arr(param_out),
-                s.lr, s.beta1, s.beta2, s.eps, s.decay, s.bias_correction1, s.bias_correction2_sqrt,
+                client,
+                count,
+                dim,
+                arr(grad),
+                arr(clip),
+                arr(m),
+                arr(v),
+                arr(param_in),
+                arr(param_out),
+                s.lr,
+                s.beta1,
+                s.beta2,
+                s.eps,
+                s.decay,
+                s.bias_correction1,
+                s.bias_correction2_sqrt,
             )
         },
         _ => return false,

@@ -22,10 +22,10 @@ use std::ffi::c_void;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use burn::tensor::DType;
-use burn_cubecl::ops::numeric::empty_device_contiguous_dtype;
-use burn_cubecl::tensor::CubeTensor;
 use burn_cubecl::cubecl::cuda::CudaRuntime;
 use burn_cubecl::cubecl::server::ComputeServer;
+use burn_cubecl::ops::numeric::empty_device_contiguous_dtype;
+use burn_cubecl::tensor::CubeTensor;
 use cudarc::cublaslt::{result as lt, sys};
 use cudarc::driver::result as drv;
 
@@ -195,22 +195,18 @@ fn try_matmul(lhs: &CubeTensor<CudaRuntime>, rhs: &CubeTensor<CudaRuntime>) -> O
     // The weight is shared by every batch entry and the input is row-major with batch dims
     // nested over its rows: one [count * m, k] x [k, n] product (every Linear).
     let (lhs_view, rows, batch) = {
-        let folded = rhs_broadcast
-            && count > 1
-            && (lst[r - 1] == 1 || k == 1)
-            && (0..nb).all(|i| ls[i] == out_batch[i])
-            && {
-                let mut expect = lst[r - 2] * m;
-                let mut ok = true;
-                for i in (0..nb).rev() {
-                    if ls[i] > 1 && lst[i] != expect {
-                        ok = false;
-                        break;
-                    }
-                    expect *= ls[i];
+        let folded = rhs_broadcast && count > 1 && (lst[r - 1] == 1 || k == 1) && (0..nb).all(|i| ls[i] == out_batch[i]) && {
+            let mut expect = lst[r - 2] * m;
+            let mut ok = true;
+            for i in (0..nb).rev() {
+                if ls[i] > 1 && lst[i] != expect {
+                    ok = false;
+                    break;
                 }
-                ok
-            };
+                expect *= ls[i];
+            }
+            ok
+        };
         if folded {
             let (row_major, ld) = matrix_view(count * m, k, lst[r - 2], 1)?;
             (MatrixView { row_major, ld, batch_stride: 0 }, count * m, 1usize)

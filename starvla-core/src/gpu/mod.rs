@@ -52,25 +52,17 @@ pub fn fused_adamw<B: Backend>(
         };
         macro_rules! try_runtime {
             ($r:ty) => {
-                if let (Some(g), Some(c), Some(mm), Some(vv), Some(p)) = (
-                    cube::<B, $r>(grad),
-                    cube::<B, $r>(clip),
-                    cube::<B, $r>(m),
-                    cube::<B, $r>(v),
-                    cube::<B, $r>(param),
-                ) {
+                if let (Some(g), Some(c), Some(mm), Some(vv), Some(p)) =
+                    (cube::<B, $r>(grad), cube::<B, $r>(clip), cube::<B, $r>(m), cube::<B, $r>(v), cube::<B, $r>(param))
+                {
                     let ma = master.map(|t| cube::<B, $r>(t));
                     if ma.as_ref().is_some_and(Option::is_none) {
                         return None;
                     }
                     let ma = ma.flatten();
                     // A fresh output: the caller's parameter may still be referenced elsewhere.
-                    let out = burn_cubecl::ops::numeric::empty_device_contiguous_dtype::<$r>(
-                        p.client.clone(),
-                        p.device.clone(),
-                        p.meta.shape().clone(),
-                        p.dtype,
-                    );
+                    let out =
+                        burn_cubecl::ops::numeric::empty_device_contiguous_dtype::<$r>(p.client.clone(), p.device.clone(), p.meta.shape().clone(), p.dtype);
                     if !adamw::adamw_step::<$r>(&g, &c, &mm, &vv, ma.as_ref(), &p, &out, s) {
                         return None;
                     }

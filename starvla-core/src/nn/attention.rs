@@ -45,18 +45,7 @@ pub fn attention<B: Backend>(
     let (k, v) = (repeat_kv(k, rep), repeat_kv(v, rep));
     // burn masks where `true`; HF keeps where `true`.
     let mask = key_mask.map(|m| m.clone().bool_not().reshape([b, 1, 1, lk]).expand([b, h, lq, lk]));
-    module::attention(
-        q,
-        k,
-        v,
-        mask,
-        None,
-        AttentionModuleOptions {
-            scale,
-            softcap: None,
-            is_causal: causal,
-        },
-    )
+    module::attention(q, k, v, mask, None, AttentionModuleOptions { scale, softcap: None, is_causal: causal })
 }
 
 /// The additive mask `[B, 1, Lq, Lk]` in f32 (0 where a query sees a key, -inf where not), or
@@ -144,7 +133,5 @@ pub fn repeat_kv<B: Backend>(x: Tensor<B, 4>, n_rep: usize) -> Tensor<B, 4> {
         return x;
     }
     let [b, hkv, l, d] = x.dims();
-    x.unsqueeze_dim::<5>(2)
-        .expand([b, hkv, n_rep, l, d])
-        .reshape([b, hkv * n_rep, l, d])
+    x.unsqueeze_dim::<5>(2).expand([b, hkv, n_rep, l, d]).reshape([b, hkv * n_rep, l, d])
 }

@@ -22,13 +22,7 @@ use burn::tensor::{DType, Tensor, TensorPrimitive};
 /// `v` `[B, Hkv, Lk, Dv]`, `bias` `[B, 1, Lq, Lk]` (f32, 0 or -inf), H a multiple of Hkv.
 /// Returns the output `[B, H, Lq, Dv]` and the probabilities `[B, Hkv, rep * Lq, Lk]` (the
 /// input dtype).
-pub fn forward<B: Backend>(
-    q: Tensor<B, 4>,
-    k: Tensor<B, 4>,
-    v: Tensor<B, 4>,
-    bias: Option<&Tensor<B, 4>>,
-    scale: f64,
-) -> (Tensor<B, 4>, Tensor<B, 4>) {
+pub fn forward<B: Backend>(q: Tensor<B, 4>, k: Tensor<B, 4>, v: Tensor<B, 4>, bias: Option<&Tensor<B, 4>>, scale: f64) -> (Tensor<B, 4>, Tensor<B, 4>) {
     let [b, h, lq, d] = q.dims();
     let [_, hkv, lk, _] = k.dims();
     let dv = v.dims()[3];

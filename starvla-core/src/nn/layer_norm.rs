@@ -23,11 +23,8 @@ pub struct LayerNormConfig {
 impl LayerNormConfig {
     pub fn init<B: Backend>(&self, device: &B::Device) -> LayerNorm<B> {
         LayerNorm {
-            weight: self
-                .affine
-                .then(|| Param::from_tensor(Tensor::ones([self.hidden_size], device))),
-            bias: (self.affine && self.bias)
-                .then(|| Param::from_tensor(Tensor::zeros([self.hidden_size], device))),
+            weight: self.affine.then(|| Param::from_tensor(Tensor::ones([self.hidden_size], device))),
+            bias: (self.affine && self.bias).then(|| Param::from_tensor(Tensor::zeros([self.hidden_size], device))),
             eps: self.eps,
         }
     }

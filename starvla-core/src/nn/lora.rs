@@ -16,10 +16,7 @@
 
 use std::cell::RefCell;
 
-use burn::module::{
-    AutodiffModule, Content, Devices, HasAutodiffModule, Module, ModuleDisplay, ModuleDisplayDefault, ModuleMapper,
-    ModuleVisitor, Param,
-};
+use burn::module::{AutodiffModule, Content, Devices, HasAutodiffModule, Module, ModuleDisplay, ModuleDisplayDefault, ModuleMapper, ModuleVisitor, Param};
 use burn::nn::{Dropout, DropoutConfig, Linear, LinearConfig};
 use burn::tensor::backend::{AutodiffBackend, Backend};
 use burn::tensor::{Distribution, Tensor};
@@ -69,9 +66,7 @@ pub struct LoraLinear<B: Backend> {
 
 impl<B: Backend> From<Linear<B>> for LoraLinear<B> {
     fn from(base: Linear<B>) -> Self {
-        Self {
-            parts: LoraLinearParts { base, adapter: None },
-        }
+        Self { parts: LoraLinearParts { base, adapter: None } }
     }
 }
 
@@ -116,9 +111,7 @@ impl<B: Backend> LoraLinear<B> {
             let w = base.weight.val() - a.delta_weight();
             base.weight = Param::initialized(base.weight.id, w.detach().require_grad());
         }
-        Self {
-            parts: LoraLinearParts { base, adapter },
-        }
+        Self { parts: LoraLinearParts { base, adapter } }
     }
 
     fn with_adapter(self, spec: &LoraConfig) -> Self {
@@ -132,23 +125,12 @@ impl<B: Backend> LoraLinear<B> {
         let a = Tensor::<B, 2>::random([d_in, r], Distribution::Uniform(-bound, bound), &device).cast(dtype);
         let b = Tensor::<B, 2>::zeros([r, d_out], &device).cast(dtype);
         let adapter = LoraAdapter {
-            lora_A: Linear {
-                weight: Param::from_tensor(a),
-                bias: None,
-            },
-            lora_B: Linear {
-                weight: Param::from_tensor(b),
-                bias: None,
-            },
+            lora_A: Linear { weight: Param::from_tensor(a), bias: None },
+            lora_B: Linear { weight: Param::from_tensor(b), bias: None },
             dropout: DropoutConfig::new(spec.lora_dropout).init(),
             scaling: spec.scaling(),
         };
-        Self {
-            parts: LoraLinearParts {
-                base,
-                adapter: Some(adapter),
-            },
-        }
+        Self { parts: LoraLinearParts { base, adapter: Some(adapter) } }
     }
 }
 
@@ -208,14 +190,7 @@ impl Drop for WalkGuard {
 }
 
 fn run_walk<B: Backend, M: Module<B>>(module: M, op: Op) -> (M, Walk) {
-    WALK.with(|w| {
-        *w.borrow_mut() = Some(Walk {
-            op,
-            path: ModulePath::default(),
-            touched: Vec::new(),
-            seen: Vec::new(),
-        })
-    });
+    WALK.with(|w| *w.borrow_mut() = Some(Walk { op, path: ModulePath::default(), touched: Vec::new(), seen: Vec::new() }));
     let guard = WalkGuard;
     let module = module.map(&mut PathTracker);
     let walk = WALK.with(|w| w.borrow_mut().take()).expect("walk state");
@@ -227,13 +202,7 @@ fn run_walk<B: Backend, M: Module<B>>(module: M, op: Op) -> (M, Walk) {
 /// projection whose path equals it or ends with `.entry`; an entry with `*` is a glob over the
 /// whole dotted path (`*` matches any run of characters, dots included).
 pub fn lora_target_matches(path: &str, targets: &[String]) -> bool {
-    targets.iter().any(|t| {
-        if t.contains('*') {
-            glob(t.as_bytes(), path.as_bytes())
-        } else {
-            path == t || path.ends_with(&format!(".{t}"))
-        }
-    })
+    targets.iter().any(|t| if t.contains('*') { glob(t.as_bytes(), path.as_bytes()) } else { path == t || path.ends_with(&format!(".{t}")) })
 }
 
 fn glob(p: &[u8], s: &[u8]) -> bool {
@@ -250,20 +219,13 @@ pub fn attach_lora<B: Backend, M: Module<B>>(module: M, spec: &LoraConfig) -> Re
     spec.validate()?;
     let (module, walk) = run_walk::<B, M>(module, Op::Attach(spec.clone()));
     if walk.touched.is_empty() {
-        let mut names: Vec<String> = walk
-            .seen
-            .iter()
-            .map(|p| p.rsplit('.').next().unwrap_or(p).to_string())
-            .collect();
+        let mut names: Vec<String> = walk.seen.iter().map(|p| p.rsplit('.').next().unwrap_or(p).to_string()).collect();
         names.sort();
         names.dedup();
         return Err(Error::config(
             "config",
             "lora.target_modules",
-            format!(
-                "{:?} selects no LoRA-capable projection; this model has projections named {:?}",
-                spec.target_modules, names
-            ),
+            format!("{:?} selects no LoRA-capable projection; this model has projections named {:?}", spec.target_modules, names),
         ));
     }
     Ok((module, walk.touched))
@@ -289,9 +251,7 @@ pub fn is_lora_param(path: &str) -> bool {
 
 impl<B: Backend> Clone for LoraLinear<B> {
     fn clone(&self) -> Self {
-        Self {
-            parts: self.parts.clone(),
-        }
+        Self { parts: self.parts.clone() }
     }
 }
 
@@ -303,15 +263,11 @@ impl<B: Backend> Module<B> for LoraLinear<B> {
     }
 
     fn fork(self, device: &B::Device) -> Self {
-        Self {
-            parts: self.parts.fork(device),
-        }
+        Self { parts: self.parts.fork(device) }
     }
 
     fn to_device(self, device: &B::Device) -> Self {
-        Self {
-            parts: self.parts.to_device(device),
-        }
+        Self { parts: self.parts.to_device(device) }
     }
 
     // The base's parameters sit directly under this module's path (`q_proj.weight`), the
@@ -327,9 +283,7 @@ impl<B: Backend> Module<B> for LoraLinear<B> {
         let LoraLinearParts { base, adapter } = self.parts;
         let base = base.map(mapper);
         let adapter = adapter.map(|a| a.map(mapper));
-        let this = Self {
-            parts: LoraLinearParts { base, adapter },
-        };
+        let this = Self { parts: LoraLinearParts { base, adapter } };
         // A LoRA walk in progress on this thread decides what happens to this projection.
         let action = WALK.with(|w| {
             let mut w = w.borrow_mut();
@@ -337,11 +291,10 @@ impl<B: Backend> Module<B> for LoraLinear<B> {
             let path = w.path.path();
             w.seen.push(path.clone());
             match &w.op {
-                Op::Attach(spec) => (this.parts.adapter.is_none() && lora_target_matches(&path, &spec.target_modules))
-                    .then(|| {
-                        w.touched.push(path);
-                        Action::Attach(spec.clone())
-                    }),
+                Op::Attach(spec) => (this.parts.adapter.is_none() && lora_target_matches(&path, &spec.target_modules)).then(|| {
+                    w.touched.push(path);
+                    Action::Attach(spec.clone())
+                }),
                 Op::Merge => this.parts.adapter.is_some().then(|| {
                     w.touched.push(path);
                     Action::Merge
@@ -361,9 +314,7 @@ impl<B: Backend> Module<B> for LoraLinear<B> {
     }
 
     fn load_record(self, record: Self::Record) -> Self {
-        Self {
-            parts: self.parts.load_record(record),
-        }
+        Self { parts: self.parts.load_record(record) }
     }
 
     fn into_record(self) -> Self::Record {
@@ -375,15 +326,11 @@ impl<B: AutodiffBackend> AutodiffModule<B> for LoraLinear<B> {
     type InnerModule = LoraLinear<B::InnerBackend>;
 
     fn valid(&self) -> Self::InnerModule {
-        LoraLinear {
-            parts: self.parts.valid(),
-        }
+        LoraLinear { parts: self.parts.valid() }
     }
 
     fn from_inner(module: Self::InnerModule) -> Self {
-        Self {
-            parts: LoraLinearParts::from_inner(module.parts),
-        }
+        Self { parts: LoraLinearParts::from_inner(module.parts) }
     }
 }
 
@@ -407,12 +354,7 @@ impl<B: Backend> core::fmt::Display for LoraLinear<B> {
         let [d_in, d_out] = self.parts.base.weight.dims();
         match &self.parts.adapter {
             None => write!(f, "LoraLinear {{ d_input: {d_in}, d_output: {d_out} }}"),
-            Some(a) => write!(
-                f,
-                "LoraLinear {{ d_input: {d_in}, d_output: {d_out}, r: {}, scaling: {} }}",
-                a.lora_A.weight.dims()[1],
-                a.scaling
-            ),
+            Some(a) => write!(f, "LoraLinear {{ d_input: {d_in}, d_output: {d_out}, r: {}, scaling: {} }}", a.lora_A.weight.dims()[1], a.scaling),
         }
     }
 }

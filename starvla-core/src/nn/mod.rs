@@ -15,8 +15,8 @@ pub mod timestep;
 
 pub use activation::gelu_tanh;
 pub use attention::{attention, repeat_kv};
-pub use lora::{LoraAdapter, LoraLinear, attach_lora, is_lora_param, lora_target_matches, merge_lora, unmerge_lora};
 pub use layer_norm::{LayerNorm, LayerNormConfig};
+pub use lora::{LoraAdapter, LoraLinear, attach_lora, is_lora_param, lora_target_matches, merge_lora, unmerge_lora};
 pub use mlp::{SwiGluMlp, SwiGluMlpConfig};
 pub use rms_norm::{RmsNorm, RmsNormConfig};
 pub use rotary::{MropeLayout, RotaryEmbedding, RotaryEmbeddingConfig, apply_rotary, rotate_half};

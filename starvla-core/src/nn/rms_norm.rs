@@ -18,10 +18,7 @@ pub struct RmsNormConfig {
 impl RmsNormConfig {
     /// A norm whose scale starts at one.
     pub fn init<B: Backend>(&self, device: &B::Device) -> RmsNorm<B> {
-        RmsNorm {
-            weight: Param::from_tensor(Tensor::ones([self.hidden_size], device)),
-            eps: self.eps,
-        }
+        RmsNorm { weight: Param::from_tensor(Tensor::ones([self.hidden_size], device)), eps: self.eps }
     }
 }
 

@@ -65,15 +65,10 @@ impl RotaryEmbeddingConfig {
         assert!(self.head_dim.is_multiple_of(2), "rotary head_dim must be even");
         let half = self.head_dim / 2;
         if let Some(s) = self.mrope_section {
-            assert!(
-                s.iter().sum::<usize>() == half || self.mrope_layout == MropeLayout::Interleaved,
-                "mrope_section {s:?} must sum to head_dim/2 = {half}"
-            );
+            assert!(s.iter().sum::<usize>() == half || self.mrope_layout == MropeLayout::Interleaved, "mrope_section {s:?} must sum to head_dim/2 = {half}");
         }
         // f32 arithmetic in HF's order, so frequencies agree to the last bit where possible.
-        let inv_freq: Vec<f32> = (0..half)
-            .map(|i| 1.0f32 / (self.theta as f32).powf((2 * i) as f32 / self.head_dim as f32))
-            .collect();
+        let inv_freq: Vec<f32> = (0..half).map(|i| 1.0f32 / (self.theta as f32).powf((2 * i) as f32 / self.head_dim as f32)).collect();
         let axis_select = self.channel_axes().map(|axes| {
             let mut onehot = vec![0.0f32; 3 * half];
             for (j, &a) in axes.iter().enumerate() {
@@ -81,11 +76,7 @@ impl RotaryEmbeddingConfig {
             }
             Tensor::from_data(TensorData::new(onehot, [3, 1, 1, half]), device)
         });
-        RotaryEmbedding {
-            inv_freq: Tensor::from_data(TensorData::new(inv_freq, [half]), device),
-            axis_select,
-            head_dim: self.head_dim,
-        }
+        RotaryEmbedding { inv_freq: Tensor::from_data(TensorData::new(inv_freq, [half]), device), axis_select, head_dim: self.head_dim }
     }
 }
 

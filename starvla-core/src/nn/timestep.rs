@@ -36,11 +36,7 @@ pub fn timestep_embedding<B: Backend>(
     let args = timesteps.reshape([n, 1]) * freqs.reshape([1, half]);
     let args = if scale == 1.0 { args } else { args.mul_scalar(scale) };
     let (sin, cos) = (args.clone().sin(), args.cos());
-    let mut emb = if flip_sin_to_cos {
-        Tensor::cat(vec![cos, sin], 1)
-    } else {
-        Tensor::cat(vec![sin, cos], 1)
-    };
+    let mut emb = if flip_sin_to_cos { Tensor::cat(vec![cos, sin], 1) } else { Tensor::cat(vec![sin, cos], 1) };
     if dim % 2 == 1 {
         emb = Tensor::cat(vec![emb, Tensor::zeros([n, 1], &device)], 1);
     }
@@ -62,14 +58,7 @@ pub struct Timesteps {
 impl Timesteps {
     /// `[N]` -> `[N, num_channels]`.
     pub fn forward<B: Backend>(&self, timesteps: Tensor<B, 1>) -> Tensor<B, 2> {
-        timestep_embedding(
-            timesteps,
-            self.num_channels,
-            self.flip_sin_to_cos,
-            self.downscale_freq_shift,
-            self.scale,
-            10000.0,
-        )
+        timestep_embedding(timesteps, self.num_channels, self.flip_sin_to_cos, self.downscale_freq_shift, self.scale, 10000.0)
     }
 }
 

@@ -10,17 +10,13 @@ use super::meta::{DatasetMeta, Episode, Info, Version};
 use super::modality::{KeySpec, Slice};
 use super::table::Table;
 use crate::cache::Lru;
-use crate::video::{DecoderPool, DEFAULT_TOLERANCE_S};
+use crate::video::{DEFAULT_TOLERANCE_S, DecoderPool};
 
 /// Adds "episode N" to an error (and turns an I/O error into one naming the file).
 pub fn in_episode(e: Error, episode: i64) -> Error {
     match e {
-        Error::Parse { file, message } if !message.starts_with("episode ") => {
-            Error::Parse { file, message: format!("episode {episode}: {message}") }
-        }
-        Error::Io { path, source } => {
-            Error::Parse { file: path.display().to_string(), message: format!("episode {episode}: {source}") }
-        }
+        Error::Parse { file, message } if !message.starts_with("episode ") => Error::Parse { file, message: format!("episode {episode}: {message}") },
+        Error::Io { path, source } => Error::Parse { file: path.display().to_string(), message: format!("episode {episode}: {source}") },
         other => other,
     }
 }
@@ -55,10 +51,7 @@ impl FrameTable {
             if dim != want {
                 return Err(Error::Parse {
                     file: path.display().to_string(),
-                    message: format!(
-                        "feature `{key}` has {dim} values per frame, meta/info.json says shape {:?}",
-                        info.features[key].shape
-                    ),
+                    message: format!("feature `{key}` has {dim} values per frame, meta/info.json says shape {:?}", info.features[key].shape),
                 });
             }
             features.insert(key.clone(), (dim, values.to_vec()));
@@ -77,18 +70,15 @@ impl FrameTable {
 
     /// The row holding global frame `index`.
     pub fn row_of(&self, index: usize) -> Result<usize> {
-        let first = *self.index.first().ok_or_else(|| Error::Parse {
-            file: self.path.display().to_string(),
-            message: "has no rows".into(),
-        })?;
+        let first = *self.index.first().ok_or_else(|| Error::Parse { file: self.path.display().to_string(), message: "has no rows".into() })?;
         let r = index as i64 - first;
         if r >= 0 && (r as usize) < self.num_rows && self.index[r as usize] == index as i64 {
             return Ok(r as usize);
         }
-        self.index.iter().position(|&i| i == index as i64).ok_or_else(|| Error::Parse {
-            file: self.path.display().to_string(),
-            message: format!("has no row with index {index}"),
-        })
+        self.index
+            .iter()
+            .position(|&i| i == index as i64)
+            .ok_or_else(|| Error::Parse { file: self.path.display().to_string(), message: format!("has no row with index {index}") })
     }
 
     /// Concatenated slices of row `r`.
@@ -139,7 +129,14 @@ impl LeRobotDataset {
             Version::V2 => super::v2::load(root, info)?,
             Version::V3 => super::v3::load(root, info)?,
         };
-        Ok(Self { meta, keys, tolerance_s: DEFAULT_TOLERANCE_S, tables: Mutex::new(Lru::new(TABLE_CACHE_BYTES)), image_columns: Mutex::new(Vec::new()), videos: DecoderPool::default() })
+        Ok(Self {
+            meta,
+            keys,
+            tolerance_s: DEFAULT_TOLERANCE_S,
+            tables: Mutex::new(Lru::new(TABLE_CACHE_BYTES)),
+            image_columns: Mutex::new(Vec::new()),
+            videos: DecoderPool::default(),
+        })
     }
 
     pub fn root(&self) -> &Path {
@@ -194,10 +191,7 @@ impl LeRobotDataset {
     pub fn locate(&self, index: usize) -> Result<(&Episode, Arc<FrameTable>, usize)> {
         let ep = self.meta.episode_of(index)?;
         let table = self.table(ep)?;
-        let err = |m: String| Error::Parse {
-            file: table.path.display().to_string(),
-            message: format!("episode {}: {m}", ep.episode_index),
-        };
+        let err = |m: String| Error::Parse { file: table.path.display().to_string(), message: format!("episode {}: {m}", ep.episode_index) };
         let r = table.row_of(index).map_err(|e| in_episode(e, ep.episode_index))?;
         if table.episode_index[r] != ep.episode_index {
             return Err(err(format!("row of frame {index} has episode_index {}", table.episode_index[r])));
@@ -205,10 +199,7 @@ impl LeRobotDataset {
         // The whole episode must be in this file.
         let last = r + (ep.to_index - 1 - index);
         if last >= table.num_rows || table.index[last] != (ep.to_index - 1) as i64 {
-            return Err(err(format!(
-                "the file does not hold all {} frames of the episode (index {}..{})",
-                ep.length, ep.from_index, ep.to_index
-            )));
+            return Err(err(format!("the file does not hold all {} frames of the episode (index {}..{})", ep.length, ep.from_index, ep.to_index)));
         }
         Ok((ep, table, r))
     }
@@ -220,13 +211,7 @@ impl LeRobotDataset {
             Some(ti) => self.meta.task(ti[r], ep.episode_index)?.to_string(),
             None => ep.tasks.first().cloned().unwrap_or_default(),
         };
-        Ok(FrameInfo {
-            index,
-            episode_index: ep.episode_index,
-            frame_index: t.frame_index[r],
-            timestamp: t.timestamp[r],
-            task,
-        })
+        Ok(FrameInfo { index, episode_index: ep.episode_index, frame_index: t.frame_index[r], timestamp: t.timestamp[r], task })
     }
 
     /// The state `[1, D]` at frame `index` (None when the dataset has no state).
@@ -288,10 +273,12 @@ impl LeRobotDataset {
         for ep in self.episodes() {
             let t = self.table(ep)?;
             let r0 = t.row_of(ep.from_index).map_err(|e| in_episode(e, ep.episode_index))?;
-            let grip = |r: usize| gripper.map(|s| {
-                let (d, v) = &t.features[&s.key];
-                v[r * d + s.start]
-            });
+            let grip = |r: usize| {
+                gripper.map(|s| {
+                    let (d, v) = &t.features[&s.key];
+                    v[r * d + s.start]
+                })
+            };
             for k in 0..ep.length {
                 let r = r0 + k;
                 let moves = translation.iter().any(|s| {
@@ -321,7 +308,7 @@ impl LeRobotDataset {
                         return Err(Error::Parse {
                             file: t.path.display().to_string(),
                             message: format!("episode {}: image feature `{cam}` is not a column of encoded images", ep.episode_index),
-                        })
+                        });
                     }
                 };
                 let mut cache = self.image_columns.lock().unwrap();
@@ -357,12 +344,8 @@ impl LeRobotDataset {
                     file: self.root().join("meta").display().to_string(),
                     message: format!("episode {}: no video location for camera `{cam}`", ep.episode_index),
                 })?;
-                let img = self
-                    .videos
-                    .frames_at(&v.path, &[v.from_timestamp + ts], self.tolerance_s)
-                    .map_err(|e| in_episode(e, ep.episode_index))?
-                    .pop()
-                    .unwrap();
+                let img =
+                    self.videos.frames_at(&v.path, &[v.from_timestamp + ts], self.tolerance_s).map_err(|e| in_episode(e, ep.episode_index))?.pop().unwrap();
                 if let Some(hw) = self.meta.info.features[cam].image_hw()
                     && hw != (img.height(), img.width())
                 {

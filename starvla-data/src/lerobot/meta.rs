@@ -52,19 +52,12 @@ impl Feature {
             return None;
         }
         let first = self.names.get(0).and_then(|v| v.as_str());
-        if first == Some("channels") || first == Some("channel") {
-            Some((self.shape[1], self.shape[2]))
-        } else {
-            Some((self.shape[0], self.shape[1]))
-        }
+        if first == Some("channels") || first == Some("channel") { Some((self.shape[1], self.shape[2])) } else { Some((self.shape[0], self.shape[1])) }
     }
 
     /// Whether the feature is a numeric column of the data parquet.
     pub fn is_numeric(&self) -> bool {
-        matches!(
-            self.dtype.as_str(),
-            "float32" | "float64" | "float16" | "int64" | "int32" | "int16" | "int8" | "uint8" | "bool"
-        )
+        matches!(self.dtype.as_str(), "float32" | "float64" | "float16" | "int64" | "int32" | "int16" | "int8" | "uint8" | "bool")
     }
 }
 
@@ -99,10 +92,8 @@ impl Info {
         let path = root.join("meta/info.json");
         let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
         let de = &mut serde_json::Deserializer::from_str(&text);
-        serde_path_to_error::deserialize(de).map_err(|e| Error::Parse {
-            file: path.display().to_string(),
-            message: format!("at `{}`: {}", e.path(), e.inner()),
-        })
+        serde_path_to_error::deserialize(de)
+            .map_err(|e| Error::Parse { file: path.display().to_string(), message: format!("at `{}`: {}", e.path(), e.inner()) })
     }
 
     /// `v2.0`/`v2.1` -> V2, `v3.0` -> V3; anything else is an error naming the file.
@@ -137,15 +128,10 @@ pub fn fill_template(template: &str, values: &BTreeMap<&str, String>) -> Result<
     let mut rest = template;
     while let Some(open) = rest.find('{') {
         out.push_str(&rest[..open]);
-        let close = rest[open..]
-            .find('}')
-            .ok_or_else(|| Error::Input(format!("unclosed `{{` in path template `{template}`")))?
-            + open;
+        let close = rest[open..].find('}').ok_or_else(|| Error::Input(format!("unclosed `{{` in path template `{template}`")))? + open;
         let field = &rest[open + 1..close];
         let (name, spec) = field.split_once(':').unwrap_or((field, ""));
-        let value = values
-            .get(name)
-            .ok_or_else(|| Error::Input(format!("path template `{template}` uses unknown field `{name}`")))?;
+        let value = values.get(name).ok_or_else(|| Error::Input(format!("path template `{template}` uses unknown field `{name}`")))?;
         let width: usize = spec.trim_start_matches('0').trim_end_matches('d').parse().unwrap_or(0);
         if spec.starts_with('0') && value.parse::<i64>().is_ok() {
             out.push_str(&format!("{:0>width$}", value, width = width));
@@ -204,11 +190,7 @@ impl DatasetMeta {
         let pos = self.episodes.partition_point(|e| e.to_index <= index);
         match self.episodes.get(pos) {
             Some(e) if e.from_index <= index => Ok(e),
-            _ => Err(Error::Input(format!(
-                "{}: frame index {index} is out of range (0..{})",
-                self.root.display(),
-                self.num_frames()
-            ))),
+            _ => Err(Error::Input(format!("{}: frame index {index} is out of range (0..{})", self.root.display(), self.num_frames()))),
         }
     }
 

@@ -5,12 +5,12 @@ pub mod codec;
 pub mod dataset;
 pub mod meta;
 pub mod modality;
+#[cfg(feature = "video")]
+mod mp4_encoder;
 pub mod table;
 pub mod v2;
 pub mod v3;
 pub mod writer;
-#[cfg(feature = "video")]
-mod mp4_encoder;
 
 pub use dataset::{FrameInfo, LeRobotDataset};
 pub use meta::{DatasetMeta, Episode, Feature, Info, Version};

@@ -68,9 +68,7 @@ impl KeySpec {
             return Self::from_modality(&path, info);
         }
         let whole = |key: &str| -> Vec<Slice> {
-            info.features.get(key).map_or(Vec::new(), |f| {
-                vec![Slice { name: key.to_string(), key: key.to_string(), start: 0, end: f.numel(), absolute: None }]
-            })
+            info.features.get(key).map_or(Vec::new(), |f| vec![Slice { name: key.to_string(), key: key.to_string(), start: 0, end: f.numel(), absolute: None }])
         };
         let action = whole("action");
         if action.is_empty() {
@@ -116,15 +114,10 @@ impl KeySpec {
                 .iter()
                 .map(|(name, e)| {
                     let key = e.original_key.clone().unwrap_or_else(|| default_key.to_string());
-                    let feat = info.features.get(&key).ok_or_else(|| {
-                        perr(format!("{group}.{name}: column `{key}` is not a feature of info.json"))
-                    })?;
+                    let feat = info.features.get(&key).ok_or_else(|| perr(format!("{group}.{name}: column `{key}` is not a feature of info.json")))?;
                     let (start, end) = (e.start.unwrap_or(0), e.end.unwrap_or(feat.numel()));
                     if start >= end || end > feat.numel() {
-                        return Err(perr(format!(
-                            "{group}.{name}: slice [{start}, {end}) does not fit `{key}` of {} values",
-                            feat.numel()
-                        )));
+                        return Err(perr(format!("{group}.{name}: slice [{start}, {end}) does not fit `{key}` of {} values", feat.numel())));
                     }
                     Ok(Slice { name: name.clone(), key, start, end, absolute: e.absolute })
                 })

@@ -38,8 +38,7 @@ impl Mp4Encoder {
             VideoCodec::H264 => "libx264",
             VideoCodec::Png => return Err(werr(path, "PNG cameras are not encoded as video")),
         };
-        let enc_codec = ff::encoder::find_by_name(name)
-            .ok_or_else(|| werr(path, format!("the system FFmpeg has no `{name}` encoder")))?;
+        let enc_codec = ff::encoder::find_by_name(name).ok_or_else(|| werr(path, format!("the system FFmpeg has no `{name}` encoder")))?;
         let mut octx = ff::format::output(path).map_err(|e| werr(path, format!("cannot create mp4: {e}")))?;
         let global = octx.format().flags().contains(ff::format::Flags::GLOBAL_HEADER);
         let mut ctx = ff::codec::context::Context::new_with_codec(enc_codec).encoder().video().map_err(|e| werr(path, e.to_string()))?;
@@ -85,17 +84,7 @@ impl Mp4Encoder {
             ff::software::scaling::Flags::BILINEAR,
         )
         .map_err(|e| werr(path, e.to_string()))?;
-        Ok(Self {
-            path: path.to_path_buf(),
-            octx,
-            encoder,
-            scaler,
-            frames: 0,
-            time_base,
-            stream_tb,
-            width,
-            height,
-        })
+        Ok(Self { path: path.to_path_buf(), octx, encoder, scaler, frames: 0, time_base, stream_tb, width, height })
     }
 
     fn drain(&mut self) -> Result<()> {

@@ -6,10 +6,7 @@ use std::fs::File;
 use std::path::Path;
 
 use arrow_array::cast::AsArray;
-use arrow_array::types::{
-    Float16Type, Float32Type, Float64Type, Int8Type, Int16Type, Int32Type, Int64Type, UInt8Type, UInt16Type,
-    UInt32Type, UInt64Type,
-};
+use arrow_array::types::{Float16Type, Float32Type, Float64Type, Int8Type, Int16Type, Int32Type, Int64Type, UInt8Type, UInt16Type, UInt32Type, UInt64Type};
 use arrow_array::{Array, ArrayRef, RecordBatch};
 use arrow_schema::DataType;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
@@ -40,33 +37,25 @@ pub struct Table {
 }
 
 fn perr(path: &Path, message: impl Into<String>) -> Error {
-    Error::Parse {
-        file: path.display().to_string(),
-        message: message.into(),
-    }
+    Error::Parse { file: path.display().to_string(), message: message.into() }
 }
 
 impl Table {
     /// Reads every row group of `path`; `only` restricts the columns read (None: all).
     pub fn read(path: &Path, only: Option<&[&str]>) -> Result<Self> {
         let file = File::open(path).map_err(|e| Error::io(path, e))?;
-        let builder = ParquetRecordBatchReaderBuilder::try_new(file)
-            .map_err(|e| perr(path, format!("not a readable parquet file: {e}")))?;
+        let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| perr(path, format!("not a readable parquet file: {e}")))?;
         let builder = match only {
             Some(names) => {
                 let schema = builder.parquet_schema();
-                let roots: Vec<usize> = (0..schema.root_schema().get_fields().len())
-                    .filter(|&i| names.contains(&schema.root_schema().get_fields()[i].name()))
-                    .collect();
+                let roots: Vec<usize> =
+                    (0..schema.root_schema().get_fields().len()).filter(|&i| names.contains(&schema.root_schema().get_fields()[i].name())).collect();
                 let mask = parquet::arrow::ProjectionMask::roots(schema, roots);
                 builder.with_projection(mask)
             }
             None => builder,
         };
-        let reader = builder
-            .with_batch_size(64 * 1024)
-            .build()
-            .map_err(|e| perr(path, format!("cannot read: {e}")))?;
+        let reader = builder.with_batch_size(64 * 1024).build().map_err(|e| perr(path, format!("cannot read: {e}")))?;
         let mut table = Table::default();
         for batch in reader {
             let batch = batch.map_err(|e| perr(path, format!("corrupt data: {e}")))?;
@@ -86,9 +75,7 @@ impl Table {
                     self.columns.insert(name, col);
                 }
                 Some(existing) => match (existing, col) {
-                    (Column::Num { dim, values }, Column::Num { dim: d2, values: v2 }) if *dim == d2 => {
-                        values.extend(v2)
-                    }
+                    (Column::Num { dim, values }, Column::Num { dim: d2, values: v2 }) if *dim == d2 => values.extend(v2),
                     (Column::Str(a), Column::Str(b)) => a.extend(b),
                     (Column::StrList(a), Column::StrList(b)) => a.extend(b),
                     (Column::Bytes(a), Column::Bytes(b)) => a.extend(b),
@@ -102,9 +89,7 @@ impl Table {
     }
 
     pub fn column(&self, name: &str, path: &Path) -> Result<&Column> {
-        self.columns
-            .get(name)
-            .ok_or_else(|| perr(path, format!("has no column `{name}` (columns: {})", self.names.join(", "))))
+        self.columns.get(name).ok_or_else(|| perr(path, format!("has no column `{name}` (columns: {})", self.names.join(", "))))
     }
 
     /// A numeric column as `(dim, values)`.
@@ -172,9 +157,7 @@ fn list_rows(a: &ArrayRef) -> Option<Vec<ArrayRef>> {
     match a.data_type() {
         DataType::List(_) => Some(a.as_list::<i32>().iter().map(|r| r.unwrap_or_else(|| empty(a))).collect()),
         DataType::LargeList(_) => Some(a.as_list::<i64>().iter().map(|r| r.unwrap_or_else(|| empty(a))).collect()),
-        DataType::FixedSizeList(_, _) => {
-            Some(a.as_fixed_size_list().iter().map(|r| r.unwrap_or_else(|| empty(a))).collect())
-        }
+        DataType::FixedSizeList(_, _) => Some(a.as_fixed_size_list().iter().map(|r| r.unwrap_or_else(|| empty(a))).collect()),
         _ => None,
     }
 }

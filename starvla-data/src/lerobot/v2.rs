@@ -9,7 +9,7 @@ use indexmap::IndexMap;
 use serde::Deserialize;
 use starvla_core::{Error, Result};
 
-use super::meta::{fill_template, DatasetMeta, Episode, EpisodeVideo, Info, Version};
+use super::meta::{DatasetMeta, Episode, EpisodeVideo, Info, Version, fill_template};
 
 #[derive(Deserialize)]
 struct EpisodeLine {
@@ -31,21 +31,13 @@ pub fn read_jsonl<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<Vec<T>> {
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(i, l)| {
-            serde_json::from_str(l).map_err(|e| Error::Parse {
-                file: path.display().to_string(),
-                message: format!("line {}: {e}", i + 1),
-            })
-        })
+        .map(|(i, l)| serde_json::from_str(l).map_err(|e| Error::Parse { file: path.display().to_string(), message: format!("line {}: {e}", i + 1) }))
         .collect()
 }
 
 /// Reads the v2.x metadata of `root`.
 pub fn load(root: &Path, info: Info) -> Result<DatasetMeta> {
-    let tasks: BTreeMap<i64, String> = read_jsonl::<TaskLine>(&root.join("meta/tasks.jsonl"))?
-        .into_iter()
-        .map(|t| (t.task_index, t.task))
-        .collect();
+    let tasks: BTreeMap<i64, String> = read_jsonl::<TaskLine>(&root.join("meta/tasks.jsonl"))?.into_iter().map(|t| (t.task_index, t.task)).collect();
     let mut lines = read_jsonl::<EpisodeLine>(&root.join("meta/episodes.jsonl"))?;
     lines.sort_by_key(|e| e.episode_index);
     let video_keys = info.video_keys();

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use indexmap::IndexMap;
 use starvla_core::{Error, Result};
 
-use super::meta::{fill_template, DatasetMeta, Episode, EpisodeVideo, Info, Version};
+use super::meta::{DatasetMeta, Episode, EpisodeVideo, Info, Version, fill_template};
 use super::table::{Column, Table};
 
 /// One camera's per-episode columns: `(key, chunk index, file index, from timestamp)`.
@@ -27,10 +27,7 @@ pub fn load(root: &Path, info: Info) -> Result<DatasetMeta> {
         }
     }
     if files.is_empty() {
-        return Err(Error::Parse {
-            file: ep_dir.display().to_string(),
-            message: "no episodes parquet files (meta/episodes/chunk-*/file-*.parquet)".into(),
-        });
+        return Err(Error::Parse { file: ep_dir.display().to_string(), message: "no episodes parquet files (meta/episodes/chunk-*/file-*.parquet)".into() });
     }
     let video_keys = info.video_keys();
     let video_template = info.video_path.clone();
@@ -70,18 +67,12 @@ pub fn load(root: &Path, info: Info) -> Result<DatasetMeta> {
                 v.insert("video_key", key.clone());
                 v.insert("chunk_index", c[r].to_string());
                 v.insert("file_index", f[r].to_string());
-                videos.insert(
-                    key.clone(),
-                    EpisodeVideo { path: root.join(fill_template(template, &v)?), from_timestamp: ts[r] },
-                );
+                videos.insert(key.clone(), EpisodeVideo { path: root.join(fill_template(template, &v)?), from_timestamp: ts[r] });
             }
             if to[r] < from[r] || (to[r] - from[r]) != len[r] {
                 return Err(Error::Parse {
                     file: file.display().to_string(),
-                    message: format!(
-                        "episode {}: dataset_from_index {} .. dataset_to_index {} disagree with length {}",
-                        idx[r], from[r], to[r], len[r]
-                    ),
+                    message: format!("episode {}: dataset_from_index {} .. dataset_to_index {} disagree with length {}", idx[r], from[r], to[r], len[r]),
                 });
             }
             episodes.push(Episode {
@@ -102,10 +93,7 @@ pub fn load(root: &Path, info: Info) -> Result<DatasetMeta> {
 }
 
 fn read_dir_sorted(dir: &Path) -> Result<Vec<PathBuf>> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| Error::io(dir, e))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .collect();
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.filter_map(|e| e.ok().map(|e| e.path())).collect();
     v.sort();
     Ok(v)
 }
@@ -122,9 +110,6 @@ fn load_tasks(root: &Path) -> Result<BTreeMap<i64, String>> {
             Some(Column::Str(s)) => Some(s.clone()),
             _ => None,
         })
-        .ok_or_else(|| Error::Parse {
-            file: path.display().to_string(),
-            message: format!("has no string column `task` (columns: {})", t.names.join(", ")),
-        })?;
+        .ok_or_else(|| Error::Parse { file: path.display().to_string(), message: format!("has no string column `task` (columns: {})", t.names.join(", ")) })?;
     Ok(idx.into_iter().zip(text).collect())
 }

@@ -20,7 +20,7 @@ use arrow_schema::{DataType, Field, Fields, Schema};
 use parquet::arrow::ArrowWriter;
 use parquet::basic::Compression;
 use parquet::file::properties::WriterProperties;
-use serde_json::{json, Value};
+use serde_json::{Value, json};
 use starvla_core::{Error, Result, RgbImage};
 
 use crate::stats::RunningStats;
@@ -96,10 +96,7 @@ impl Camera {
 
     fn push(&mut self, img: &RgbImage) -> Result<()> {
         if (img.width(), img.height()) != (self.width, self.height) {
-            return Err(werr(
-                &self.path,
-                format!("frame is {}x{} (WxH), the camera was declared {}x{}", img.width(), img.height(), self.width, self.height),
-            ));
+            return Err(werr(&self.path, format!("frame is {}x{} (WxH), the camera was declared {}x{}", img.width(), img.height(), self.width, self.height)));
         }
         for p in img.as_bytes().chunks_exact(3) {
             for (hist, &v) in self.histogram.iter_mut().zip(p) {
@@ -168,7 +165,6 @@ fn image_stats(h: &[[u64; 256]; 3], frames: u64) -> Value {
     Value::Object(m)
 }
 
-
 #[derive(Debug, Clone)]
 struct EpisodeRecord {
     index: i64,
@@ -207,11 +203,7 @@ impl LeRobotWriter {
         if cfg.fps == 0 || cfg.action_dim == 0 {
             return Err(Error::Input("writer: fps and action_dim must be positive".into()));
         }
-        let cameras = cfg
-            .cameras
-            .iter()
-            .map(|(key, h, w)| Camera::open(&root, key, *w, *h, &cfg))
-            .collect::<Result<_>>()?;
+        let cameras = cfg.cameras.iter().map(|(key, h, w)| Camera::open(&root, key, *w, *h, &cfg)).collect::<Result<_>>()?;
         Ok(Self {
             root,
             cfg,
@@ -276,12 +268,7 @@ impl LeRobotWriter {
             return Err(Error::Input(format!("writer: episode {} has no frames", self.episodes.len())));
         }
         let from = self.frame_index.len() - self.current;
-        self.episodes.push(EpisodeRecord {
-            index: self.episodes.len() as i64,
-            length: self.current,
-            tasks: std::mem::take(&mut self.current_tasks),
-            from,
-        });
+        self.episodes.push(EpisodeRecord { index: self.episodes.len() as i64, length: self.current, tasks: std::mem::take(&mut self.current_tasks), from });
         self.current = 0;
         Ok(())
     }
@@ -310,11 +297,7 @@ impl LeRobotWriter {
     /// Writes the data, the metadata and closes the videos. An open episode is an error.
     pub fn finalize(mut self) -> Result<()> {
         if self.current > 0 {
-            return Err(Error::Input(format!(
-                "writer: episode {} has {} frames but was not saved (call save_episode)",
-                self.episodes.len(),
-                self.current
-            )));
+            return Err(Error::Input(format!("writer: episode {} has {} frames but was not saved (call save_episode)", self.episodes.len(), self.current)));
         }
         let (image_stats, png_columns) = self.close_cameras()?;
         self.write_data(png_columns)?;
@@ -379,18 +362,12 @@ impl LeRobotWriter {
         cols.push(Arc::new(Float32Array::from(self.timestamp.clone())));
         hf.insert("timestamp".into(), json!({"dtype": "float32", "_type": "Value"}));
         let index = self.global_index();
-        for (name, v) in [
-            ("frame_index", &self.frame_index),
-            ("episode_index", &self.episode_index),
-            ("index", &index),
-            ("task_index", &self.task_index),
-        ] {
+        for (name, v) in [("frame_index", &self.frame_index), ("episode_index", &self.episode_index), ("index", &index), ("task_index", &self.task_index)] {
             fields.push(Field::new(name, DataType::Int64, true));
             cols.push(Arc::new(Int64Array::from(v.clone())));
             hf.insert(name.into(), json!({"dtype": "int64", "_type": "Value"}));
         }
-        let meta: HashMap<String, String> =
-            [("huggingface".to_string(), json!({"info": {"features": hf}}).to_string())].into_iter().collect();
+        let meta: HashMap<String, String> = [("huggingface".to_string(), json!({"info": {"features": hf}}).to_string())].into_iter().collect();
         let schema = Arc::new(Schema::new(fields).with_metadata(meta));
         let data_path = self.root.join("data/chunk-000/file-000.parquet");
         Self::write_parquet(&data_path, RecordBatch::try_new(schema, cols).map_err(|e| werr(&data_path, e.to_string()))?)?;
@@ -415,10 +392,7 @@ impl LeRobotWriter {
         );
         let batch = RecordBatch::try_new(
             schema,
-            vec![
-                Arc::new(Int64Array::from((0..self.tasks.len() as i64).collect::<Vec<_>>())),
-                Arc::new(StringArray::from(self.tasks.clone())),
-            ],
+            vec![Arc::new(Int64Array::from((0..self.tasks.len() as i64).collect::<Vec<_>>())), Arc::new(StringArray::from(self.tasks.clone()))],
         )
         .map_err(|e| werr(&tasks_path, e.to_string()))?;
         Self::write_parquet(&tasks_path, batch)
@@ -502,7 +476,6 @@ impl LeRobotWriter {
         let stats_path = self.root.join("meta/stats.json");
         starvla_core::atomic::write_atomic(&stats_path, serde_json::to_string_pretty(&Value::Object(stats)).unwrap().as_bytes())
     }
-
 
     /// `meta/info.json`: the features, counts and file layout.
     fn write_info(&self) -> Result<()> {

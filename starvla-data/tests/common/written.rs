@@ -41,4 +41,3 @@ pub fn write_demo(root: &Path, codec: VideoCodec) {
     }
     w.finalize().unwrap();
 }
-

@@ -41,10 +41,8 @@ fn host(t: burn::tensor::Tensor<B, 3>) -> Vec<f32> {
 /// Fixture parity: every hidden state's relative error on real tokens, argmax agreement, greedy
 /// tokens, against transformers' f32 reference.
 fn parity(dir: &Path, precision: Precision) -> Result<()> {
-    let meta: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join("meta.json")).map_err(|e| Error::io(dir.join("meta.json"), e))?,
-    )
-    .map_err(|e| Error::Input(e.to_string()))?;
+    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("meta.json")).map_err(|e| Error::io(dir.join("meta.json"), e))?)
+        .map_err(|e| Error::Input(e.to_string()))?;
     let prompts: Vec<(Vec<RgbImage>, String)> = meta["prompts"]
         .as_array()
         .ok_or_else(|| Error::Input("meta.json has no prompts".into()))?
@@ -136,15 +134,21 @@ fn prefill(config: Option<PathBuf>, runs: usize, warmup: usize, precision: Preci
         seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((seed >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
     };
-    let images: Vec<ProcessedImage> = (0..2)
-        .map(|_| ProcessedImage { patches: (0..side * side * row).map(|_| rnd()).collect(), grid_thw: [1, side, side] })
-        .collect();
+    let images: Vec<ProcessedImage> =
+        (0..2).map(|_| ProcessedImage { patches: (0..side * side * row).map(|_| rnd()).collect(), grid_thw: [1, side, side] }).collect();
     // A small test config has a small vocabulary: fold plain tokens into it.
     let vocab = cfg.text_config.vocab_size as u32;
     let special = [vs, ve, pad];
     let ids: Vec<u32> = ids
         .into_iter()
-        .map(|t| if special.contains(&t) || t < vocab { t } else { let f = t % vocab; if special.contains(&f) { 0 } else { f } })
+        .map(|t| {
+            if special.contains(&t) || t < vocab {
+                t
+            } else {
+                let f = t % vocab;
+                if special.contains(&f) { 0 } else { f }
+            }
+        })
         .collect();
     let l = ids.len();
     let batch = MultimodalBatch { input_ids: vec![ids], attention_mask: vec![vec![true; l]], images };

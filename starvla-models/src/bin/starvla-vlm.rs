@@ -49,19 +49,14 @@ fn parse_args() -> Result<Args> {
         json: false,
     };
     while let Some(flag) = it.next() {
-        let mut value = |name: &str| {
-            it.next()
-                .ok_or_else(|| Error::Input(format!("{name} needs a value\n{USAGE}")))
-        };
+        let mut value = |name: &str| it.next().ok_or_else(|| Error::Input(format!("{name} needs a value\n{USAGE}")));
         match flag.as_str() {
             "--model" => model = Some(PathBuf::from(value("--model")?)),
             "--image" => images.push(PathBuf::from(value("--image")?)),
             "--prompt" => prompt = Some(value("--prompt")?),
             "--max-new-tokens" => {
                 let v = value("--max-new-tokens")?;
-                args.max_new_tokens = v
-                    .parse()
-                    .map_err(|_| Error::Input(format!("--max-new-tokens `{v}` is not a number")))?;
+                args.max_new_tokens = v.parse().map_err(|_| Error::Input(format!("--max-new-tokens `{v}` is not a number")))?;
             }
             "--dtype" => args.precision = Precision::parse(&value("--dtype")?)?,
             "--backend" => args.backend = value("--backend")?,
@@ -78,9 +73,7 @@ fn parse_args() -> Result<Args> {
 }
 
 fn read_image(path: &PathBuf) -> Result<RgbImage> {
-    let img = image::open(path)
-        .map_err(|e| Error::Input(format!("{}: {e}", path.display())))?
-        .to_rgb8();
+    let img = image::open(path).map_err(|e| Error::Input(format!("{}: {e}", path.display())))?.to_rgb8();
     RgbImage::new(img.width() as usize, img.height() as usize, img.into_raw())
 }
 
@@ -90,11 +83,7 @@ fn json_string(s: &str) -> String {
 
 fn run<B: Backend>(args: &Args, device: B::Device) -> Result<()> {
     let vlm = Qwen3Vl::<B>::from_dir(&args.model, args.precision, &device)?;
-    let images = args
-        .images
-        .iter()
-        .map(read_image)
-        .collect::<Result<Vec<_>>>()?;
+    let images = args.images.iter().map(read_image).collect::<Result<Vec<_>>>()?;
     let batch = vlm.prepare(&[(images, args.prompt.clone())])?;
     let input_ids = batch.input_ids[0].clone();
     if let Some(path) = &args.dump_hidden {
@@ -107,13 +96,7 @@ fn run<B: Backend>(args: &Args, device: B::Device) -> Result<()> {
         }
         let ids: Vec<i64> = input_ids.iter().map(|&x| x as i64).collect();
         let n = ids.len();
-        tensors.insert(
-            "input_ids".into(),
-            HostTensor {
-                shape: vec![1, n],
-                data: TensorData::new(ids, [1, n]),
-            },
-        );
+        tensors.insert("input_ids".into(), HostTensor { shape: vec![1, n], data: TensorData::new(ids, [1, n]) });
         let bytes = to_safetensors_bytes(&tensors, None)?;
         std::fs::write(path, bytes).map_err(|e| Error::io(path, e))?;
     }
@@ -125,18 +108,8 @@ fn run<B: Backend>(args: &Args, device: B::Device) -> Result<()> {
     let generated = greedy(&vlm.model, &vlm.config, &batch, &opts)?.remove(0);
     let text = vlm.tokenizer.decode(&generated)?;
     if args.json {
-        let list = |v: &[u32]| {
-            v.iter()
-                .map(|x| x.to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
-        println!(
-            "{{\"input_ids\": [{}], \"generated_ids\": [{}], \"text\": {}}}",
-            list(&input_ids),
-            list(&generated),
-            json_string(&text)
-        );
+        let list = |v: &[u32]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(", ");
+        println!("{{\"input_ids\": [{}], \"generated_ids\": [{}], \"text\": {}}}", list(&input_ids), list(&generated), json_string(&text));
     } else {
         println!("{text}");
     }
@@ -149,31 +122,23 @@ fn dispatch(args: &Args) -> Result<()> {
             #[cfg(feature = "ndarray")]
             {
                 if args.precision == Precision::Bf16 {
-                    return Err(Error::Unsupported(
-                        "--dtype bf16 is not available on the cpu (ndarray) backend; use --backend cuda".into(),
-                    ));
+                    return Err(Error::Unsupported("--dtype bf16 is not available on the cpu (ndarray) backend; use --backend cuda".into()));
                 }
                 run::<burn::backend::NdArray<f32>>(args, Default::default())
             }
             #[cfg(not(feature = "ndarray"))]
-            Err(Error::Unsupported(
-                "the cpu backend was not compiled in (build with --features ndarray)".into(),
-            ))
+            Err(Error::Unsupported("the cpu backend was not compiled in (build with --features ndarray)".into()))
         }
         "wgpu" => {
             #[cfg(feature = "wgpu")]
             {
                 if args.precision == Precision::Bf16 {
-                    return Err(Error::Unsupported(
-                        "burn's wgpu backend has no bf16; use --dtype f32".into(),
-                    ));
+                    return Err(Error::Unsupported("burn's wgpu backend has no bf16; use --dtype f32".into()));
                 }
                 run::<burn::backend::Wgpu>(args, Default::default())
             }
             #[cfg(not(feature = "wgpu"))]
-            Err(Error::Unsupported(
-                "the wgpu backend was not compiled in (build with --features wgpu)".into(),
-            ))
+            Err(Error::Unsupported("the wgpu backend was not compiled in (build with --features wgpu)".into()))
         }
         "cuda" => {
             #[cfg(feature = "cuda")]
@@ -181,13 +146,9 @@ fn dispatch(args: &Args) -> Result<()> {
                 run::<burn::backend::Cuda>(args, Default::default())
             }
             #[cfg(not(feature = "cuda"))]
-            Err(Error::Unsupported(
-                "the cuda backend was not compiled in (build with --features cuda)".into(),
-            ))
+            Err(Error::Unsupported("the cuda backend was not compiled in (build with --features cuda)".into()))
         }
-        other => Err(Error::Input(format!(
-            "unknown --backend `{other}` (cpu, wgpu or cuda)"
-        ))),
+        other => Err(Error::Input(format!("unknown --backend `{other}` (cpu, wgpu or cuda)"))),
     }
 }
 

@@ -12,10 +12,7 @@ pub fn gather_positions<B: Backend>(hidden: &Tensor<B, 3>, positions: &[Vec<usiz
     let mut flat = Vec::with_capacity(b * n);
     for (i, p) in positions.iter().enumerate() {
         if p.len() != n {
-            return Err(Error::Input(format!(
-                "example {i}: found {} placeholder tokens in the prompt, expected {n}",
-                p.len()
-            )));
+            return Err(Error::Input(format!("example {i}: found {} placeholder tokens in the prompt, expected {n}", p.len())));
         }
         flat.extend(p.iter().map(|&j| (i * l + j) as i64));
     }

@@ -16,9 +16,7 @@ pub fn dit_preset(action_model_type: &str) -> Result<(usize, usize, usize)> {
     match action_model_type {
         "DiT-B" => Ok((768, 64, 12)),
         "DiT-L" => Ok((1536, 48, 32)),
-        other => Err(Error::Input(format!(
-            "framework.action_model.action_model_type: `{other}` is not a GR00T DiT (DiT-B, DiT-L)"
-        ))),
+        other => Err(Error::Input(format!("framework.action_model.action_model_type: `{other}` is not a GR00T DiT (DiT-B, DiT-L)"))),
     }
 }
 
@@ -30,10 +28,7 @@ pub(crate) fn dit_common(dm: &DiffusionModelConfig, default_mode: AttentionMode)
         return Err(Error::Input(format!("{}: only `ada_norm` is implemented, got `{n}`", key("norm_type"))));
     }
     if let Some(p) = dm.positional_embeddings.as_deref() {
-        return Err(Error::Input(format!(
-            "{}: `{p}` is not implemented (StarVLA's GR00T and PI configs use null)",
-            key("positional_embeddings")
-        )));
+        return Err(Error::Input(format!("{}: `{p}` is not implemented (StarVLA's GR00T and PI configs use null)", key("positional_embeddings"))));
     }
     if let Some(a) = dm.activation_fn.as_deref().filter(|a| *a != "gelu-approximate") {
         return Err(Error::Input(format!("{}: only `gelu-approximate` is implemented, got `{a}`", key("activation_fn"))));
@@ -74,9 +69,7 @@ pub(crate) fn flow_common(
 /// Fails when the YAML gives `key` a value other than the one the backbone dictates.
 pub(crate) fn agree(key: &str, given: Option<usize>, actual: usize, why: &str) -> Result<()> {
     match given {
-        Some(g) if g != actual => Err(Error::Input(format!(
-            "framework.action_model.diffusion_model_cfg.{key} is {g}, but {why} is {actual}"
-        ))),
+        Some(g) if g != actual => Err(Error::Input(format!("framework.action_model.diffusion_model_cfg.{key} is {g}, but {why} is {actual}"))),
         _ => Ok(()),
     }
 }

@@ -130,22 +130,21 @@ impl<B: Backend> OftHead<B> {
 impl<B: Backend> ActionHead<B> for OftHead<B> {
     fn prompt_suffix(&self, example: &Example) -> Result<String> {
         let state = if self.state_as_text {
-            let st = example.state.as_ref().ok_or_else(|| {
-                Error::Input("example has no `state`, but datasets.vla_data.include_state makes OFT write it into the prompt".into())
-            })?;
+            let st = example
+                .state
+                .as_ref()
+                .ok_or_else(|| Error::Input("example has no `state`, but datasets.vla_data.include_state makes OFT write it into the prompt".into()))?;
             // StarVLA reads `state[0]`, the current row of the `[1, D]` state.
-            let row = st.as_slice().get(..st.cols()).filter(|r| !r.is_empty()).ok_or_else(|| {
-                Error::Input("example `state` is empty: the OFT state text needs one row".into())
-            })?;
+            let row = st
+                .as_slice()
+                .get(..st.cols())
+                .filter(|r| !r.is_empty())
+                .ok_or_else(|| Error::Input("example `state` is empty: the OFT state text needs one row".into()))?;
             state_text(row)?
         } else {
             String::new()
         };
-        Ok(format!(
-            "{state} Please predict the next {} robot actions: <action>{}<action>.",
-            self.action_horizon,
-            self.placeholder.repeat(self.action_horizon)
-        ))
+        Ok(format!("{state} Please predict the next {} robot actions: <action>{}<action>.", self.action_horizon, self.placeholder.repeat(self.action_horizon)))
     }
 
     fn named_tokens(&self) -> Vec<String> {
@@ -192,14 +191,8 @@ mod tests {
         let ex = Example::new(vec![img], "pick").with_state(starvla_core::Matrix::from_rows(&[vec![-1.0, 0.0, 1.0]]).unwrap());
         let plain = OftHeadConfig::new(4, 8, 2, 2).with_placeholder("X".into()).init::<burn::backend::NdArray<f32>>(&dev);
         assert_eq!(plain.prompt_suffix(&ex).unwrap(), " Please predict the next 2 robot actions: <action>XX<action>.");
-        let with_state = OftHeadConfig::new(4, 8, 2, 2)
-            .with_placeholder("X".into())
-            .with_state_as_text(true)
-            .init::<burn::backend::NdArray<f32>>(&dev);
-        assert_eq!(
-            with_state.prompt_suffix(&ex).unwrap(),
-            " [STATE] 0 128 255 [ACTION] Please predict the next 2 robot actions: <action>XX<action>."
-        );
+        let with_state = OftHeadConfig::new(4, 8, 2, 2).with_placeholder("X".into()).with_state_as_text(true).init::<burn::backend::NdArray<f32>>(&dev);
+        assert_eq!(with_state.prompt_suffix(&ex).unwrap(), " [STATE] 0 128 255 [ACTION] Please predict the next 2 robot actions: <action>XX<action>.");
         let bare = Example::new(vec![starvla_core::RgbImage::new(1, 1, vec![0, 0, 0]).unwrap()], "pick");
         let err = with_state.prompt_suffix(&bare).unwrap_err().to_string();
         assert!(err.contains("no `state`") && err.contains("include_state"), "{err}");

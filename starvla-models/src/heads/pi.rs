@@ -23,18 +23,11 @@ pub enum PiVariant {
 
 /// The PI head's config from `framework.action_model` for a backbone of width `backbone_hidden`
 /// with `backbone_layers` layers (the DiT's depth).
-pub fn pi_head_config(
-    cfg: &TrainConfig,
-    backbone_hidden: usize,
-    backbone_layers: usize,
-    variant: PiVariant,
-) -> Result<FlowMatchingHeadConfig> {
+pub fn pi_head_config(cfg: &TrainConfig, backbone_hidden: usize, backbone_layers: usize, variant: PiVariant) -> Result<FlowMatchingHeadConfig> {
     let am = &cfg.framework.action_model;
     let dm = am.diffusion_model_cfg.clone().unwrap_or_default();
     if let Some(t) = am.action_model_type.as_deref().filter(|t| *t != "LayerwiseFM") {
-        return Err(Error::Input(format!(
-            "framework.action_model.action_model_type: the PI head is `LayerwiseFM`, got `{t}`"
-        )));
+        return Err(Error::Input(format!("framework.action_model.action_model_type: the PI head is `LayerwiseFM`, got `{t}`")));
     }
     // QwenPI runs the DiT at the LLM width; QwenPI_v3 at `action_dit_hidden_dim` (1024), with
     // projectors whenever that differs from the LLM width (StarVLA: nn.Identity otherwise).
@@ -44,9 +37,7 @@ pub fn pi_head_config(
     };
     let head_dim = dm.attention_head_dim.unwrap_or(64);
     if head_dim == 0 || width % head_dim != 0 {
-        return Err(Error::Input(format!(
-            "framework.action_model.diffusion_model_cfg: DiT width {width} is not a multiple of attention_head_dim {head_dim}"
-        )));
+        return Err(Error::Input(format!("framework.action_model.diffusion_model_cfg: DiT width {width} is not a multiple of attention_head_dim {head_dim}")));
     }
     let heads = width / head_dim;
     agree("num_layers", dm.num_layers, backbone_layers, "the backbone's layer count")?;

@@ -16,10 +16,7 @@ use starvla_core::{Backbone, BackboneOutput, BackboneRequest, Error, Result, Rgb
 use super::chat::{ChatTemplate, QwenTokenizer};
 use super::config::Qwen3VlConfig;
 use super::processor::{ImageProcessor, ImageProcessorConfig};
-use super::{
-    MultimodalBatch, Precision, Qwen3Vl, Qwen3VlForConditionalGeneration, named_positions,
-    prepare_rendered,
-};
+use super::{MultimodalBatch, Precision, Qwen3Vl, Qwen3VlForConditionalGeneration, named_positions, prepare_rendered};
 
 /// Qwen3-VL with its processor, tokenizer, chat template and StarVLA prompt template.
 #[derive(Module, Debug)]
@@ -52,14 +49,7 @@ impl From<&starvla_core::Conversation> for ChatSample {
 
 impl<B: Backend> From<Qwen3Vl<B>> for QwenBackbone<B> {
     fn from(v: Qwen3Vl<B>) -> Self {
-        Self {
-            model: v.model,
-            config: v.config,
-            processor: v.processor,
-            tokenizer: v.tokenizer,
-            chat_template: v.chat_template,
-            cot_prompt: None,
-        }
+        Self { model: v.model, config: v.config, processor: v.processor, tokenizer: v.tokenizer, chat_template: v.chat_template, cot_prompt: None }
     }
 }
 
@@ -107,10 +97,7 @@ impl<B: Backend> QwenBackbone<B> {
     }
 
     /// The rendered user turn (generation prompt included) of each example, with its images.
-    pub fn user_turns(
-        &self,
-        request: &BackboneRequest<'_>,
-    ) -> Result<Vec<(Vec<RgbImage>, String)>> {
+    pub fn user_turns(&self, request: &BackboneRequest<'_>) -> Result<Vec<(Vec<RgbImage>, String)>> {
         request
             .examples
             .iter()
@@ -118,11 +105,7 @@ impl<B: Backend> QwenBackbone<B> {
             .map(|(i, ex)| {
                 let suffix = request.prompt_suffixes.get(i).map_or("", String::as_str);
                 let text = self.user_text(&ex.instruction, suffix);
-                Ok((
-                    ex.images.clone(),
-                    self.chat_template
-                        .render_user_turn(ex.images.len(), &text)?,
-                ))
+                Ok((ex.images.clone(), self.chat_template.render_user_turn(ex.images.len(), &text)?))
             })
             .collect()
     }
@@ -136,10 +119,7 @@ impl<B: Backend> QwenBackbone<B> {
     /// `lm_head`) with N(0, 0.02) rows for them; returns the id of the first. Tokens the tokenizer
     /// already holds (a checkpoint that was extended before) keep their ids and weights.
     pub fn add_tokens(mut self, tokens: &[String]) -> Result<(Self, u32)> {
-        let known = tokens
-            .first()
-            .and_then(|t| self.tokenizer.tokenizer.token_to_id(t))
-            .is_some();
+        let known = tokens.first().and_then(|t| self.tokenizer.tokenizer.token_to_id(t)).is_some();
         let first = self.tokenizer.add_special_tokens(tokens)?;
         let end = first as usize + tokens.len();
         if !known || self.model.vocab_rows() < end {
@@ -182,15 +162,8 @@ impl<B: Backend> Backbone<B> for QwenBackbone<B> {
         let out = self.model.forward(&self.config, &batch, true, None)?;
         // The action heads keep f32 parameters: a bf16 backbone hands them f32 states (its
         // gradients flow back through the cast in bf16), so no product mixes the two dtypes.
-        let hidden_states = out
-            .hidden_states
-            .into_iter()
-            .map(|h| if h.dtype() == burn::tensor::DType::F32 { h } else { h.cast(burn::tensor::DType::F32) })
-            .collect();
-        Ok(BackboneOutput {
-            hidden_states,
-            attention_mask: out.attention_mask,
-            named_positions,
-        })
+        let hidden_states =
+            out.hidden_states.into_iter().map(|h| if h.dtype() == burn::tensor::DType::F32 { h } else { h.cast(burn::tensor::DType::F32) }).collect();
+        Ok(BackboneOutput { hidden_states, attention_mask: out.attention_mask, named_positions })
     }
 }

@@ -51,18 +51,12 @@ pub struct ChatTemplate {
 impl ChatTemplate {
     /// The built-in Qwen3-VL user-turn prompt.
     pub fn builtin() -> Self {
-        Self {
-            source: None,
-            origin: "built-in Qwen3-VL template".into(),
-        }
+        Self { source: None, origin: "built-in Qwen3-VL template".into() }
     }
 
     /// A template given as Jinja source.
     pub fn from_source(source: impl Into<String>, origin: impl Into<String>) -> Self {
-        Self {
-            source: Some(source.into()),
-            origin: origin.into(),
-        }
+        Self { source: Some(source.into()), origin: origin.into() }
     }
 
     /// The snapshot's template: `chat_template.jinja` (transformers 5.x), `chat_template.json`
@@ -73,19 +67,13 @@ impl ChatTemplate {
             let src = std::fs::read_to_string(&jinja).map_err(|e| Error::io(&jinja, e))?;
             return Ok(Self::from_source(src, jinja.display().to_string()));
         }
-        for (name, key) in [
-            ("chat_template.json", "chat_template"),
-            ("tokenizer_config.json", "chat_template"),
-        ] {
+        for (name, key) in [("chat_template.json", "chat_template"), ("tokenizer_config.json", "chat_template")] {
             let p = dir.join(name);
             if !p.exists() {
                 continue;
             }
             let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
-            let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Parse {
-                file: p.display().to_string(),
-                message: e.to_string(),
-            })?;
+            let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Parse { file: p.display().to_string(), message: e.to_string() })?;
             if let Some(src) = v.get(key).and_then(|t| t.as_str()) {
                 return Ok(Self::from_source(src, format!("{} ({key})", p.display())));
             }
@@ -99,28 +87,17 @@ impl ChatTemplate {
         let Some(src) = &self.source else {
             return Ok(user_prompt(num_images, text));
         };
-        let mut content: Vec<serde_json::Value> = (0..num_images)
-            .map(|_| serde_json::json!({"type": "image"}))
-            .collect();
+        let mut content: Vec<serde_json::Value> = (0..num_images).map(|_| serde_json::json!({"type": "image"})).collect();
         content.push(serde_json::json!({"type": "text", "text": text}));
         let messages = serde_json::json!([{"role": "user", "content": content}]);
-        let err = |e: minijinja::Error| Error::Parse {
-            file: self.origin.clone(),
-            message: format!("chat template: {e:#}"),
-        };
+        let err = |e: minijinja::Error| Error::Parse { file: self.origin.clone(), message: format!("chat template: {e:#}") };
         let mut env = minijinja::Environment::new();
         env.set_trim_blocks(true);
         env.set_lstrip_blocks(true);
         env.set_unknown_method_callback(minijinja_contrib::pycompat::unknown_method_callback);
-        env.add_function(
-            "raise_exception",
-            |msg: String| -> std::result::Result<String, minijinja::Error> {
-                Err(minijinja::Error::new(
-                    minijinja::ErrorKind::InvalidOperation,
-                    msg,
-                ))
-            },
-        );
+        env.add_function("raise_exception", |msg: String| -> std::result::Result<String, minijinja::Error> {
+            Err(minijinja::Error::new(minijinja::ErrorKind::InvalidOperation, msg))
+        });
         let tmpl = env.template_from_str(src).map_err(err)?;
         tmpl.render(minijinja::context! {
             messages => minijinja::Value::from_serialize(&messages),
@@ -134,11 +111,7 @@ impl ChatTemplate {
 pub fn expand_image_pads(prompt: &str, tokens: &[usize]) -> Result<String> {
     let parts: Vec<&str> = prompt.split(IMAGE_PAD).collect();
     if parts.len() != tokens.len() + 1 {
-        return Err(Error::Input(format!(
-            "prompt has {} image placeholders for {} images",
-            parts.len() - 1,
-            tokens.len()
-        )));
+        return Err(Error::Input(format!("prompt has {} image placeholders for {} images", parts.len() - 1, tokens.len())));
     }
     let mut out = String::from(parts[0]);
     for (n, part) in tokens.iter().zip(&parts[1..]) {
@@ -158,11 +131,7 @@ pub struct QwenTokenizer {
 
 impl std::fmt::Debug for QwenTokenizer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "QwenTokenizer(vocab {})",
-            self.tokenizer.get_vocab_size(true)
-        )
+        write!(f, "QwenTokenizer(vocab {})", self.tokenizer.get_vocab_size(true))
     }
 }
 
@@ -170,17 +139,10 @@ impl QwenTokenizer {
     /// Reads `<dir>/tokenizer.json`.
     pub fn from_dir(dir: &Path) -> Result<Self> {
         let path = dir.join("tokenizer.json");
-        let tokenizer = Tokenizer::from_file(&path).map_err(|e| Error::Parse {
-            file: path.display().to_string(),
-            message: e.to_string(),
-        })?;
+        let tokenizer = Tokenizer::from_file(&path).map_err(|e| Error::Parse { file: path.display().to_string(), message: e.to_string() })?;
         let pad_id = tokenizer.token_to_id(PAD).unwrap_or(0);
         let im_end_id = tokenizer.token_to_id(IM_END);
-        Ok(Self {
-            tokenizer,
-            pad_id,
-            im_end_id,
-        })
+        Ok(Self { tokenizer, pad_id, im_end_id })
     }
 
     /// The snapshot's vision placeholders must be the ids `config.json` names, or no image token
@@ -207,18 +169,13 @@ impl QwenTokenizer {
 
     /// Token ids of `text`, special tokens recognised, as HF's tokenizer call.
     pub fn encode(&self, text: &str) -> Result<Vec<u32>> {
-        let enc = self
-            .tokenizer
-            .encode(text, true)
-            .map_err(|e| Error::Input(format!("tokenizer: {e}")))?;
+        let enc = self.tokenizer.encode(text, true).map_err(|e| Error::Input(format!("tokenizer: {e}")))?;
         Ok(enc.get_ids().to_vec())
     }
 
     /// Id of one token (e.g. a named placeholder), or an error naming it.
     pub fn token_id(&self, token: &str) -> Result<u32> {
-        self.tokenizer
-            .token_to_id(token)
-            .ok_or_else(|| Error::Input(format!("token `{token}` is not in the vocabulary")))
+        self.tokenizer.token_to_id(token).ok_or_else(|| Error::Input(format!("token `{token}` is not in the vocabulary")))
     }
 
     /// The id a head's placeholder is found by: the token's own id when it is in the vocabulary,
@@ -228,10 +185,7 @@ impl QwenTokenizer {
         if let Some(id) = self.tokenizer.token_to_id(token) {
             return Ok(id);
         }
-        self.encode(token)?
-            .first()
-            .copied()
-            .ok_or_else(|| Error::Input(format!("placeholder `{token}` tokenises to nothing")))
+        self.encode(token)?.first().copied().ok_or_else(|| Error::Input(format!("placeholder `{token}` tokenises to nothing")))
     }
 
     /// Vocabulary size including added tokens (the id the next added token gets).
@@ -259,13 +213,8 @@ impl QwenTokenizer {
             return Ok(first);
         }
         let first = self.len() as u32;
-        let added: Vec<tokenizers::AddedToken> = tokens
-            .iter()
-            .map(|t| tokenizers::AddedToken::from(t.clone(), true))
-            .collect();
-        self.tokenizer
-            .add_special_tokens(added)
-            .map_err(|e| Error::Input(format!("adding {} tokens to the tokenizer: {e}", tokens.len())))?;
+        let added: Vec<tokenizers::AddedToken> = tokens.iter().map(|t| tokenizers::AddedToken::from(t.clone(), true)).collect();
+        self.tokenizer.add_special_tokens(added).map_err(|e| Error::Input(format!("adding {} tokens to the tokenizer: {e}", tokens.len())))?;
         for (k, t) in tokens.iter().enumerate() {
             if self.tokenizer.token_to_id(t) != Some(first + k as u32) {
                 return Err(Error::Input(format!("added token `{t}` did not get id {}", first + k as u32)));
@@ -276,9 +225,7 @@ impl QwenTokenizer {
 
     /// Text of `ids`, special tokens skipped.
     pub fn decode(&self, ids: &[u32]) -> Result<String> {
-        self.tokenizer
-            .decode(ids, true)
-            .map_err(|e| Error::Input(format!("tokenizer decode: {e}")))
+        self.tokenizer.decode(ids, true).map_err(|e| Error::Input(format!("tokenizer decode: {e}")))
     }
 }
 

@@ -175,8 +175,7 @@ impl TextConfig {
     }
 
     pub fn head_dim(&self) -> usize {
-        self.head_dim
-            .unwrap_or(self.hidden_size / self.num_attention_heads)
+        self.head_dim.unwrap_or(self.hidden_size / self.num_attention_heads)
     }
 
     fn rope(&self) -> Option<&RopeParameters> {
@@ -185,17 +184,12 @@ impl TextConfig {
 
     /// `rope_theta` from whichever layout the file uses.
     pub fn rope_theta(&self) -> f64 {
-        self.rope()
-            .and_then(|r| r.rope_theta)
-            .or(self.rope_theta)
-            .unwrap_or(DEFAULT_THETA)
+        self.rope().and_then(|r| r.rope_theta).or(self.rope_theta).unwrap_or(DEFAULT_THETA)
     }
 
     /// `mrope_section` (HF default `[24, 20, 20]`).
     pub fn mrope_section(&self) -> Vec<usize> {
-        self.rope()
-            .and_then(|r| r.mrope_section.clone())
-            .unwrap_or_else(|| vec![24, 20, 20])
+        self.rope().and_then(|r| r.mrope_section.clone()).unwrap_or_else(|| vec![24, 20, 20])
     }
 }
 
@@ -219,8 +213,7 @@ impl Qwen3VlConfig {
     /// Parses and validates a `config.json` string; `origin` names it in errors.
     pub fn from_json_str(json: &str, origin: &str) -> Result<Self> {
         let de = &mut serde_json::Deserializer::from_str(json);
-        let cfg: Self = serde_path_to_error::deserialize(de)
-            .map_err(|e| Error::config(origin, e.path().to_string(), e.inner().to_string()))?;
+        let cfg: Self = serde_path_to_error::deserialize(de).map_err(|e| Error::config(origin, e.path().to_string(), e.inner().to_string()))?;
         cfg.validate(origin)?;
         Ok(cfg)
     }
@@ -234,9 +227,7 @@ impl Qwen3VlConfig {
 
     /// Whether `lm_head` shares the token embedding matrix.
     pub fn tied_embeddings(&self) -> bool {
-        self.tie_word_embeddings
-            .or(self.text_config.tie_word_embeddings)
-            .unwrap_or(false)
+        self.tie_word_embeddings.or(self.text_config.tie_word_embeddings).unwrap_or(false)
     }
 
     /// Rejects what this port does not implement, naming the field.
@@ -244,129 +235,70 @@ impl Qwen3VlConfig {
         let unsupported = |key: &str, msg: String| Err(Error::config(origin, key, msg));
         if let Some(mt) = &self.model_type {
             if mt.contains("moe") {
-                return unsupported(
-                    "model_type",
-                    format!("`{mt}`: Qwen3-VL mixture-of-experts models are not supported"),
-                );
+                return unsupported("model_type", format!("`{mt}`: Qwen3-VL mixture-of-experts models are not supported"));
             }
             if mt != "qwen3_vl" {
-                return unsupported(
-                    "model_type",
-                    format!("`{mt}` is not a Qwen3-VL config (expected `qwen3_vl`)"),
-                );
+                return unsupported("model_type", format!("`{mt}` is not a Qwen3-VL config (expected `qwen3_vl`)"));
             }
         }
         if let Some(archs) = &self.architectures
             && let Some(a) = archs.iter().find(|a| a.contains("Moe"))
         {
-            return unsupported(
-                "architectures",
-                format!("`{a}`: mixture-of-experts models are not supported"),
-            );
+            return unsupported("architectures", format!("`{a}`: mixture-of-experts models are not supported"));
         }
         let t = &self.text_config;
         if t.num_experts.is_some() || t.moe_intermediate_size.is_some() {
-            return unsupported(
-                "text_config.num_experts",
-                "mixture-of-experts text models are not supported".into(),
-            );
+            return unsupported("text_config.num_experts", "mixture-of-experts text models are not supported".into());
         }
         if let Some(mt) = &t.model_type
             && mt != "qwen3_vl_text"
         {
-            return unsupported(
-                "text_config.model_type",
-                format!("`{mt}` is not supported (expected `qwen3_vl_text`)"),
-            );
+            return unsupported("text_config.model_type", format!("`{mt}` is not supported (expected `qwen3_vl_text`)"));
         }
         if t.hidden_act != "silu" {
-            return unsupported(
-                "text_config.hidden_act",
-                format!("`{}` is not supported (only `silu`)", t.hidden_act),
-            );
+            return unsupported("text_config.hidden_act", format!("`{}` is not supported (only `silu`)", t.hidden_act));
         }
         if let Some(r) = t.rope()
             && let Some(ty) = &r.rope_type
             && ty != "default"
         {
-            return unsupported(
-                "text_config.rope_parameters.rope_type",
-                format!("`{ty}` is not supported (only `default`)"),
-            );
+            return unsupported("text_config.rope_parameters.rope_type", format!("`{ty}` is not supported (only `default`)"));
         }
         let sec = t.mrope_section();
         if sec.len() != 3 || sec.iter().sum::<usize>() * 2 != t.head_dim() {
             return unsupported(
                 "text_config.rope_parameters.mrope_section",
-                format!(
-                    "{sec:?} must have 3 entries summing to head_dim / 2 = {}",
-                    t.head_dim() / 2
-                ),
+                format!("{sec:?} must have 3 entries summing to head_dim / 2 = {}", t.head_dim() / 2),
             );
         }
         if t.num_kv_heads() == 0 || !t.num_attention_heads.is_multiple_of(t.num_kv_heads()) {
             return unsupported(
                 "text_config.num_key_value_heads",
-                format!(
-                    "{} does not divide num_attention_heads {}",
-                    t.num_kv_heads(),
-                    t.num_attention_heads
-                ),
+                format!("{} does not divide num_attention_heads {}", t.num_kv_heads(), t.num_attention_heads),
             );
         }
         let v = &self.vision_config;
         if v.hidden_act != "gelu_pytorch_tanh" {
-            return unsupported(
-                "vision_config.hidden_act",
-                format!(
-                    "`{}` is not supported (only `gelu_pytorch_tanh`)",
-                    v.hidden_act
-                ),
-            );
+            return unsupported("vision_config.hidden_act", format!("`{}` is not supported (only `gelu_pytorch_tanh`)", v.hidden_act));
         }
-        if v.num_heads == 0
-            || !v.hidden_size.is_multiple_of(v.num_heads)
-            || !(v.hidden_size / v.num_heads).is_multiple_of(4)
-        {
-            return unsupported(
-                "vision_config.num_heads",
-                format!(
-                    "vision head_dim {}/{} must be a multiple of 4",
-                    v.hidden_size, v.num_heads
-                ),
-            );
+        if v.num_heads == 0 || !v.hidden_size.is_multiple_of(v.num_heads) || !(v.hidden_size / v.num_heads).is_multiple_of(4) {
+            return unsupported("vision_config.num_heads", format!("vision head_dim {}/{} must be a multiple of 4", v.hidden_size, v.num_heads));
         }
         let side = (v.num_position_embeddings as f64).sqrt() as usize;
         if side * side != v.num_position_embeddings {
-            return unsupported(
-                "vision_config.num_position_embeddings",
-                format!("{} is not a square", v.num_position_embeddings),
-            );
+            return unsupported("vision_config.num_position_embeddings", format!("{} is not a square", v.num_position_embeddings));
         }
         if let Some(&i) = v.deepstack_visual_indexes.iter().find(|&&i| i >= v.depth) {
-            return unsupported(
-                "vision_config.deepstack_visual_indexes",
-                format!("index {i} is not below depth {}", v.depth),
-            );
+            return unsupported("vision_config.deepstack_visual_indexes", format!("index {i} is not below depth {}", v.depth));
         }
         if v.deepstack_visual_indexes.len() > t.num_hidden_layers {
             return unsupported(
                 "vision_config.deepstack_visual_indexes",
-                format!(
-                    "{} deepstack levels for {} text layers",
-                    v.deepstack_visual_indexes.len(),
-                    t.num_hidden_layers
-                ),
+                format!("{} deepstack levels for {} text layers", v.deepstack_visual_indexes.len(), t.num_hidden_layers),
             );
         }
         if v.out_hidden_size != t.hidden_size {
-            return unsupported(
-                "vision_config.out_hidden_size",
-                format!(
-                    "{} differs from text_config.hidden_size {}",
-                    v.out_hidden_size, t.hidden_size
-                ),
-            );
+            return unsupported("vision_config.out_hidden_size", format!("{} differs from text_config.hidden_size {}", v.out_hidden_size, t.hidden_size));
         }
         Ok(())
     }
@@ -383,17 +315,11 @@ mod tests {
 
     #[test]
     fn both_rope_layouts() {
-        let v5 = BASE.replace(
-            "ROPE",
-            r#""rope_parameters":{"rope_type":"default","rope_theta":7.0,"mrope_section":[2,3,3]}"#,
-        );
+        let v5 = BASE.replace("ROPE", r#""rope_parameters":{"rope_type":"default","rope_theta":7.0,"mrope_section":[2,3,3]}"#);
         let c = Qwen3VlConfig::from_json_str(&v5, "v5").unwrap();
         assert_eq!(c.text_config.rope_theta(), 7.0);
         assert_eq!(c.text_config.mrope_section(), vec![2, 3, 3]);
-        let v4 = BASE.replace(
-            "ROPE",
-            r#""rope_theta":9.0,"rope_scaling":{"rope_type":"default","mrope_section":[2,3,3],"mrope_interleaved":true}"#,
-        );
+        let v4 = BASE.replace("ROPE", r#""rope_theta":9.0,"rope_scaling":{"rope_type":"default","mrope_section":[2,3,3],"mrope_interleaved":true}"#);
         let c = Qwen3VlConfig::from_json_str(&v4, "v4").unwrap();
         assert_eq!(c.text_config.rope_theta(), 9.0);
     }
@@ -412,21 +338,11 @@ mod tests {
 
     #[test]
     fn moe_and_bad_rope_are_errors() {
-        let moe = BASE.replace("ROPE", r#""num_experts":4"#).replace(
-            r#""model_type":"qwen3_vl""#,
-            r#""model_type":"qwen3_vl_moe""#,
-        );
-        let e = Qwen3VlConfig::from_json_str(&moe, "moe")
-            .unwrap_err()
-            .to_string();
+        let moe = BASE.replace("ROPE", r#""num_experts":4"#).replace(r#""model_type":"qwen3_vl""#, r#""model_type":"qwen3_vl_moe""#);
+        let e = Qwen3VlConfig::from_json_str(&moe, "moe").unwrap_err().to_string();
         assert!(e.contains("mixture-of-experts"), "{e}");
-        let yarn = BASE.replace(
-            "ROPE",
-            r#""rope_scaling":{"rope_type":"yarn","mrope_section":[2,3,3]}"#,
-        );
-        let e = Qwen3VlConfig::from_json_str(&yarn, "yarn")
-            .unwrap_err()
-            .to_string();
+        let yarn = BASE.replace("ROPE", r#""rope_scaling":{"rope_type":"yarn","mrope_section":[2,3,3]}"#);
+        let e = Qwen3VlConfig::from_json_str(&yarn, "yarn").unwrap_err().to_string();
         assert!(e.contains("yarn"), "{e}");
     }
 }

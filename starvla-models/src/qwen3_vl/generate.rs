@@ -20,22 +20,13 @@ pub struct GenerateOptions {
     pub pad_token_id: u32,
 }
 
-fn argmax_last<B: Backend>(
-    model: &Qwen3VlForConditionalGeneration<B>,
-    hidden: Tensor<B, 3>,
-    bias: Option<&Tensor<B, 3>>,
-) -> Vec<u32> {
+fn argmax_last<B: Backend>(model: &Qwen3VlForConditionalGeneration<B>, hidden: Tensor<B, 3>, bias: Option<&Tensor<B, 3>>) -> Vec<u32> {
     let [_, l, _] = hidden.dims();
     let mut logits = model.logits(hidden.narrow(1, l - 1, 1)); // [B, 1, V]
     if let Some(bias) = bias {
         logits = logits.cast(burn::tensor::DType::F32) + bias.clone();
     }
-    logits
-        .argmax(2)
-        .into_data()
-        .iter::<i64>()
-        .map(|x| x as u32)
-        .collect()
+    logits.argmax(2).into_data().iter::<i64>().map(|x| x as u32).collect()
 }
 
 /// The stop tokens of a snapshot: `eos_token_id` (a number or a list) of
@@ -45,19 +36,10 @@ pub fn eos_token_ids(dir: &std::path::Path, im_end: Option<u32>) -> Result<Vec<u
     if path.exists() {
         let text = std::fs::read_to_string(&path).map_err(|e| starvla_core::Error::io(&path, e))?;
         let v: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| starvla_core::Error::Parse {
-                file: path.display().to_string(),
-                message: e.to_string(),
-            })?;
+            serde_json::from_str(&text).map_err(|e| starvla_core::Error::Parse { file: path.display().to_string(), message: e.to_string() })?;
         let ids: Vec<u32> = match v.get("eos_token_id") {
-            Some(serde_json::Value::Number(n)) => {
-                n.as_u64().map(|x| vec![x as u32]).unwrap_or_default()
-            }
-            Some(serde_json::Value::Array(a)) => a
-                .iter()
-                .filter_map(|x| x.as_u64())
-                .map(|x| x as u32)
-                .collect(),
+            Some(serde_json::Value::Number(n)) => n.as_u64().map(|x| vec![x as u32]).unwrap_or_default(),
+            Some(serde_json::Value::Array(a)) => a.iter().filter_map(|x| x.as_u64()).map(|x| x as u32).collect(),
             _ => Vec::new(),
         };
         if !ids.is_empty() {
@@ -92,9 +74,7 @@ pub fn greedy_constrained<B: Backend>(
             let v = model.vocab_rows();
             let mut row = vec![f32::NEG_INFINITY; v];
             for &i in ids {
-                let slot = row.get_mut(i as usize).ok_or_else(|| {
-                    starvla_core::Error::Input(format!("allowed token {i} is outside the vocabulary of {v}"))
-                })?;
+                let slot = row.get_mut(i as usize).ok_or_else(|| starvla_core::Error::Input(format!("allowed token {i} is outside the vocabulary of {v}")))?;
                 *slot = 0.0;
             }
             let device = model.model.language_model.embed_tokens.weight.device();
@@ -112,11 +92,7 @@ pub fn greedy_constrained<B: Backend>(
     let base = prefill.rope.next_positions(&batch.attention_mask);
     let mut mask: Vec<bool> = batch.attention_mask.iter().flatten().copied().collect();
     let mut len = batch.seq_len();
-    let mut next = argmax_last(
-        model,
-        prefill.hidden_states.last().expect("final hidden").clone(),
-        bias.as_ref(),
-    );
+    let mut next = argmax_last(model, prefill.hidden_states.last().expect("final hidden").clone(), bias.as_ref());
     let mut done = vec![false; b];
     for step in 0..options.max_new_tokens {
         for (i, tok) in next.iter_mut().enumerate() {
@@ -139,28 +115,12 @@ pub fn greedy_constrained<B: Backend>(
         }
         mask = grown;
         len += 1;
-        let key_mask =
-            Tensor::<B, 2, Bool>::from_data(TensorData::new(mask.clone(), [b, len]), &device);
+        let key_mask = Tensor::<B, 2, Bool>::from_data(TensorData::new(mask.clone(), [b, len]), &device);
         let ids: Vec<i64> = next.iter().map(|&t| t as i64).collect();
-        let embeds = model
-            .model
-            .language_model
-            .embed(Tensor::<B, 2, Int>::from_data(
-                TensorData::new(ids, [b, 1]),
-                &device,
-            ));
-        let pos: Vec<i64> = (0..3)
-            .flat_map(|_| base.iter().map(|p| p + step as i64))
-            .collect();
+        let embeds = model.model.language_model.embed(Tensor::<B, 2, Int>::from_data(TensorData::new(ids, [b, 1]), &device));
+        let pos: Vec<i64> = (0..3).flat_map(|_| base.iter().map(|p| p + step as i64)).collect();
         let pos = Tensor::<B, 3, Int>::from_data(TensorData::new(pos, [3, b, 1]), &device);
-        let hidden = model.model.language_model.forward(
-            embeds,
-            pos,
-            &key_mask,
-            None,
-            Some(&mut cache),
-            false,
-        );
+        let hidden = model.model.language_model.forward(embeds, pos, &key_mask, None, Some(&mut cache), false);
         next = argmax_last(model, hidden.last().expect("final hidden").clone(), bias.as_ref());
     }
     Ok(out)

@@ -16,20 +16,13 @@ pub const IGNORE_INDEX: i64 = -100;
 
 /// Mean cross-entropy of `logits` `[B, L, V]` at position `l` against `labels[b][l + 1]`
 /// (transformers' `ForCausalLMLoss`), labels `-100` ignored; computed in f32.
-pub fn causal_lm_loss<B: Backend>(
-    logits: Tensor<B, 3>,
-    labels: &[Vec<i64>],
-) -> Result<Tensor<B, 1>> {
+pub fn causal_lm_loss<B: Backend>(logits: Tensor<B, 3>, labels: &[Vec<i64>]) -> Result<Tensor<B, 1>> {
     let [b, l, v] = logits.dims();
     if labels.len() != b || labels.iter().any(|r| r.len() != l) {
-        return Err(Error::Input(format!(
-            "labels must be [{b}, {l}] like the logits"
-        )));
+        return Err(Error::Input(format!("labels must be [{b}, {l}] like the logits")));
     }
     if l < 2 {
-        return Err(Error::Input(
-            "a causal-LM loss needs sequences of at least 2 tokens".into(),
-        ));
+        return Err(Error::Input("a causal-LM loss needs sequences of at least 2 tokens".into()));
     }
     let mut targets = Vec::with_capacity(b * (l - 1));
     let mut weights = Vec::with_capacity(b * (l - 1));
@@ -39,9 +32,7 @@ pub fn causal_lm_loss<B: Backend>(
                 targets.push(0i64);
                 weights.push(0f32);
             } else if t < 0 || t as usize >= v {
-                return Err(Error::Input(format!(
-                    "label {t} is outside the vocabulary of {v}"
-                )));
+                return Err(Error::Input(format!("label {t} is outside the vocabulary of {v}")));
             } else {
                 targets.push(t);
                 weights.push(1.0);
@@ -50,16 +41,11 @@ pub fn causal_lm_loss<B: Backend>(
     }
     let count = weights.iter().sum::<f32>();
     if count == 0.0 {
-        return Err(Error::Input(
-            "every label is -100: nothing to compute a loss on".into(),
-        ));
+        return Err(Error::Input("every label is -100: nothing to compute a loss on".into()));
     }
     let device = logits.device();
     let n = b * (l - 1);
-    let logp = log_softmax(
-        logits.narrow(1, 0, l - 1).reshape([n, v]).cast(DType::F32),
-        1,
-    );
+    let logp = log_softmax(logits.narrow(1, 0, l - 1).reshape([n, v]).cast(DType::F32), 1);
     let idx = Tensor::<B, 2, Int>::from_data(TensorData::new(targets, [n, 1]), &device);
     let w = Tensor::<B, 2>::from_data(TensorData::new(weights, [n, 1]), &device);
     let picked = logp.gather(1, idx) * w;
@@ -70,43 +56,24 @@ impl<B: Backend> QwenBackbone<B> {
     /// Ids and labels of conversations tokenised segment by segment (special tokens never merge
     /// across segments, so this equals tokenising the whole text), `<|image_pad|>` expanded to
     /// each image's visual tokens; left-padded, labels `-100` on padding and non-loss segments.
-    pub fn tokenize_chats(
-        &self,
-        samples: &[ChatSample],
-    ) -> Result<(MultimodalBatch, Vec<Vec<i64>>)> {
+    pub fn tokenize_chats(&self, samples: &[ChatSample]) -> Result<(MultimodalBatch, Vec<Vec<i64>>)> {
         let merge = self.processor.config.merge_size;
         let mut rows = Vec::with_capacity(samples.len());
         let mut label_rows = Vec::with_capacity(samples.len());
         let mut images = Vec::new();
         for (i, s) in samples.iter().enumerate() {
-            let processed: Vec<ProcessedImage> = s
-                .images
-                .iter()
-                .map(|im| self.processor.process(im))
-                .collect::<Result<_>>()?;
+            let processed: Vec<ProcessedImage> = s.images.iter().map(|im| self.processor.process(im)).collect::<Result<_>>()?;
             let tokens: Vec<usize> = processed.iter().map(|p| p.num_tokens(merge)).collect();
-            let pads: usize = s
-                .segments
-                .iter()
-                .map(|(t, _)| t.matches(IMAGE_PAD).count())
-                .sum();
+            let pads: usize = s.segments.iter().map(|(t, _)| t.matches(IMAGE_PAD).count()).sum();
             if pads != tokens.len() {
-                return Err(Error::Input(format!(
-                    "conversation {i} has {pads} image placeholders for {} images",
-                    tokens.len()
-                )));
+                return Err(Error::Input(format!("conversation {i} has {pads} image placeholders for {} images", tokens.len())));
             }
             let (mut ids, mut labels, mut used) = (Vec::new(), Vec::new(), 0);
             for (text, loss) in &s.segments {
                 let n = text.matches(IMAGE_PAD).count();
-                let t = self
-                    .tokenizer
-                    .encode(&expand_image_pads(text, &tokens[used..used + n])?)?;
+                let t = self.tokenizer.encode(&expand_image_pads(text, &tokens[used..used + n])?)?;
                 used += n;
-                labels.extend(
-                    t.iter()
-                        .map(|&x| if *loss { x as i64 } else { IGNORE_INDEX }),
-                );
+                labels.extend(t.iter().map(|&x| if *loss { x as i64 } else { IGNORE_INDEX }));
                 ids.extend(t);
             }
             rows.push(ids);

@@ -40,12 +40,12 @@ use burn::tensor::{Bool, Distribution, Int, Tensor, TensorData, backend::Backend
 use starvla_core::tensor_io::{LoadOptions, LoadReport, TensorSource, load_module};
 use starvla_core::{Backbone, BackboneOutput, BackboneRequest, Error, Result, RgbImage};
 
+pub use backbone::{ChatSample, QwenBackbone};
 use chat::QwenTokenizer;
 use config::Qwen3VlConfig;
 use processor::{ImageProcessor, ImageProcessorConfig, ProcessedImage};
 use text::{Deepstack, KvCache, TextModel, TextModelConfig};
 use vision::{VisionModel, VisionModelConfig};
-pub use backbone::{QwenBackbone, ChatSample};
 pub use weights::Precision;
 
 /// HF `Qwen3VLModel`: parameters under `model.`.
@@ -86,16 +86,8 @@ impl MultimodalBatch {
     /// `(pixel rows [N * row_len], row_len, grids)`.
     pub fn pixel_values(&self) -> (Vec<f32>, usize, Vec<[usize; 3]>) {
         let row_len = self.images.first().map_or(0, |i| i.row_len());
-        let data = self
-            .images
-            .iter()
-            .flat_map(|i| i.patches.iter().copied())
-            .collect();
-        (
-            data,
-            row_len,
-            self.images.iter().map(|i| i.grid_thw).collect(),
-        )
+        let data = self.images.iter().flat_map(|i| i.patches.iter().copied()).collect();
+        (data, row_len, self.images.iter().map(|i| i.grid_thw).collect())
     }
 }
 
@@ -133,11 +125,7 @@ fn bool_tensor<B: Backend>(mask: &[Vec<bool>], device: &B::Device) -> Tensor<B, 
     Tensor::from_data(TensorData::new(data, [b, l]), device)
 }
 
-fn int_tensor<B: Backend, const D: usize>(
-    data: Vec<i64>,
-    shape: [usize; D],
-    device: &B::Device,
-) -> Tensor<B, D, Int> {
+fn int_tensor<B: Backend, const D: usize>(data: Vec<i64>, shape: [usize; D], device: &B::Device) -> Tensor<B, D, Int> {
     Tensor::from_data(TensorData::new(data, shape), device)
 }
 
@@ -150,11 +138,7 @@ impl<B: Backend> Qwen3VlForConditionalGeneration<B> {
                 visual: VisionModelConfig::from_hf(&config.vision_config).init(device),
                 language_model: TextModelConfig::from_hf(t).init(device),
             },
-            lm_head: (!config.tied_embeddings()).then(|| {
-                LinearConfig::new(t.hidden_size, t.vocab_size)
-                    .with_bias(false)
-                    .init(device)
-            }),
+            lm_head: (!config.tied_embeddings()).then(|| LinearConfig::new(t.hidden_size, t.vocab_size).with_bias(false).init(device)),
         }
     }
 
@@ -207,58 +191,26 @@ impl<B: Backend> Qwen3VlForConditionalGeneration<B> {
                 let [b, l, h] = hidden.dims();
                 let w = self.model.language_model.embed_tokens.weight.val(); // [V, H]
                 let v = w.dims()[0];
-                hidden
-                    .reshape([b * l, h])
-                    .matmul(w.transpose())
-                    .reshape([b, l, v])
+                hidden.reshape([b * l, h]).matmul(w.transpose()).reshape([b, l, v])
             }
         }
     }
 
     /// The prompt forward pass: embeddings with the images' features at their tokens, then the
     /// decoder with deepstack. Fills `cache` when given.
-    pub fn forward(
-        &self,
-        config: &Qwen3VlConfig,
-        batch: &MultimodalBatch,
-        all_hidden: bool,
-        cache: Option<&mut KvCache<B>>,
-    ) -> Result<ForwardOutput<B>> {
+    pub fn forward(&self, config: &Qwen3VlConfig, batch: &MultimodalBatch, all_hidden: bool, cache: Option<&mut KvCache<B>>) -> Result<ForwardOutput<B>> {
         let device = self.model.language_model.embed_tokens.weight.device();
         let (b, l) = (batch.batch_size(), batch.seq_len());
         let h = self.hidden_size();
         let image_id = config.image_token_id;
-        if batch
-            .input_ids
-            .iter()
-            .flatten()
-            .any(|&t| t == config.video_token_id)
-        {
-            return Err(Error::Unsupported(format!(
-                "the prompt holds video tokens (id {}): Qwen3-VL video inputs are not supported",
-                config.video_token_id
-            )));
+        if batch.input_ids.iter().flatten().any(|&t| t == config.video_token_id) {
+            return Err(Error::Unsupported(format!("the prompt holds video tokens (id {}): Qwen3-VL video inputs are not supported", config.video_token_id)));
         }
-        let ids: Vec<i64> = batch
-            .input_ids
-            .iter()
-            .flatten()
-            .map(|&x| x as i64)
-            .collect();
-        let mut embeds = self
-            .model
-            .language_model
-            .embed(int_tensor::<B, 2>(ids, [b, l], &device));
+        let ids: Vec<i64> = batch.input_ids.iter().flatten().map(|&x| x as i64).collect();
+        let mut embeds = self.model.language_model.embed(int_tensor::<B, 2>(ids, [b, l], &device));
 
         let (pixels, row_len, grids) = batch.pixel_values();
-        let image_slots: Vec<usize> = batch
-            .input_ids
-            .iter()
-            .flatten()
-            .enumerate()
-            .filter(|(_, id)| **id == image_id)
-            .map(|(i, _)| i)
-            .collect();
+        let image_slots: Vec<usize> = batch.input_ids.iter().flatten().enumerate().filter(|(_, id)| **id == image_id).map(|(i, _)| i).collect();
         let mut deepstack = None;
         if !batch.images.is_empty() {
             let n_rows = pixels.len() / row_len;
@@ -266,10 +218,7 @@ impl<B: Backend> Qwen3VlForConditionalGeneration<B> {
             let vis = self.model.visual.forward(pv, &grids);
             let n_feat = vis.embeds.dims()[0];
             if n_feat != image_slots.len() {
-                return Err(Error::Input(format!(
-                    "Image features and image tokens do not match, tokens: {}, features: {n_feat}",
-                    image_slots.len()
-                )));
+                return Err(Error::Input(format!("Image features and image tokens do not match, tokens: {}, features: {n_feat}", image_slots.len())));
             }
             // Gather rows from [text embeddings | image features]: HF's masked_scatter.
             let mut take: Vec<i64> = (0..(b * l) as i64).collect();
@@ -280,42 +229,17 @@ impl<B: Backend> Qwen3VlForConditionalGeneration<B> {
             }
             let dtype = embeds.dtype();
             let table = Tensor::cat(vec![embeds.reshape([b * l, h]), vis.embeds.cast(dtype)], 0);
-            embeds = table
-                .select(0, int_tensor::<B, 1>(take, [b * l], &device))
-                .reshape([b, l, h]);
-            deepstack = Some(Deepstack {
-                gather: int_tensor::<B, 1>(ds_take, [b * l], &device),
-                features: vis.deepstack,
-            });
+            embeds = table.select(0, int_tensor::<B, 1>(take, [b * l], &device)).reshape([b, l, h]);
+            deepstack = Some(Deepstack { gather: int_tensor::<B, 1>(ds_take, [b * l], &device), features: vis.deepstack });
         } else if !image_slots.is_empty() {
-            return Err(Error::Input(format!(
-                "the prompts have {} image tokens but no images were given",
-                image_slots.len()
-            )));
+            return Err(Error::Input(format!("the prompts have {} image tokens but no images were given", image_slots.len())));
         }
 
-        let rope = positions::rope_index(
-            &batch.input_ids,
-            &batch.attention_mask,
-            image_id,
-            &grids,
-            config.vision_config.spatial_merge_size,
-        )?;
+        let rope = positions::rope_index(&batch.input_ids, &batch.attention_mask, image_id, &grids, config.vision_config.spatial_merge_size)?;
         let pos = int_tensor::<B, 3>(rope.flat(), [3, b, l], &device);
         let mask = bool_tensor::<B>(&batch.attention_mask, &device);
-        let hidden_states = self.model.language_model.forward(
-            embeds,
-            pos,
-            &mask,
-            deepstack.as_ref(),
-            cache,
-            all_hidden,
-        );
-        Ok(ForwardOutput {
-            hidden_states,
-            attention_mask: mask,
-            rope,
-        })
+        let hidden_states = self.model.language_model.forward(embeds, pos, &mask, deepstack.as_ref(), cache, all_hidden);
+        Ok(ForwardOutput { hidden_states, attention_mask: mask, rope })
     }
 }
 
@@ -331,9 +255,7 @@ pub struct Qwen3Vl<B: Backend> {
 
 impl<B: Backend> std::fmt::Debug for Qwen3Vl<B> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Qwen3Vl")
-            .field("config", &self.config)
-            .finish_non_exhaustive()
+        f.debug_struct("Qwen3Vl").field("config", &self.config).finish_non_exhaustive()
     }
 }
 
@@ -379,28 +301,18 @@ pub fn prepare_user_turns(
     template: &chat::ChatTemplate,
     prompts: &[(Vec<RgbImage>, String)],
 ) -> Result<MultimodalBatch> {
-    let rendered = prompts
-        .iter()
-        .map(|(imgs, text)| Ok((imgs.clone(), template.render_user_turn(imgs.len(), text)?)))
-        .collect::<Result<Vec<_>>>()?;
+    let rendered = prompts.iter().map(|(imgs, text)| Ok((imgs.clone(), template.render_user_turn(imgs.len(), text)?))).collect::<Result<Vec<_>>>()?;
     prepare_rendered(processor, tokenizer, &rendered)
 }
 
 /// Tokenised, left-padded batch of already rendered chat texts, each holding one
 /// `<|image_pad|>` per image (expanded here to the image's visual tokens).
-pub fn prepare_rendered(
-    processor: &ImageProcessor,
-    tokenizer: &QwenTokenizer,
-    prompts: &[(Vec<RgbImage>, String)],
-) -> Result<MultimodalBatch> {
+pub fn prepare_rendered(processor: &ImageProcessor, tokenizer: &QwenTokenizer, prompts: &[(Vec<RgbImage>, String)]) -> Result<MultimodalBatch> {
     let merge = processor.config.merge_size;
     let mut images = Vec::new();
     let mut rows = Vec::new();
     for (imgs, text) in prompts {
-        let processed: Vec<ProcessedImage> = imgs
-            .iter()
-            .map(|i| processor.process(i))
-            .collect::<Result<_>>()?;
+        let processed: Vec<ProcessedImage> = imgs.iter().map(|i| processor.process(i)).collect::<Result<_>>()?;
         let tokens: Vec<usize> = processed.iter().map(|p| p.num_tokens(merge)).collect();
         let prompt = chat::expand_image_pads(text, &tokens)?;
         rows.push(tokenizer.encode(&prompt)?);
@@ -421,33 +333,15 @@ pub fn left_pad(rows: Vec<Vec<u32>>, pad: u32, images: Vec<ProcessedImage>) -> M
         ids.extend(r);
         input_ids.push(ids);
     }
-    MultimodalBatch {
-        input_ids,
-        attention_mask,
-        images,
-    }
+    MultimodalBatch { input_ids, attention_mask, images }
 }
 
 /// Per example, the positions of each named token's id (see [`QwenTokenizer::placeholder_id`]).
-pub fn named_positions(
-    tokenizer: &QwenTokenizer,
-    batch: &MultimodalBatch,
-    names: &[String],
-) -> Result<BTreeMap<String, Vec<Vec<usize>>>> {
+pub fn named_positions(tokenizer: &QwenTokenizer, batch: &MultimodalBatch, names: &[String]) -> Result<BTreeMap<String, Vec<Vec<usize>>>> {
     let mut out = BTreeMap::new();
     for name in names {
         let id = tokenizer.placeholder_id(name)?;
-        let per: Vec<Vec<usize>> = batch
-            .input_ids
-            .iter()
-            .map(|row| {
-                row.iter()
-                    .enumerate()
-                    .filter(|(_, t)| **t == id)
-                    .map(|(j, _)| j)
-                    .collect()
-            })
-            .collect();
+        let per: Vec<Vec<usize>> = batch.input_ids.iter().map(|row| row.iter().enumerate().filter(|(_, t)| **t == id).map(|(j, _)| j).collect()).collect();
         out.insert(name.clone(), per);
     }
     Ok(out)
@@ -476,10 +370,6 @@ impl<B: Backend> Backbone<B> for Qwen3Vl<B> {
         let batch = self.prepare(&prompts)?;
         let named_positions = named_positions(&self.tokenizer, &batch, &request.named_tokens)?;
         let out = self.model.forward(&self.config, &batch, true, None)?;
-        Ok(BackboneOutput {
-            hidden_states: out.hidden_states,
-            attention_mask: out.attention_mask,
-            named_positions,
-        })
+        Ok(BackboneOutput { hidden_states: out.hidden_states, attention_mask: out.attention_mask, named_positions })
     }
 }

@@ -18,30 +18,18 @@ pub struct RopeIndex {
 impl RopeIndex {
     /// Next position of each sequence (all three axes), after the prompt.
     pub fn next_positions(&self, mask: &[Vec<bool>]) -> Vec<i64> {
-        mask.iter()
-            .zip(&self.deltas)
-            .map(|(m, d)| m.iter().filter(|&&x| x).count() as i64 + d)
-            .collect()
+        mask.iter().zip(&self.deltas).map(|(m, d)| m.iter().filter(|&&x| x).count() as i64 + d).collect()
     }
 
     /// Flat `[3 * B * L]` in axis-major order.
     pub fn flat(&self) -> Vec<i64> {
-        self.positions
-            .iter()
-            .flat_map(|a| a.iter().flatten().copied())
-            .collect()
+        self.positions.iter().flat_map(|a| a.iter().flatten().copied()).collect()
     }
 }
 
 /// `input_ids`: `[B][L]`; `mask`: `[B][L]` (`true` = real); `grids`: `(t, h, w)` of every image in
 /// batch order. An image is a maximal run of `image_token_id` tokens.
-pub fn rope_index(
-    input_ids: &[Vec<u32>],
-    mask: &[Vec<bool>],
-    image_token_id: u32,
-    grids: &[[usize; 3]],
-    spatial_merge_size: usize,
-) -> Result<RopeIndex> {
+pub fn rope_index(input_ids: &[Vec<u32>], mask: &[Vec<bool>], image_token_id: u32, grids: &[[usize; 3]], spatial_merge_size: usize) -> Result<RopeIndex> {
     let b = input_ids.len();
     let l = input_ids.first().map_or(0, |r| r.len());
     let mut positions: [Vec<Vec<i64>>; 3] = std::array::from_fn(|_| vec![vec![0i64; l]; b]);
@@ -60,17 +48,11 @@ pub fn rope_index(
                 end += 1;
             }
             if is_image {
-                let &[t, h, w] = grid_iter
-                    .next()
-                    .ok_or_else(|| Error::Input("more image token runs than images".into()))?;
+                let &[t, h, w] = grid_iter.next().ok_or_else(|| Error::Input("more image token runs than images".into()))?;
                 let (gh, gw) = (h / m, w / m);
                 let n = t * gh * gw;
                 if n != end - k {
-                    return Err(Error::Input(format!(
-                        "image of grid {:?} needs {n} tokens, the prompt has {}",
-                        [t, h, w],
-                        end - k
-                    )));
+                    return Err(Error::Input(format!("image of grid {:?} needs {n} tokens, the prompt has {}", [t, h, w], end - k)));
                 }
                 for i in 0..n {
                     let wpos = (i % gw) as i64;
@@ -87,11 +69,7 @@ pub fn rope_index(
             }
             k = end;
         }
-        let max = out
-            .iter()
-            .flat_map(|p| p.iter().copied())
-            .max()
-            .unwrap_or(-1);
+        let max = out.iter().flat_map(|p| p.iter().copied()).max().unwrap_or(-1);
         deltas.push(max + 1 - real.len() as i64);
         for (j, p) in real.iter().zip(&out) {
             for a in 0..3 {
@@ -100,9 +78,7 @@ pub fn rope_index(
         }
     }
     if grid_iter.next().is_some() {
-        return Err(Error::Input(
-            "more images than image token runs in the prompts".into(),
-        ));
+        return Err(Error::Input("more images than image token runs in the prompts".into()));
     }
     Ok(RopeIndex { positions, deltas })
 }

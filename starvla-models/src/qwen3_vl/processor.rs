@@ -75,10 +75,7 @@ impl ImageProcessorConfig {
             c.max_pixels = uint("max_pixels", x)?;
         }
         let triple = |key: &str, x: &Value| -> Result<[f32; 3]> {
-            let a = x
-                .as_array()
-                .filter(|a| a.len() == 3)
-                .ok_or_else(|| bad(key))?;
+            let a = x.as_array().filter(|a| a.len() == 3).ok_or_else(|| bad(key))?;
             let mut out = [0f32; 3];
             for (o, v) in out.iter_mut().zip(a) {
                 *o = v.as_f64().ok_or_else(|| bad(key))? as f32;
@@ -106,10 +103,7 @@ impl ImageProcessorConfig {
                 return Ok(None);
             }
             let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
-            let v = serde_json::from_str(&text).map_err(|e| Error::Parse {
-                file: p.display().to_string(),
-                message: e.to_string(),
-            })?;
+            let v = serde_json::from_str(&text).map_err(|e| Error::Parse { file: p.display().to_string(), message: e.to_string() })?;
             Ok(Some((v, p.display().to_string())))
         };
         if let Some((v, origin)) = read("preprocessor_config.json")? {
@@ -131,29 +125,16 @@ impl ImageProcessorConfig {
 /// Python's `round` (half to even) of a non-negative float.
 fn round_half_even(x: f64) -> f64 {
     let r = x.round();
-    if (x - x.trunc()).abs() == 0.5 {
-        2.0 * (x / 2.0).round()
-    } else {
-        r
-    }
+    if (x - x.trunc()).abs() == 0.5 { 2.0 * (x / 2.0).round() } else { r }
 }
 
 /// transformers' `smart_resize`: `(height, width)` divisible by `factor`, pixel count within
 /// `[min_pixels, max_pixels]`, aspect ratio kept as closely as possible. Rounds half to even as
 /// Python does (80 px at factor 32 becomes 64).
-pub fn smart_resize(
-    height: usize,
-    width: usize,
-    factor: usize,
-    min_pixels: usize,
-    max_pixels: usize,
-) -> Result<(usize, usize)> {
+pub fn smart_resize(height: usize, width: usize, factor: usize, min_pixels: usize, max_pixels: usize) -> Result<(usize, usize)> {
     let (h, w, f) = (height as f64, width as f64, factor as f64);
     if h.max(w) / h.min(w) > 200.0 {
-        return Err(Error::Input(format!(
-            "absolute aspect ratio must be smaller than 200, got {}",
-            h.max(w) / h.min(w)
-        )));
+        return Err(Error::Input(format!("absolute aspect ratio must be smaller than 200, got {}", h.max(w) / h.min(w))));
     }
     let mut h_bar = round_half_even(h / f) * f;
     let mut w_bar = round_half_even(w / f) * f;
@@ -204,13 +185,7 @@ impl ImageProcessor {
     /// Resize, normalise and patchify one image (HF's `pixel_values` rows and `image_grid_thw`).
     pub fn process(&self, img: &RgbImage) -> Result<ProcessedImage> {
         let c = &self.config;
-        let (h, w) = smart_resize(
-            img.height(),
-            img.width(),
-            c.factor(),
-            c.min_pixels,
-            c.max_pixels,
-        )?;
+        let (h, w) = smart_resize(img.height(), img.width(), c.factor(), c.min_pixels, c.max_pixels)?;
         let resized = resize(img, w, h, Filter::Bicubic);
         let bytes = resized.as_bytes();
         // Channel-first f32 planes.
@@ -245,10 +220,7 @@ impl ImageProcessor {
                 }
             }
         }
-        Ok(ProcessedImage {
-            patches,
-            grid_thw: [1, gh, gw],
-        })
+        Ok(ProcessedImage { patches, grid_thw: [1, gh, gw] })
     }
 }
 
@@ -262,9 +234,6 @@ mod tests {
         assert_eq!(smart_resize(80, 64, 32, 1, 1 << 30).unwrap(), (64, 64));
         assert_eq!(smart_resize(112, 64, 32, 1, 1 << 30).unwrap(), (128, 64)); // 3.5 -> 4
         // Qwen3-VL defaults upscale 224 -> 256.
-        assert_eq!(
-            smart_resize(224, 224, 32, 65536, 16777216).unwrap(),
-            (256, 256)
-        );
+        assert_eq!(smart_resize(224, 224, 32, 65536, 16777216).unwrap(), (256, 256));
     }
 }

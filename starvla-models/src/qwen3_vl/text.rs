@@ -9,9 +9,7 @@ use burn::module::Module;
 use burn::nn::{Embedding, EmbeddingConfig, LinearConfig};
 use burn::tensor::{Bool, Int, Tensor, backend::Backend};
 use starvla_core::nn::{
-    LoraLinear,
-    MropeLayout, RmsNorm, RmsNormConfig, RotaryEmbedding, RotaryEmbeddingConfig, SwiGluMlp,
-    SwiGluMlpConfig, apply_rotary, attention,
+    LoraLinear, MropeLayout, RmsNorm, RmsNormConfig, RotaryEmbedding, RotaryEmbeddingConfig, SwiGluMlp, SwiGluMlpConfig, apply_rotary, attention,
 };
 
 use super::config::TextConfig;
@@ -30,11 +28,7 @@ pub struct TextAttentionConfig {
 impl TextAttentionConfig {
     pub fn init<B: Backend>(&self, device: &B::Device) -> TextAttention<B> {
         let lin = |i, o| -> LoraLinear<B> { LinearConfig::new(i, o).with_bias(self.bias).init(device).into() };
-        let norm = || {
-            RmsNormConfig::new(self.head_dim)
-                .with_eps(self.rms_norm_eps)
-                .init(device)
-        };
+        let norm = || RmsNormConfig::new(self.head_dim).with_eps(self.rms_norm_eps).init(device);
         TextAttention {
             q_proj: lin(self.hidden_size, self.num_heads * self.head_dim),
             k_proj: lin(self.hidden_size, self.num_kv_heads * self.head_dim),
@@ -79,17 +73,12 @@ pub struct KvCache<B: Backend> {
 
 impl<B: Backend> KvCache<B> {
     pub fn new(num_layers: usize) -> Self {
-        Self {
-            layers: vec![None; num_layers],
-        }
+        Self { layers: vec![None; num_layers] }
     }
 
     /// Tokens cached so far (0 when empty).
     pub fn len(&self) -> usize {
-        self.layers
-            .first()
-            .and_then(|l| l.as_ref())
-            .map_or(0, |l| l.key.dims()[2])
+        self.layers.first().and_then(|l| l.as_ref()).map_or(0, |l| l.key.dims()[2])
     }
 
     pub fn is_empty(&self) -> bool {
@@ -111,14 +100,8 @@ impl<B: Backend> TextAttention<B> {
         let [b, l, _] = x.dims();
         let hd = self.head_dim;
         let heads = |t: Tensor<B, 3>, n: usize| t.reshape([b, l, n, hd]);
-        let q = self
-            .q_norm
-            .forward(heads(self.q_proj.forward(x.clone()), self.num_heads))
-            .swap_dims(1, 2);
-        let k = self
-            .k_norm
-            .forward(heads(self.k_proj.forward(x.clone()), self.num_kv_heads))
-            .swap_dims(1, 2);
+        let q = self.q_norm.forward(heads(self.q_proj.forward(x.clone()), self.num_heads)).swap_dims(1, 2);
+        let k = self.k_norm.forward(heads(self.k_proj.forward(x.clone()), self.num_kv_heads)).swap_dims(1, 2);
         let v = heads(self.v_proj.forward(x), self.num_kv_heads).swap_dims(1, 2);
         let q = apply_rotary(q, cos, sin);
         let mut k = apply_rotary(k, cos, sin);
@@ -128,15 +111,11 @@ impl<B: Backend> TextAttention<B> {
                 k = Tensor::cat(vec![prev.key, k], 2);
                 v = Tensor::cat(vec![prev.value, v], 2);
             }
-            *slot = Some(LayerCache {
-                key: k.clone(),
-                value: v.clone(),
-            });
+            *slot = Some(LayerCache { key: k.clone(), value: v.clone() });
         }
         // Grouped-query heads as they are: `attention` reads each key/value head for its group.
         let o = attention(q, k, v, Some(key_mask), true, None);
-        self.o_proj
-            .forward(o.swap_dims(1, 2).reshape([b, l, self.num_heads * hd]))
+        self.o_proj.forward(o.swap_dims(1, 2).reshape([b, l, self.num_heads * hd]))
     }
 }
 
@@ -150,11 +129,7 @@ pub struct DecoderLayerConfig {
 impl DecoderLayerConfig {
     pub fn init<B: Backend>(&self, device: &B::Device) -> DecoderLayer<B> {
         let h = self.attention.hidden_size;
-        let norm = || {
-            RmsNormConfig::new(h)
-                .with_eps(self.attention.rms_norm_eps)
-                .init(device)
-        };
+        let norm = || RmsNormConfig::new(h).with_eps(self.attention.rms_norm_eps).init(device);
         DecoderLayer {
             self_attn: self.attention.init(device),
             mlp: SwiGluMlpConfig::new(h, self.intermediate_size).init(device),
@@ -183,10 +158,7 @@ impl<B: Backend> DecoderLayer<B> {
         key_mask: &Tensor<B, 2, Bool>,
         cache: Option<&mut Option<LayerCache<B>>>,
     ) -> Tensor<B, 3> {
-        let h = x.clone()
-            + self
-                .self_attn
-                .forward(self.input_layernorm.forward(x), cos, sin, key_mask, cache);
+        let h = x.clone() + self.self_attn.forward(self.input_layernorm.forward(x), cos, sin, key_mask, cache);
         h.clone() + self.mlp.forward(self.post_attention_layernorm.forward(h))
     }
 }
@@ -208,14 +180,7 @@ impl TextModelConfig {
             c.vocab_size,
             c.num_hidden_layers,
             DecoderLayerConfig::new(
-                TextAttentionConfig::new(
-                    c.hidden_size,
-                    c.num_attention_heads,
-                    c.num_kv_heads(),
-                    c.head_dim(),
-                    c.attention_bias,
-                    c.rms_norm_eps,
-                ),
+                TextAttentionConfig::new(c.hidden_size, c.num_attention_heads, c.num_kv_heads(), c.head_dim(), c.attention_bias, c.rms_norm_eps),
                 c.intermediate_size,
             ),
             c.rope_theta(),
@@ -227,12 +192,8 @@ impl TextModelConfig {
         let h = self.layer.attention.hidden_size;
         TextModel {
             embed_tokens: EmbeddingConfig::new(self.vocab_size, h).init(device),
-            layers: (0..self.num_layers)
-                .map(|_| self.layer.init(device))
-                .collect(),
-            norm: RmsNormConfig::new(h)
-                .with_eps(self.layer.attention.rms_norm_eps)
-                .init(device),
+            layers: (0..self.num_layers).map(|_| self.layer.init(device)).collect(),
+            norm: RmsNormConfig::new(h).with_eps(self.layer.attention.rms_norm_eps).init(device),
             rotary_emb: RotaryEmbeddingConfig::new(self.layer.attention.head_dim)
                 .with_theta(self.rope_theta)
                 .with_mrope_section(Some(self.mrope_section))

@@ -45,8 +45,7 @@ pub struct VisionMlp<B: Backend> {
 impl<B: Backend> VisionMlp<B> {
     /// `[N, E]` -> `[N, E]`.
     pub fn forward(&self, x: Tensor<B, 2>) -> Tensor<B, 2> {
-        self.linear_fc2
-            .forward(gelu_tanh(self.linear_fc1.forward(x)))
+        self.linear_fc2.forward(gelu_tanh(self.linear_fc1.forward(x)))
     }
 }
 
@@ -78,21 +77,11 @@ pub struct VisionAttention<B: Backend> {
 impl<B: Backend> VisionAttention<B> {
     /// `x`: `[N, E]` (all images' patches, concatenated); `cos`/`sin`: `[N, head_dim]`;
     /// `lengths`: patches per image, summing to `N`.
-    pub fn forward(
-        &self,
-        x: Tensor<B, 2>,
-        cos: &Tensor<B, 2>,
-        sin: &Tensor<B, 2>,
-        lengths: &[usize],
-    ) -> Tensor<B, 2> {
+    pub fn forward(&self, x: Tensor<B, 2>, cos: &Tensor<B, 2>, sin: &Tensor<B, 2>, lengths: &[usize]) -> Tensor<B, 2> {
         let [n, e] = x.dims();
         let hd = e / self.num_heads;
         // [N, 3, heads, hd] -> [3, heads, N, hd]
-        let qkv = self
-            .qkv
-            .forward(x)
-            .reshape([n, 3, self.num_heads, hd])
-            .permute([1, 2, 0, 3]);
+        let qkv = self.qkv.forward(x).reshape([n, 3, self.num_heads, hd]).permute([1, 2, 0, 3]);
         let dtype = qkv.dtype();
         let rot = |x: Tensor<B, 4>, c: &Tensor<B, 3>, s: &Tensor<B, 3>| {
             // HF rotates vision q/k in f32 whatever the model dtype.
@@ -106,11 +95,7 @@ impl<B: Backend> VisionAttention<B> {
             let m = lengths.len();
             // [3, heads, m * len, hd] -> [3, m, heads, len, hd]
             let qkv = qkv.reshape([3, self.num_heads, m, len, hd]).swap_dims(1, 2);
-            let pick = |i: usize| {
-                qkv.clone()
-                    .narrow(0, i, 1)
-                    .reshape([m, self.num_heads, len, hd])
-            };
+            let pick = |i: usize| qkv.clone().narrow(0, i, 1).reshape([m, self.num_heads, len, hd]);
             let c = cos.clone().reshape([m, len, hd]);
             let s = sin.clone().reshape([m, len, hd]);
             let (q, k) = (rot(pick(0), &c, &s), rot(pick(1), &c, &s));
@@ -143,11 +128,7 @@ pub struct VisionBlockConfig {
 
 impl VisionBlockConfig {
     pub fn init<B: Backend>(&self, device: &B::Device) -> VisionBlock<B> {
-        let ln = || {
-            LayerNormConfig::new(self.hidden_size)
-                .with_eps(LN_EPS)
-                .init(device)
-        };
+        let ln = || LayerNormConfig::new(self.hidden_size).with_eps(LN_EPS).init(device);
         VisionBlock {
             norm1: ln(),
             norm2: ln(),
@@ -168,17 +149,8 @@ pub struct VisionBlock<B: Backend> {
 
 impl<B: Backend> VisionBlock<B> {
     /// `[N, E]` -> `[N, E]`.
-    pub fn forward(
-        &self,
-        x: Tensor<B, 2>,
-        cos: &Tensor<B, 2>,
-        sin: &Tensor<B, 2>,
-        lengths: &[usize],
-    ) -> Tensor<B, 2> {
-        let x = x.clone()
-            + self
-                .attn
-                .forward(self.norm1.forward(x), cos, sin, lengths);
+    pub fn forward(&self, x: Tensor<B, 2>, cos: &Tensor<B, 2>, sin: &Tensor<B, 2>, lengths: &[usize]) -> Tensor<B, 2> {
+        let x = x.clone() + self.attn.forward(self.norm1.forward(x), cos, sin, lengths);
         x.clone() + self.mlp.forward(self.norm2.forward(x))
     }
 }
@@ -196,15 +168,9 @@ pub struct PatchMergerConfig {
 impl PatchMergerConfig {
     pub fn init<B: Backend>(&self, device: &B::Device) -> PatchMerger<B> {
         let merged = self.hidden_size * self.spatial_merge_size * self.spatial_merge_size;
-        let norm_dim = if self.use_postshuffle_norm {
-            merged
-        } else {
-            self.hidden_size
-        };
+        let norm_dim = if self.use_postshuffle_norm { merged } else { self.hidden_size };
         PatchMerger {
-            norm: LayerNormConfig::new(norm_dim)
-                .with_eps(LN_EPS)
-                .init(device),
+            norm: LayerNormConfig::new(norm_dim).with_eps(LN_EPS).init(device),
             linear_fc1: LinearConfig::new(merged, merged).init(device),
             linear_fc2: LinearConfig::new(merged, self.out_hidden_size).init(device),
             merged,
@@ -228,13 +194,8 @@ impl<B: Backend> PatchMerger<B> {
     pub fn forward(&self, x: Tensor<B, 2>) -> Tensor<B, 2> {
         let [n, e] = x.dims();
         let rows = n * e / self.merged;
-        let x = if self.use_postshuffle_norm {
-            self.norm.forward(x.reshape([rows, self.merged]))
-        } else {
-            self.norm.forward(x).reshape([rows, self.merged])
-        };
-        self.linear_fc2
-            .forward(activation::gelu(self.linear_fc1.forward(x)))
+        let x = if self.use_postshuffle_norm { self.norm.forward(x.reshape([rows, self.merged])) } else { self.norm.forward(x).reshape([rows, self.merged]) };
+        self.linear_fc2.forward(activation::gelu(self.linear_fc1.forward(x)))
     }
 }
 
@@ -282,35 +243,13 @@ impl VisionModelConfig {
 
     pub fn init<B: Backend>(&self, device: &B::Device) -> VisionModel<B> {
         let k = [self.temporal_patch_size, self.patch_size, self.patch_size];
-        let merger = |post| {
-            PatchMergerConfig::new(
-                self.hidden_size,
-                self.out_hidden_size,
-                self.spatial_merge_size,
-                post,
-            )
-            .init(device)
-        };
+        let merger = |post| PatchMergerConfig::new(self.hidden_size, self.out_hidden_size, self.spatial_merge_size, post).init(device);
         VisionModel {
-            patch_embed: PatchEmbed {
-                proj: Conv3dConfig::new([self.in_channels, self.hidden_size], k)
-                    .with_stride(k)
-                    .init(device),
-            },
-            pos_embed: EmbeddingConfig::new(self.num_position_embeddings, self.hidden_size)
-                .init(device),
-            blocks: (0..self.depth)
-                .map(|_| {
-                    VisionBlockConfig::new(self.hidden_size, self.intermediate_size, self.num_heads)
-                        .init(device)
-                })
-                .collect(),
+            patch_embed: PatchEmbed { proj: Conv3dConfig::new([self.in_channels, self.hidden_size], k).with_stride(k).init(device) },
+            pos_embed: EmbeddingConfig::new(self.num_position_embeddings, self.hidden_size).init(device),
+            blocks: (0..self.depth).map(|_| VisionBlockConfig::new(self.hidden_size, self.intermediate_size, self.num_heads).init(device)).collect(),
             merger: merger(false),
-            deepstack_merger_list: self
-                .deepstack_visual_indexes
-                .iter()
-                .map(|_| merger(true))
-                .collect(),
+            deepstack_merger_list: self.deepstack_visual_indexes.iter().map(|_| merger(true)).collect(),
             deepstack_visual_indexes: self.deepstack_visual_indexes.clone(),
             num_heads: self.num_heads,
             spatial_merge_size: self.spatial_merge_size,
@@ -363,15 +302,7 @@ fn linspace_f32(start: f32, end: f32, steps: usize) -> Vec<f32> {
     }
     let step = (end - start) / (steps - 1) as f32;
     let half = steps / 2;
-    (0..steps)
-        .map(|i| {
-            if i < half {
-                start + step * i as f32
-            } else {
-                end - step * (steps - i - 1) as f32
-            }
-        })
-        .collect()
+    (0..steps).map(|i| if i < half { start + step * i as f32 } else { end - step * (steps - i - 1) as f32 }).collect()
 }
 
 /// For each patch (in merge order) its `(row, column)` in the image's patch grid.
@@ -413,12 +344,7 @@ impl<B: Backend> VisionModel<B> {
                 let (h1, w1) = ((h0 + 1).min(side - 1), (w0 + 1).min(side - 1));
                 let (dh, dw) = (hs[r] - hf, ws[c] - wf);
                 let cells = [(h0, w0), (h0, w1), (h1, w0), (h1, w1)];
-                let weights = [
-                    (1.0 - dh) * (1.0 - dw),
-                    (1.0 - dh) * dw,
-                    dh * (1.0 - dw),
-                    dh * dw,
-                ];
+                let weights = [(1.0 - dh) * (1.0 - dw), (1.0 - dh) * dw, dh * (1.0 - dw), dh * dw];
                 for k in 0..4 {
                     idx[k].push((cells[k].0 * side + cells[k].1) as i64);
                     wts[k].push(weights[k]);
@@ -431,34 +357,20 @@ impl<B: Backend> VisionModel<B> {
         let flat_idx: Vec<i64> = idx.concat();
         let flat_w: Vec<f32> = wts.concat();
         let e = table.dims()[1];
-        let gathered = table
-            .select(
-                0,
-                Tensor::<B, 1, Int>::from_data(TensorData::new(flat_idx, [4 * n]), device),
-            )
-            .reshape([4, n, e]);
+        let gathered = table.select(0, Tensor::<B, 1, Int>::from_data(TensorData::new(flat_idx, [4 * n]), device)).reshape([4, n, e]);
         let w = Tensor::<B, 3>::from_data(TensorData::new(flat_w, [4, n, 1]), device).cast(dtype);
         let weighted = gathered * w;
-        let parts: Vec<Tensor<B, 2>> = (0..4)
-            .map(|k| weighted.clone().narrow(0, k, 1).reshape([n, e]))
-            .collect();
+        let parts: Vec<Tensor<B, 2>> = (0..4).map(|k| weighted.clone().narrow(0, k, 1).reshape([n, e])).collect();
         let mut it = parts.into_iter();
         let first = it.next().expect("four parts");
         it.fold(first, |acc, p| acc + p)
     }
 
     /// The 2D rotary tables (HF's `rot_pos_emb`): `(cos, sin)`, each `[N, head_dim]` in f32.
-    fn rotary_tables(
-        &self,
-        grids: &[[usize; 3]],
-        device: &B::Device,
-    ) -> (Tensor<B, 2>, Tensor<B, 2>) {
+    fn rotary_tables(&self, grids: &[[usize; 3]], device: &B::Device) -> (Tensor<B, 2>, Tensor<B, 2>) {
         let hd = self.head_dim();
         let dim = hd / 2; // HF's Qwen3VLVisionRotaryEmbedding(head_dim // 2)
-        let inv_freq: Vec<f32> = (0..dim)
-            .step_by(2)
-            .map(|i| 1.0f32 / 10000f32.powf(i as f32 / dim as f32))
-            .collect();
+        let inv_freq: Vec<f32> = (0..dim).step_by(2).map(|i| 1.0f32 / 10000f32.powf(i as f32 / dim as f32)).collect();
         let q = inv_freq.len(); // hd / 4
         let mut cos = Vec::new();
         let mut sin = Vec::new();
@@ -476,10 +388,7 @@ impl<B: Backend> VisionModel<B> {
                 n += 1;
             }
         }
-        (
-            Tensor::from_data(TensorData::new(cos, [n, hd]), device),
-            Tensor::from_data(TensorData::new(sin, [n, hd]), device),
-        )
+        (Tensor::from_data(TensorData::new(cos, [n, hd]), device), Tensor::from_data(TensorData::new(sin, [n, hd]), device))
     }
 
     /// `patches`: `[N, C*T*P*P]` from the processor; `grids`: `(t, h, w)` per image in patches.
@@ -487,11 +396,7 @@ impl<B: Backend> VisionModel<B> {
         let device = patches.device();
         let lengths: Vec<usize> = grids.iter().map(|g| g[0] * g[1] * g[2]).collect();
         let n: usize = lengths.iter().sum();
-        assert_eq!(
-            patches.dims()[0],
-            n,
-            "pixel rows do not match image_grid_thw"
-        );
+        assert_eq!(patches.dims()[0], n, "pixel rows do not match image_grid_thw");
         let mut x = self.patch_embed.forward(patches);
         x = x.clone() + self.interpolated_pos_embed(grids, &device).cast(x.dtype());
         let (cos, sin) = self.rotary_tables(grids, &device);
@@ -502,10 +407,7 @@ impl<B: Backend> VisionModel<B> {
                 deepstack.push(self.deepstack_merger_list[level].forward(x.clone()));
             }
         }
-        VisionOutput {
-            embeds: self.merger.forward(x),
-            deepstack,
-        }
+        VisionOutput { embeds: self.merger.forward(x), deepstack }
     }
 }
 

@@ -14,17 +14,11 @@ pub fn weight_files(dir: &Path) -> Result<Vec<PathBuf>> {
     let index = dir.join("model.safetensors.index.json");
     if index.exists() {
         let text = std::fs::read_to_string(&index).map_err(|e| Error::io(&index, e))?;
-        let json: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Parse {
-            file: index.display().to_string(),
-            message: e.to_string(),
-        })?;
+        let json: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Parse { file: index.display().to_string(), message: e.to_string() })?;
         let map = json
             .get("weight_map")
             .and_then(|m| m.as_object())
-            .ok_or_else(|| Error::Parse {
-                file: index.display().to_string(),
-                message: "no `weight_map` object".into(),
-            })?;
+            .ok_or_else(|| Error::Parse { file: index.display().to_string(), message: "no `weight_map` object".into() })?;
         let files: BTreeSet<&str> = map.values().filter_map(|v| v.as_str()).collect();
         return Ok(files.into_iter().map(|f| dir.join(f)).collect());
     }
@@ -32,18 +26,13 @@ pub fn weight_files(dir: &Path) -> Result<Vec<PathBuf>> {
     if single.exists() {
         return Ok(vec![single]);
     }
-    Err(Error::Checkpoint {
-        file: dir.display().to_string(),
-        message: "neither model.safetensors nor model.safetensors.index.json found".into(),
-    })
+    Err(Error::Checkpoint { file: dir.display().to_string(), message: "neither model.safetensors nor model.safetensors.index.json found".into() })
 }
 
 /// Every tensor of a snapshot, shards merged (a name in two shards is an error).
 pub fn load_snapshot_tensors(dir: &Path) -> Result<TensorSource> {
     let mut files = weight_files(dir)?.into_iter();
-    let first = files
-        .next()
-        .expect("weight_files returns at least one file");
+    let first = files.next().expect("weight_files returns at least one file");
     let mut source = TensorSource::from_file(&first)?;
     for f in files {
         source.merge(TensorSource::from_file(&f)?)?;
@@ -72,9 +61,7 @@ impl Precision {
         match s {
             "f32" | "float32" => Ok(Precision::F32),
             "bf16" | "bfloat16" => Ok(Precision::Bf16),
-            other => Err(Error::Input(format!(
-                "unknown dtype `{other}` (expected f32 or bf16)"
-            ))),
+            other => Err(Error::Input(format!("unknown dtype `{other}` (expected f32 or bf16)"))),
         }
     }
 }

@@ -13,4 +13,3 @@ mod tokenizer;
 pub use config::VitBackboneConfig;
 pub use model::{VitBackbone, VitBlock};
 pub use tokenizer::ByteTokenizer;
-

@@ -41,15 +41,9 @@ impl<B: Backend> VitBlock<B> {
     pub fn forward(&self, x: Tensor<B, 3>, mask: &Tensor<B, 2, Bool>) -> Tensor<B, 3> {
         let [b, l, h] = x.dims();
         let nh = self.num_heads;
-        let qkv = self
-            .qkv
-            .forward(self.norm1.forward(x.clone()))
-            .reshape([b, l, 3, nh, h / nh])
-            .permute([2, 0, 3, 1, 4]); // [3, B, nh, L, hd]
+        let qkv = self.qkv.forward(self.norm1.forward(x.clone())).reshape([b, l, 3, nh, h / nh]).permute([2, 0, 3, 1, 4]); // [3, B, nh, L, hd]
         let pick = |i: usize| qkv.clone().narrow(0, i, 1).squeeze_dim::<4>(0);
-        let ctx = attention(pick(0), pick(1), pick(2), Some(mask), false, None)
-            .swap_dims(1, 2)
-            .reshape([b, l, h]);
+        let ctx = attention(pick(0), pick(1), pick(2), Some(mask), false, None).swap_dims(1, 2).reshape([b, l, h]);
         let x = x + self.proj.forward(ctx);
         let y = self.fc2.forward(gelu_tanh(self.fc1.forward(self.norm2.forward(x.clone()))));
         x + y
@@ -202,10 +196,7 @@ impl<B: Backend> VitBackbone<B> {
             }
         }
         let device = self.pos_embed.device();
-        Tensor::from_data(
-            TensorData::new(data, [b, self.num_cameras * self.patches(), per_patch]),
-            &device,
-        )
+        Tensor::from_data(TensorData::new(data, [b, self.num_cameras * self.patches(), per_patch]), &device)
     }
 }
 
@@ -223,10 +214,7 @@ impl<B: Backend> Backbone<B> for VitBackbone<B> {
         let b = request.examples.len();
         let cams = request.examples[0].images.len();
         if cams != self.num_cameras {
-            return Err(Error::Input(format!(
-                "vit backbone was built for {} camera(s), examples have {cams}",
-                self.num_cameras
-            )));
+            return Err(Error::Input(format!("vit backbone was built for {} camera(s), examples have {cams}", self.num_cameras)));
         }
         let tok = self.tokenizer();
         let mut ids = Vec::with_capacity(b);
@@ -234,11 +222,7 @@ impl<B: Backend> Backbone<B> for VitBackbone<B> {
             let suffix = request.prompt_suffixes.get(i).map_or("", String::as_str);
             let t = tok.encode(&format!("{}{}", ex.instruction, suffix));
             if t.len() > self.max_text_len {
-                return Err(Error::Input(format!(
-                    "example {i}: prompt has {} tokens, the backbone takes at most {}",
-                    t.len(),
-                    self.max_text_len
-                )));
+                return Err(Error::Input(format!("example {i}: prompt has {} tokens, the backbone takes at most {}", t.len(), self.max_text_len)));
             }
             ids.push(t);
         }
@@ -260,12 +244,9 @@ impl<B: Backend> Backbone<B> for VitBackbone<B> {
         let ids_t = Tensor::<B, 2, Int>::from_data(TensorData::new(flat, [b, lt]), &device);
         let pos_t = Tensor::<B, 1, Int>::from_data(TensorData::new(pos, [b * lt]), &device);
         let h = self.hidden_size();
-        let text = self.token_embed.forward(ids_t)
-            + self.text_pos_embed.val().select(0, pos_t).reshape([b, lt, h]);
-        let image = self.patch_embed.forward(self.patchify(request))
-            + self.pos_embed.val().unsqueeze_dim::<3>(0);
-        let attention_mask =
-            Tensor::<B, 2, Bool>::from_data(TensorData::new(mask, [b, li + lt]), &device);
+        let text = self.token_embed.forward(ids_t) + self.text_pos_embed.val().select(0, pos_t).reshape([b, lt, h]);
+        let image = self.patch_embed.forward(self.patchify(request)) + self.pos_embed.val().unsqueeze_dim::<3>(0);
+        let attention_mask = Tensor::<B, 2, Bool>::from_data(TensorData::new(mask, [b, li + lt]), &device);
         let mut x = Tensor::cat(vec![image, text], 1);
         let mut hidden_states = vec![x.clone()];
         for (k, block) in self.blocks.iter().enumerate() {
@@ -279,20 +260,12 @@ impl<B: Backend> Backbone<B> for VitBackbone<B> {
                 .iter()
                 .map(|t| {
                     let pad = lt - t.len();
-                    t.iter()
-                        .enumerate()
-                        .filter(|(_, v)| **v == id)
-                        .map(|(j, _)| li + pad + j)
-                        .collect()
+                    t.iter().enumerate().filter(|(_, v)| **v == id).map(|(j, _)| li + pad + j).collect()
                 })
                 .collect();
             named_positions.insert(name.clone(), per_ex);
         }
-        Ok(BackboneOutput {
-            hidden_states,
-            attention_mask,
-            named_positions,
-        })
+        Ok(BackboneOutput { hidden_states, attention_mask, named_positions })
     }
 }
 

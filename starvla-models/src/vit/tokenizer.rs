@@ -13,9 +13,7 @@ impl ByteTokenizer {
     pub const PAD: u32 = 256;
 
     pub fn new(specials: &[String]) -> Self {
-        Self {
-            specials: specials.to_vec(),
-        }
+        Self { specials: specials.to_vec() }
     }
 
     /// Total vocabulary: 256 bytes, padding and the specials.

@@ -91,8 +91,8 @@ fn load_avg() -> f64 {
 /// the same client code path (encode, send, read, decode the reply). No server can answer much
 /// faster than this on the machine.
 fn floor(n: usize) -> Vec<f64> {
-    use std::io::{Read, Write};
     use starvla_serve::ws::{self, FrameReader, Kind, Role};
+    use std::io::{Read, Write};
     let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let url = format!("ws://{}", listener.local_addr().unwrap());
     let meta = encode_value(&metadata(&StandIn::new(8, 7, &["bench"]).info));
@@ -109,7 +109,8 @@ fn floor(n: usize) -> Vec<f64> {
         let text = String::from_utf8_lossy(&head);
         let key = text.lines().find_map(|l| l.strip_prefix("Sec-WebSocket-Key: ")).expect("a websocket key").trim();
         let accept = tokio_tungstenite::tungstenite::handshake::derive_accept_key(key.as_bytes());
-        let mut out = format!("HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Accept: {accept}\r\n\r\n").into_bytes();
+        let mut out =
+            format!("HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Accept: {accept}\r\n\r\n").into_bytes();
         out.extend(ws::frame(ws::opcode::BINARY, &meta));
         s.write_all(&out).unwrap();
         let mut rd = FrameReader::new(Role::Server, 64 << 20);
@@ -190,7 +191,9 @@ fn stages(n: usize) {
     });
     let copy = median_us(n, || drop(std::hint::black_box(bytes.clone())));
     println!("stages in process ({} byte request, median of {n}):", bytes.len());
-    println!("  client encode {enc:.1} us | server decode+validate {dec:.1} us | stand-in {model:.1} us | reply encode {reply_enc:.1} us | client reply decode {reply_dec:.1} us");
+    println!(
+        "  client encode {enc:.1} us | server decode+validate {dec:.1} us | stand-in {model:.1} us | reply encode {reply_enc:.1} us | client reply decode {reply_dec:.1} us"
+    );
     println!("  for scale: one copy of the request {copy:.1} us, one masking pass (8 bytes a step) {mask:.1} us");
 }
 
@@ -216,7 +219,9 @@ fn main() {
             "--rounds" => rounds = v.parse().expect("--rounds N"),
             // Tokio worker threads of our server (the binary's --threads defaults to 2).
             "--server-threads" => threads = v.parse().expect("--server-threads N"),
-            other => panic!("unknown flag {other}; usage: serve-roundtrip-bench [--python PATH] [--requests N] [--out FILE] [--rounds R] [--server-threads N] [--rust-only]"),
+            other => panic!(
+                "unknown flag {other}; usage: serve-roundtrip-bench [--python PATH] [--requests N] [--out FILE] [--rounds R] [--server-threads N] [--rust-only]"
+            ),
         }
     }
     let cfg = ServerConfig { batch: BatchConfig { max_batch: 1, ..BatchConfig::default() }, ..ServerConfig::default() };
@@ -278,7 +283,10 @@ fn main() {
     let (f50, f99) = (percentile(&fl, 0.5), percentile(&fl, 0.99));
 
     let (r50, r99, p50, p99) = (percentile(&rust, 0.5), percentile(&rust, 0.99), percentile(&py, 0.5), percentile(&py, 0.99));
-    let host = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())).unwrap_or_default();
+    let host = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .unwrap_or_default();
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0);
     println!("round trip, 2 x 224x224x3 uint8 in, 8x7 f32 out, {n} requests, one connection ({host}, {cores} cores)");
     println!("  starvla-serve (Rust):           p50 {r50:.3} ms  p99 {r99:.3} ms");

@@ -23,7 +23,7 @@
 
 use crate::error::{Result, SimError};
 use crate::rng::NumpyRng;
-use crate::tasks::aloha::bimanual::{normalize_gripper, unnormalize_gripper, Bimanual, GRIPPER_CLOSE};
+use crate::tasks::aloha::bimanual::{Bimanual, GRIPPER_CLOSE, normalize_gripper, unnormalize_gripper};
 use crate::tasks::aloha::task::AlohaTask;
 
 /// The mocap poses `initialize_robots` sets (the gripper links at `START_ARM_POSE`).
@@ -47,10 +47,7 @@ impl Variation {
     /// arms leave the region their grasps were scripted for).
     pub fn validated(self) -> Result<Self> {
         if !self.meet_jitter.is_finite() || !(0.0..=0.05).contains(&self.meet_jitter) {
-            return Err(SimError::Input(format!(
-                "handover jitter {} m: expected a value in [0, 0.05]",
-                self.meet_jitter
-            )));
+            return Err(SimError::Input(format!("handover jitter {} m: expected a value in [0, 0.05]", self.meet_jitter)));
         }
         Ok(self)
     }

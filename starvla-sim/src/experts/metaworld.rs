@@ -28,12 +28,7 @@ fn norm3(a: V3, b: V3) -> f64 {
 
 /// `policy.move(from, to, p)` and the float32 action array.
 fn action(from: V3, to: V3, p: f64, grab: f64) -> [f32; 4] {
-    [
-        (p * (to[0] - from[0])) as f32,
-        (p * (to[1] - from[1])) as f32,
-        (p * (to[2] - from[2])) as f32,
-        grab as f32,
-    ]
+    [(p * (to[0] - from[0])) as f32, (p * (to[1] - from[1])) as f32, (p * (to[2] - from[2])) as f32, grab as f32]
 }
 
 /// `SawyerReachV3Policy`.
@@ -53,11 +48,7 @@ pub fn push(o: &Obs) -> [f32; 4] {
         goal(o)
     };
     let puck = obj(o);
-    let grab = if norm2(pos_curr, puck) > 0.02 || (pos_curr[2] - puck[2]).abs() > 0.10 {
-        0.0
-    } else {
-        0.6
-    };
+    let grab = if norm2(pos_curr, puck) > 0.02 || (pos_curr[2] - puck[2]).abs() > 0.10 { 0.0 } else { 0.6 };
     action(pos_curr, desired, 10.0, grab)
 }
 
@@ -103,11 +94,7 @@ pub fn drawer_close(o: &Obs) -> [f32; 4] {
 pub fn button_press_topdown(o: &Obs) -> [f32; 4] {
     let pos_curr = hand(o);
     let pos_button = obj(o);
-    let desired = if norm2(pos_curr, pos_button) > 0.04 {
-        add(pos_button, [0.0, 0.0, 0.1])
-    } else {
-        pos_button
-    };
+    let desired = if norm2(pos_curr, pos_button) > 0.04 { add(pos_button, [0.0, 0.0, 0.1]) } else { pos_button };
     action(pos_curr, desired, 25.0, 1.0)
 }
 
@@ -161,11 +148,7 @@ pub fn peg_insert_side(o: &Obs) -> [f32; 4] {
     } else {
         pos_hole
     };
-    let grab = if norm2(pos_curr, pos_peg) > 0.04 || (pos_curr[2] - pos_peg[2]).abs() > 0.15 {
-        -1.0
-    } else {
-        0.6
-    };
+    let grab = if norm2(pos_curr, pos_peg) > 0.04 || (pos_curr[2] - pos_peg[2]).abs() > 0.15 { -1.0 } else { 0.6 };
     action(pos_curr, desired, 25.0, grab)
 }
 
@@ -201,11 +184,7 @@ pub fn window_close(o: &Obs) -> [f32; 4] {
 pub fn reach_wall(o: &Obs) -> [f32; 4] {
     let h = hand(o);
     let g = goal(o);
-    let to = if (-0.1..=0.3).contains(&h[0]) && (0.60..=0.80).contains(&h[1]) && h[2] < 0.25 {
-        add(g, [0.0, 0.0, 1.0])
-    } else {
-        g
-    };
+    let to = if (-0.1..=0.3).contains(&h[0]) && (0.60..=0.80).contains(&h[1]) && h[2] < 0.25 { add(g, [0.0, 0.0, 1.0]) } else { g };
     action(h, to, 5.0, 0.0)
 }
 
@@ -227,11 +206,7 @@ pub fn push_wall(o: &Obs) -> [f32; 4] {
         goal(o)
     };
     let o_pos = obj(o);
-    let grab = if norm2(pos_curr, o_pos) > 0.02 || (pos_curr[2] - o_pos[2]).abs() > 0.1 {
-        0.0
-    } else {
-        0.6
-    };
+    let grab = if norm2(pos_curr, o_pos) > 0.02 || (pos_curr[2] - o_pos[2]).abs() > 0.1 { 0.0 } else { 0.6 };
     action(pos_curr, desired, 10.0, grab)
 }
 
@@ -255,11 +230,7 @@ pub fn pick_place_wall(o: &Obs) -> [f32; 4] {
         pos_goal
     };
     let puck = obj(o);
-    let grab = if norm2(pos_curr, puck) > 0.015 || (pos_curr[2] - puck[2]).abs() > 0.1 {
-        0.0
-    } else {
-        0.9
-    };
+    let grab = if norm2(pos_curr, puck) > 0.015 || (pos_curr[2] - puck[2]).abs() > 0.1 { 0.0 } else { 0.9 };
     action(pos_curr, desired, 10.0, grab)
 }
 
@@ -305,11 +276,7 @@ pub fn button_press_wall(o: &Obs) -> [f32; 4] {
 pub fn button_press_topdown_wall(o: &Obs) -> [f32; 4] {
     let pos_curr = hand(o);
     let pos_button = add(obj(o), [0.0, -0.06, 0.0]);
-    let desired = if norm2(pos_curr, pos_button) > 0.04 {
-        add(pos_button, [0.0, 0.0, 0.1])
-    } else {
-        pos_button
-    };
+    let desired = if norm2(pos_curr, pos_button) > 0.04 { add(pos_button, [0.0, 0.0, 0.1]) } else { pos_button };
     action(pos_curr, desired, 25.0, -1.0)
 }
 
@@ -318,11 +285,7 @@ pub fn door_close(o: &Obs) -> [f32; 4] {
     let pos_curr = hand(o);
     let pos_door = add(obj(o), [0.05, 0.12, 0.1]);
     let desired = if pos_curr[0] > pos_door[0] {
-        if pos_curr[2] < pos_door[2] + 0.2 {
-            [pos_curr[0], pos_curr[1], pos_door[2] + 0.25]
-        } else {
-            [pos_door[0] - 0.02, pos_door[1], pos_curr[2]]
-        }
+        if pos_curr[2] < pos_door[2] + 0.2 { [pos_curr[0], pos_curr[1], pos_door[2] + 0.25] } else { [pos_door[0] - 0.02, pos_door[1], pos_curr[2]] }
     } else if (pos_curr[2] - pos_door[2]).abs() > 0.04 {
         add(pos_door, [-0.02, 0.0, 0.0])
     } else {
@@ -336,11 +299,7 @@ pub fn door_close(o: &Obs) -> [f32; 4] {
 fn handle_press_with(o: &Obs, offset_y: f64, grab: f64) -> [f32; 4] {
     let pos_curr = hand(o);
     let pos_button = add(obj(o), [0.0, offset_y, 0.0]);
-    let desired = if norm2(pos_curr, pos_button) > 0.02 {
-        add(pos_button, [0.0, 0.0, 0.2])
-    } else {
-        add(pos_button, [0.0, 0.0, -0.5])
-    };
+    let desired = if norm2(pos_curr, pos_button) > 0.02 { add(pos_button, [0.0, 0.0, 0.2]) } else { add(pos_button, [0.0, 0.0, -0.5]) };
     action(pos_curr, desired, 25.0, grab)
 }
 
@@ -477,11 +436,7 @@ pub fn coffee_button(o: &Obs) -> [f32; 4] {
     let pos_curr = hand(o);
     let pos_button = add(obj(o), [0.0, 0.0, -0.07]);
     let xz = ((pos_curr[0] - pos_button[0]).powi(2) + (pos_curr[2] - pos_button[2]).powi(2)).sqrt();
-    let desired = if xz > 0.02 {
-        [pos_button[0], pos_curr[1], pos_button[2]]
-    } else {
-        add(pos_button, [0.0, 0.2, 0.0])
-    };
+    let desired = if xz > 0.02 { [pos_button[0], pos_curr[1], pos_button[2]] } else { add(pos_button, [0.0, 0.2, 0.0]) };
     action(pos_curr, desired, 10.0, -1.0)
 }
 
@@ -524,11 +479,7 @@ pub fn push_back(o: &Obs) -> [f32; 4] {
     } else {
         add(goal(o), [0.0, 0.0, pos_curr[2]])
     };
-    let grab = if norm2(pos_curr, pos_puck) > 0.04 || (pos_curr[2] - pos_puck[2]).abs() > 0.05 {
-        0.0
-    } else {
-        0.9
-    };
+    let grab = if norm2(pos_curr, pos_puck) > 0.04 || (pos_curr[2] - pos_puck[2]).abs() > 0.05 { 0.0 } else { 0.9 };
     action(pos_curr, desired, 10.0, grab)
 }
 
@@ -595,11 +546,7 @@ pub fn door_lock(o: &Obs) -> [f32; 4] {
     let pos_curr = hand(o);
     let pos_lock = add(obj(o), [-0.02, -0.02, 0.0]);
     let desired = if norm2(pos_curr, pos_lock) > 0.02 {
-        if pos_curr[2] < 0.25 {
-            add(pos_curr, [0.0, -0.1, 0.1])
-        } else {
-            add(pos_lock, [0.0, 0.0, 0.3])
-        }
+        if pos_curr[2] < 0.25 { add(pos_curr, [0.0, -0.1, 0.1]) } else { add(pos_lock, [0.0, 0.0, 0.3]) }
     } else if (pos_curr[2] - pos_lock[2]).abs() > 0.02 {
         pos_lock
     } else {
@@ -613,11 +560,7 @@ pub fn door_unlock(o: &Obs) -> [f32; 4] {
     let pos_curr = hand(o);
     let pos_lock = add(obj(o), [-0.04, -0.02, -0.03]);
     let desired = if norm2(pos_curr, pos_lock) > 0.02 {
-        if pos_curr[2] > 0.15 {
-            add(pos_curr, [0.0, -0.1, -0.1])
-        } else {
-            pos_lock
-        }
+        if pos_curr[2] > 0.15 { add(pos_curr, [0.0, -0.1, -0.1]) } else { pos_lock }
     } else {
         add(pos_lock, [0.1, 0.0, 0.01])
     };
@@ -638,11 +581,7 @@ pub fn hand_insert(o: &Obs) -> [f32; 4] {
     } else {
         goal_pos
     };
-    let grab = if norm2(hand_pos, obj_pos) > 0.02 || (hand_pos[2] - obj_pos[2]).abs() > 0.1 {
-        0.0
-    } else {
-        0.65
-    };
+    let grab = if norm2(hand_pos, obj_pos) > 0.02 || (hand_pos[2] - obj_pos[2]).abs() > 0.1 { 0.0 } else { 0.65 };
     action(hand_pos, desired, 10.0, grab)
 }
 
@@ -781,11 +720,7 @@ pub fn bin_picking(o: &Obs) -> [f32; 4] {
     } else if (pos_curr[2] - pos_cube[2]).abs() > 0.01 {
         pos_cube
     } else if norm2(pos_curr, pos_bin) > 0.02 {
-        if pos_curr[2] < 0.15 {
-            add(pos_curr, [0.0, 0.0, 0.1])
-        } else {
-            [pos_bin[0], pos_bin[1], 0.18]
-        }
+        if pos_curr[2] < 0.15 { add(pos_curr, [0.0, 0.0, 0.1]) } else { [pos_bin[0], pos_bin[1], 0.18] }
     } else {
         pos_bin
     };
@@ -797,11 +732,8 @@ pub fn bin_picking(o: &Obs) -> [f32; 4] {
 /// end to the thermos, then carry both to the goal. The two differ in offsets and gain.
 fn stick(o: &Obs, push: bool) -> [f32; 4] {
     let hand_pos = hand(o);
-    let (stick_off, thermos_off, goal_off, p) = if push {
-        ([0.015, 0.0, 0.03], [0.0; 3], [0.0, 0.0, 0.132], 10.0)
-    } else {
-        ([-0.015, 0.0, 0.03], [-0.015, 0.0, 0.03], [-0.05, 0.0, 0.0], 25.0)
-    };
+    let (stick_off, thermos_off, goal_off, p) =
+        if push { ([0.015, 0.0, 0.03], [0.0; 3], [0.0, 0.0, 0.132], 10.0) } else { ([-0.015, 0.0, 0.03], [-0.015, 0.0, 0.03], [-0.05, 0.0, 0.0], 25.0) };
     let stick_pos = add(obj(o), stick_off);
     let raw_thermos = [o[11], o[12], o[13]];
     let thermos_pos = if push { raw_thermos } else { add(raw_thermos, thermos_off) };

@@ -66,10 +66,7 @@ pub trait Env {
         if meters == 0.0 {
             return Ok(());
         }
-        Err(crate::error::SimError::Input(format!(
-            "{}: its expert has no handover to jitter (--handover-jitter is for the ALOHA tasks)",
-            self.info().name
-        )))
+        Err(crate::error::SimError::Input(format!("{}: its expert has no handover to jitter (--handover-jitter is for the ALOHA tasks)", self.info().name)))
     }
     /// Turns a raw render of `info().camera` into the policy's image (e.g. LeRobot's 180 degree
     /// flip of MetaWorld's `corner2`).
@@ -107,8 +104,5 @@ pub fn make(name: &str) -> Result<Box<dyn Env>> {
     if metaworld::TASKS.iter().any(|t| t.name == bare) {
         return Ok(Box::new(metaworld::SawyerEnv::new(bare)?));
     }
-    Err(SimError::UnknownTask {
-        name: name.to_string(),
-        known: list().iter().map(|(_, n, _)| *n).collect::<Vec<_>>().join(", "),
-    })
+    Err(SimError::UnknownTask { name: name.to_string(), known: list().iter().map(|(_, n, _)| *n).collect::<Vec<_>>().join(", ") })
 }

@@ -39,9 +39,7 @@ fn memory_sampler(on: Arc<AtomicBool>, stop: Arc<AtomicBool>, peak: Arc<AtomicU6
     std::thread::spawn(move || {
         while !stop.load(Ordering::Relaxed) {
             if on.load(Ordering::Relaxed)
-                && let Ok(out) = std::process::Command::new("nvidia-smi")
-                    .args(["--query-gpu=memory.used", "--format=csv,noheader,nounits", "--id=0"])
-                    .output()
+                && let Ok(out) = std::process::Command::new("nvidia-smi").args(["--query-gpu=memory.used", "--format=csv,noheader,nounits", "--id=0"]).output()
                 && let Ok(mib) = String::from_utf8_lossy(&out.stdout).trim().parse::<u64>()
             {
                 peak.fetch_max(mib, Ordering::Relaxed);
@@ -70,7 +68,14 @@ fn batch(cfg: &Qwen3VlConfig) -> MultimodalBatch {
     let special = [vs, ve, pad];
     let ids: Vec<u32> = ids
         .into_iter()
-        .map(|t| if special.contains(&t) || t < vocab { t } else { let f = t % vocab; if special.contains(&f) { 0 } else { f } })
+        .map(|t| {
+            if special.contains(&t) || t < vocab {
+                t
+            } else {
+                let f = t % vocab;
+                if special.contains(&f) { 0 } else { f }
+            }
+        })
         .collect();
     let row = 3 * cfg.vision_config.temporal_patch_size * patch * patch;
     let mut seed = 1u64;
@@ -78,9 +83,7 @@ fn batch(cfg: &Qwen3VlConfig) -> MultimodalBatch {
         seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((seed >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
     };
-    let images = (0..2)
-        .map(|_| ProcessedImage { patches: (0..side * side * row).map(|_| rnd()).collect(), grid_thw: [1, side, side] })
-        .collect();
+    let images = (0..2).map(|_| ProcessedImage { patches: (0..side * side * row).map(|_| rnd()).collect(), grid_thw: [1, side, side] }).collect();
     let l = ids.len();
     MultimodalBatch { input_ids: vec![ids], attention_mask: vec![vec![true; l]], images }
 }

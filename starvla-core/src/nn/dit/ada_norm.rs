@@ -24,10 +24,7 @@ impl AdaLayerNormConfig {
     pub fn init<B: Backend>(&self, device: &B::Device) -> AdaLayerNorm<B> {
         AdaLayerNorm {
             linear: LinearConfig::new(self.embedding_dim, 2 * self.embedding_dim).init(device),
-            norm: LayerNormConfig::new(self.embedding_dim)
-                .with_eps(self.norm_eps)
-                .with_affine(self.norm_elementwise_affine)
-                .init(device),
+            norm: LayerNormConfig::new(self.embedding_dim).with_eps(self.norm_eps).with_affine(self.norm_elementwise_affine).init(device),
         }
     }
 }

@@ -59,12 +59,7 @@ pub struct DitAttention<B: Backend> {
 impl<B: Backend> DitAttention<B> {
     /// `x`: `[B, T, Dq]`; `encoder`: `[B, S, Dc]` (cross) or `None` (self);
     /// `encoder_mask`: `[B, S]`, `true` at real tokens -> `[B, T, Dq]`.
-    pub fn forward(
-        &self,
-        x: Tensor<B, 3>,
-        encoder: Option<&Tensor<B, 3>>,
-        encoder_mask: Option<&Tensor<B, 2, Bool>>,
-    ) -> Tensor<B, 3> {
+    pub fn forward(&self, x: Tensor<B, 3>, encoder: Option<&Tensor<B, 3>>, encoder_mask: Option<&Tensor<B, 2, Bool>>) -> Tensor<B, 3> {
         let kv = self.project_kv(encoder.unwrap_or(&x));
         self.forward_kv(x, &kv, encoder_mask)
     }
@@ -81,19 +76,12 @@ impl<B: Backend> DitAttention<B> {
     }
 
     /// Attention of `x` `[B, T, Dq]` over given keys and values ([`Self::project_kv`]).
-    pub fn forward_kv(
-        &self,
-        x: Tensor<B, 3>,
-        kv: &(Tensor<B, 4>, Tensor<B, 4>),
-        encoder_mask: Option<&Tensor<B, 2, Bool>>,
-    ) -> Tensor<B, 3> {
+    pub fn forward_kv(&self, x: Tensor<B, 3>, kv: &(Tensor<B, 4>, Tensor<B, 4>), encoder_mask: Option<&Tensor<B, 2, Bool>>) -> Tensor<B, 3> {
         let [b, t, _] = x.dims();
         let q = self.to_q.forward(x);
         let inner = q.dims()[2];
         let q = q.reshape([b, t, self.heads, inner / self.heads]).swap_dims(1, 2);
-        let ctx = attention(q, kv.0.clone(), kv.1.clone(), encoder_mask, false, None)
-            .swap_dims(1, 2)
-            .reshape([b, t, inner]);
+        let ctx = attention(q, kv.0.clone(), kv.1.clone(), encoder_mask, false, None).swap_dims(1, 2).reshape([b, t, inner]);
         self.dropout.forward(self.to_out[0].forward(ctx))
     }
 }

@@ -48,14 +48,8 @@ impl DitBlockConfig {
                 .with_bias(self.attention_bias)
                 .with_dropout(self.dropout)
                 .init(device),
-            norm3: LayerNormConfig::new(self.dim)
-                .with_eps(self.norm_eps)
-                .with_affine(self.norm_elementwise_affine)
-                .init(device),
-            ff: FeedForwardConfig::new(self.dim)
-                .with_dropout(self.dropout)
-                .with_final_dropout(self.final_dropout)
-                .init(device),
+            norm3: LayerNormConfig::new(self.dim).with_eps(self.norm_eps).with_affine(self.norm_elementwise_affine).init(device),
+            ff: FeedForwardConfig::new(self.dim).with_dropout(self.dropout).with_final_dropout(self.final_dropout).init(device),
             final_dropout: self.final_dropout.then(|| DropoutConfig::new(self.dropout).init()),
             cross_attention: self.cross_attention,
         }
@@ -81,13 +75,7 @@ impl<B: Backend> DitBlock<B> {
 
     /// `x`: `[B, T, D]`, `temb`: `[B, D]`; `encoder` `[B, S, Dc]` and its mask `[B, S]` (true = real)
     /// for a cross-attention block, `None` for a self-attention block -> `[B, T, D]`.
-    pub fn forward(
-        &self,
-        x: Tensor<B, 3>,
-        temb: Tensor<B, 2>,
-        encoder: Option<&Tensor<B, 3>>,
-        encoder_mask: Option<&Tensor<B, 2, Bool>>,
-    ) -> Tensor<B, 3> {
+    pub fn forward(&self, x: Tensor<B, 3>, temb: Tensor<B, 2>, encoder: Option<&Tensor<B, 3>>, encoder_mask: Option<&Tensor<B, 2, Bool>>) -> Tensor<B, 3> {
         let h = self.norm1.forward(x.clone(), temb);
         let attn = self.attn1.forward(h, encoder, encoder_mask);
         self.finish(attn, x)

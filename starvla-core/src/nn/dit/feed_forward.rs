@@ -27,9 +27,7 @@ impl FeedForwardConfig {
     pub fn init<B: Backend>(&self, device: &B::Device) -> FeedForward<B> {
         let inner = self.inner_dim.unwrap_or(4 * self.dim);
         let mut net = vec![
-            FeedForwardLayer::Gelu(GeluProj {
-                proj: LinearConfig::new(self.dim, inner).with_bias(self.bias).init(device),
-            }),
+            FeedForwardLayer::Gelu(GeluProj { proj: LinearConfig::new(self.dim, inner).with_bias(self.bias).init(device) }),
             FeedForwardLayer::Dropout(DropoutConfig::new(self.dropout).init()),
             FeedForwardLayer::Linear(LinearConfig::new(inner, self.dim).with_bias(self.bias).init(device)),
         ];

@@ -67,9 +67,7 @@ impl DitConfig {
             })
             .collect();
         Dit {
-            timestep_encoder: TimestepEncoder {
-                timestep_embedder: TimestepEmbeddingConfig::new(TimestepEncoder::<B>::CHANNELS, inner).init(device),
-            },
+            timestep_encoder: TimestepEncoder { timestep_embedder: TimestepEmbeddingConfig::new(TimestepEncoder::<B>::CHANNELS, inner).init(device) },
             transformer_blocks: blocks,
             norm_out: LayerNormConfig::new(inner).with_eps(1e-6).with_affine(false).init(device),
             proj_out_1: LinearConfig::new(inner, 2 * inner).init(device),
@@ -160,11 +158,7 @@ impl<B: Backend> Dit<B> {
         if let DitEncoder::Layerwise(layers) = encoder
             && layers.len() != self.transformer_blocks.len()
         {
-            return Err(Error::Input(format!(
-                "layer-wise DiT has {} blocks but was given {} encoder layers",
-                self.transformer_blocks.len(),
-                layers.len()
-            )));
+            return Err(Error::Input(format!("layer-wise DiT has {} blocks but was given {} encoder layers", self.transformer_blocks.len(), layers.len())));
         }
         let blocks = self.transformer_blocks.iter().enumerate().map(|(idx, block)| {
             block.is_cross().then(|| {
@@ -188,11 +182,7 @@ impl<B: Backend> Dit<B> {
         pre_output: bool,
     ) -> Result<Tensor<B, 3>> {
         if kv.blocks.len() != self.transformer_blocks.len() {
-            return Err(Error::Input(format!(
-                "encoder keys and values for {} blocks, the DiT has {}",
-                kv.blocks.len(),
-                self.transformer_blocks.len()
-            )));
+            return Err(Error::Input(format!("encoder keys and values for {} blocks, the DiT has {}", kv.blocks.len(), self.transformer_blocks.len())));
         }
         let temb = self.timestep_encoder.forward(timestep);
         let mut h = hidden;

@@ -5,12 +5,7 @@
 /// Orthonormal DCT-II of each column of the row-major `[t, d]` matrix `x`:
 /// `X[k] = s_k * sum_n x[n] cos(pi (n + 1/2) k / t)`, `s_0 = sqrt(1/t)`, `s_k = sqrt(2/t)`.
 pub fn dct_ortho(x: &[f64], t: usize, d: usize) -> Vec<f64> {
-    assert_eq!(
-        x.len(),
-        t * d,
-        "dct_ortho: {} values for [{t}, {d}]",
-        x.len()
-    );
+    assert_eq!(x.len(), t * d, "dct_ortho: {} values for [{t}, {d}]", x.len());
     let basis = basis(t);
     let mut out = vec![0.0; t * d];
     for k in 0..t {
@@ -26,12 +21,7 @@ pub fn dct_ortho(x: &[f64], t: usize, d: usize) -> Vec<f64> {
 
 /// The inverse of [`dct_ortho`] (orthonormal DCT-III): `x[n] = sum_k s_k X[k] cos(pi (n + 1/2) k / t)`.
 pub fn idct_ortho(coeffs: &[f64], t: usize, d: usize) -> Vec<f64> {
-    assert_eq!(
-        coeffs.len(),
-        t * d,
-        "idct_ortho: {} values for [{t}, {d}]",
-        coeffs.len()
-    );
+    assert_eq!(coeffs.len(), t * d, "idct_ortho: {} values for [{t}, {d}]", coeffs.len());
     let basis = basis(t);
     let mut out = vec![0.0; t * d];
     for n in 0..t {
@@ -49,14 +39,9 @@ pub fn idct_ortho(coeffs: &[f64], t: usize, d: usize) -> Vec<f64> {
 fn basis(t: usize) -> Vec<f64> {
     let mut m = vec![0.0; t * t];
     for k in 0..t {
-        let s = if k == 0 {
-            (1.0 / t as f64).sqrt()
-        } else {
-            (2.0 / t as f64).sqrt()
-        };
+        let s = if k == 0 { (1.0 / t as f64).sqrt() } else { (2.0 / t as f64).sqrt() };
         for n in 0..t {
-            m[k * t + n] =
-                s * (std::f64::consts::PI * (n as f64 + 0.5) * k as f64 / t as f64).cos();
+            m[k * t + n] = s * (std::f64::consts::PI * (n as f64 + 0.5) * k as f64 / t as f64).cos();
         }
     }
     m

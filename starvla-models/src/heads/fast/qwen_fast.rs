@@ -44,18 +44,10 @@ pub struct QwenFast<B: Backend> {
 
 impl<B: Backend> QwenFast<B> {
     /// Extends the backbone's vocabulary with the 2048 action tokens.
-    pub fn new(
-        backbone: QwenBackbone<B>,
-        action_horizon: usize,
-        action_dim: usize,
-    ) -> Result<Self> {
+    pub fn new(backbone: QwenBackbone<B>, action_horizon: usize, action_dim: usize) -> Result<Self> {
         let names: Vec<String> = (0..ACTION_TOKEN_COUNT).map(action_token).collect();
         let (backbone, base) = backbone.add_tokens(&names)?;
-        let end_token = backbone.tokenizer.im_end_id.ok_or_else(|| {
-            Error::Input(format!(
-                "QwenFast: the tokenizer has no `{IM_END}` to end answers with"
-            ))
-        })?;
+        let end_token = backbone.tokenizer.im_end_id.ok_or_else(|| Error::Input(format!("QwenFast: the tokenizer has no `{IM_END}` to end answers with")))?;
         Ok(Self {
             qwen_vl_interface: backbone,
             action_tokenizer: None,
@@ -76,10 +68,7 @@ impl<B: Backend> QwenFast<B> {
             )));
         }
         if tok.bpe_vocab_size() > ACTION_TOKEN_COUNT {
-            return Err(Error::Input(format!(
-                "FAST tokenizer has {} BPE tokens, the LLM has {ACTION_TOKEN_COUNT} action tokens",
-                tok.bpe_vocab_size()
-            )));
+            return Err(Error::Input(format!("FAST tokenizer has {} BPE tokens, the LLM has {ACTION_TOKEN_COUNT} action tokens", tok.bpe_vocab_size())));
         }
         self.action_tokenizer = Some(tok);
         Ok(self)
@@ -88,11 +77,7 @@ impl<B: Backend> QwenFast<B> {
     /// Fits the BPE (scale 10, vocabulary 2048, as StarVLA's pretrained FAST) on training chunks
     /// of the examples' normalised actions, prepared as training prepares them.
     pub fn fit_action_tokenizer(self, examples: &[Example]) -> Result<Self> {
-        let chunks = examples
-            .iter()
-            .enumerate()
-            .map(|(i, ex)| self.target_chunk(i, ex))
-            .collect::<Result<Vec<_>>>()?;
+        let chunks = examples.iter().enumerate().map(|(i, ex)| self.target_chunk(i, ex)).collect::<Result<Vec<_>>>()?;
         let tok = FastTokenizer::fit(&chunks, 10.0, ACTION_TOKEN_COUNT)?;
         self.with_action_tokenizer(tok)
     }
@@ -139,22 +124,14 @@ impl<B: Backend> QwenFast<B> {
 
     /// The LLM ids of a chunk's action answer.
     pub fn action_ids(&self, chunk: &Matrix) -> Result<Vec<u32>> {
-        Ok(self
-            .tokenizer()?
-            .encode(chunk)?
-            .into_iter()
-            .map(|k| self.action_token_base + k)
-            .collect())
+        Ok(self.tokenizer()?.encode(chunk)?.into_iter().map(|k| self.action_token_base + k).collect())
     }
 
     /// LLM answer ids (action tokens, maybe the end token) -> the chunk, or the reason it is
     /// malformed.
     pub fn decode_answer(&self, ids: &[u32]) -> Result<Matrix> {
         let tok = self.tokenizer()?;
-        let end = ids
-            .iter()
-            .position(|&t| t == self.end_token)
-            .unwrap_or(ids.len());
+        let end = ids.iter().position(|&t| t == self.end_token).unwrap_or(ids.len());
         let range = self.action_token_base..self.action_token_base + tok.bpe_vocab_size() as u32;
         let bpe = ids[..end]
             .iter()
@@ -162,10 +139,7 @@ impl<B: Backend> QwenFast<B> {
                 if range.contains(&t) {
                     Ok(t - self.action_token_base)
                 } else {
-                    Err(Error::Input(format!(
-                        "FAST decode: token {t} is not an action token (ids {}..{})",
-                        range.start, range.end
-                    )))
+                    Err(Error::Input(format!("FAST decode: token {t} is not an action token (ids {}..{})", range.start, range.end)))
                 }
             })
             .collect::<Result<Vec<_>>>()?;
@@ -181,10 +155,7 @@ impl<B: Backend> QwenFast<B> {
             .map(|(i, (images, prompt))| {
                 let mut segments = vec![(prompt, false)];
                 if let Some(answers) = answers {
-                    let actions: String = answers[i]
-                        .iter()
-                        .map(|&id| action_token((id - self.action_token_base) as usize))
-                        .collect();
+                    let actions: String = answers[i].iter().map(|&id| action_token((id - self.action_token_base) as usize)).collect();
                     segments.push((format!("{actions}{IM_END}\n"), true));
                 }
                 ChatSample { images, segments }
@@ -198,9 +169,7 @@ impl<B: Backend> QwenFast<B> {
         let bb = &self.qwen_vl_interface;
         let chats = self.chats(examples, None)?;
         let (batch, _) = bb.tokenize_chats(&chats)?;
-        let mut allowed: Vec<u32> = (0..tok.bpe_vocab_size() as u32)
-            .map(|k| self.action_token_base + k)
-            .collect();
+        let mut allowed: Vec<u32> = (0..tok.bpe_vocab_size() as u32).map(|k| self.action_token_base + k).collect();
         allowed.push(self.end_token);
         let options = GenerateOptions {
             // Every BPE token decodes to at least one coefficient.
@@ -231,19 +200,12 @@ impl<B: Backend> Framework<B> for QwenFast<B> {
 
     fn forward(&self, examples: &[Example]) -> Result<Losses<B>> {
         validate_batch(examples)?;
-        let answers = examples
-            .iter()
-            .enumerate()
-            .map(|(i, ex)| self.action_ids(&self.target_chunk(i, ex)?))
-            .collect::<Result<Vec<_>>>()?;
+        let answers = examples.iter().enumerate().map(|(i, ex)| self.action_ids(&self.target_chunk(i, ex)?)).collect::<Result<Vec<_>>>()?;
         let bb = &self.qwen_vl_interface;
         let (batch, labels) = bb.tokenize_chats(&self.chats(examples, Some(&answers))?)?;
         let out = bb.model.forward(&bb.config, &batch, false, None)?;
         let last = out.hidden_states.last().expect("final hidden").clone();
-        Ok(Losses::action(causal_lm_loss(
-            bb.model.logits(last),
-            &labels,
-        )?))
+        Ok(Losses::action(causal_lm_loss(bb.model.logits(last), &labels)?))
     }
 
     fn predict_action(&self, examples: &[Example]) -> Result<Tensor<B, 3>> {
@@ -252,30 +214,15 @@ impl<B: Backend> Framework<B> for QwenFast<B> {
         let (t, d) = (self.action_horizon, self.action_dim);
         let mut data = Vec::with_capacity(examples.len() * t * d);
         for (i, (ids, ex)) in answers.iter().zip(examples).enumerate() {
-            let chunk = self
-                .decode_answer(ids)
-                .map_err(|e| Error::Input(format!("example {i}: {e}")))?;
+            let chunk = self.decode_answer(ids).map_err(|e| Error::Input(format!("example {i}: {e}")))?;
             for r in 0..t {
                 for (c, &v) in chunk.row(r).iter().enumerate() {
-                    let real = ex
-                        .action_mask
-                        .as_ref()
-                        .is_none_or(|m| m.get(c).copied().unwrap_or(false));
+                    let real = ex.action_mask.as_ref().is_none_or(|m| m.get(c).copied().unwrap_or(false));
                     data.push(if real { v } else { 0.0 });
                 }
             }
         }
-        let device = self
-            .qwen_vl_interface
-            .model
-            .model
-            .language_model
-            .embed_tokens
-            .weight
-            .device();
-        Ok(Tensor::from_data(
-            TensorData::new(data, [examples.len(), t, d]),
-            &device,
-        ))
+        let device = self.qwen_vl_interface.model.model.language_model.embed_tokens.weight.device();
+        Ok(Tensor::from_data(TensorData::new(data, [examples.len(), t, d]), &device))
     }
 }

@@ -58,10 +58,7 @@ impl std::fmt::Debug for FastTokenizer {
 /// Rounded, scaled DCT coefficients of a chunk, row-major `[T, D]` (`np.around`: half to even).
 fn quantised_dct(chunk: &Matrix, scale: f64) -> Vec<i64> {
     let x: Vec<f64> = chunk.as_slice().iter().map(|&v| v as f64).collect();
-    dct_ortho(&x, chunk.rows(), chunk.cols())
-        .into_iter()
-        .map(|c| (c * scale).round_ties_even() as i64)
-        .collect()
+    dct_ortho(&x, chunk.rows(), chunk.cols()).into_iter().map(|c| (c * scale).round_ties_even() as i64).collect()
 }
 
 fn to_chars(coeffs: &[i64], min_token: i64) -> Result<String> {
@@ -69,11 +66,7 @@ fn to_chars(coeffs: &[i64], min_token: i64) -> Result<String> {
         .iter()
         .map(|&c| {
             let v = (c - min_token).max(0) as u32;
-            char::from_u32(v).ok_or_else(|| {
-                Error::Input(format!(
-                    "FAST encode: coefficient {c} maps to {v}, which is not a character"
-                ))
-            })
+            char::from_u32(v).ok_or_else(|| Error::Input(format!("FAST encode: coefficient {c} maps to {v}, which is not a character")))
         })
         .collect()
 }
@@ -89,43 +82,26 @@ fn byte_level_bpe() -> Tokenizer {
 
 fn read_json(path: &Path) -> Result<Value> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    serde_json::from_str(&text).map_err(|e| Error::Parse {
-        file: path.display().to_string(),
-        message: e.to_string(),
-    })
+    serde_json::from_str(&text).map_err(|e| Error::Parse { file: path.display().to_string(), message: e.to_string() })
 }
 
 impl FastTokenizer {
     /// Fits the BPE on training chunks (all `[time_horizon, action_dim]`), as
     /// `UniversalActionProcessor.fit(chunks, scale, vocab_size)`.
     pub fn fit(chunks: &[Matrix], scale: f64, vocab_size: usize) -> Result<Self> {
-        let first = chunks
-            .first()
-            .ok_or_else(|| Error::Input("FAST fit: no action chunks".into()))?;
+        let first = chunks.first().ok_or_else(|| Error::Input("FAST fit: no action chunks".into()))?;
         let (t, d) = (first.rows(), first.cols());
         if let Some((i, c)) = chunks.iter().enumerate().find(|(_, c)| c.shape() != [t, d]) {
-            return Err(Error::Input(format!(
-                "FAST fit: chunk {i} is {:?}, chunk 0 is [{t}, {d}]",
-                c.shape()
-            )));
+            return Err(Error::Input(format!("FAST fit: chunk {i} is {:?}, chunk 0 is [{t}, {d}]", c.shape())));
         }
         let coeffs: Vec<Vec<i64>> = chunks.iter().map(|c| quantised_dct(c, scale)).collect();
         let all = coeffs.iter().flatten();
-        let (min_token, max_token) =
-            all.fold((i64::MAX, i64::MIN), |(lo, hi), &c| (lo.min(c), hi.max(c)));
+        let (min_token, max_token) = all.fold((i64::MAX, i64::MIN), |(lo, hi), &c| (lo.min(c), hi.max(c)));
         if (max_token - min_token) as usize > vocab_size {
-            return Err(Error::Input(format!(
-                "FAST fit: vocab size {vocab_size} is too small for the range of tokens {}",
-                max_token - min_token
-            )));
+            return Err(Error::Input(format!("FAST fit: vocab size {vocab_size} is too small for the range of tokens {}", max_token - min_token)));
         }
-        let strings = coeffs
-            .iter()
-            .map(|c| to_chars(c, min_token))
-            .collect::<Result<Vec<_>>>()?;
-        let alphabet: HashSet<char> = (0..=(max_token - min_token) as u32)
-            .filter_map(char::from_u32)
-            .collect();
+        let strings = coeffs.iter().map(|c| to_chars(c, min_token)).collect::<Result<Vec<_>>>()?;
+        let alphabet: HashSet<char> = (0..=(max_token - min_token) as u32).filter_map(char::from_u32).collect();
         let trainer = BpeTrainerBuilder::new()
             .vocab_size(vocab_size)
             .min_frequency(2)
@@ -135,19 +111,8 @@ impl FastTokenizer {
             .max_token_length(Some(10000))
             .build();
         let mut bpe = byte_level_bpe();
-        bpe.train(
-            &mut TrainerWrapper::BpeTrainer(trainer),
-            strings.into_iter(),
-        )
-        .map_err(|e| Error::Input(format!("FAST fit: BPE training failed: {e}")))?;
-        Ok(Self {
-            bpe,
-            scale,
-            vocab_size,
-            min_token,
-            time_horizon: t,
-            action_dim: d,
-        })
+        bpe.train(&mut TrainerWrapper::BpeTrainer(trainer), strings.into_iter()).map_err(|e| Error::Input(format!("FAST fit: BPE training failed: {e}")))?;
+        Ok(Self { bpe, scale, vocab_size, min_token, time_horizon: t, action_dim: d })
     }
 
     /// Loads a FAST processor directory. `time_horizon`/`action_dim` missing (or null) in
@@ -155,25 +120,17 @@ impl FastTokenizer {
     pub fn from_dir(dir: &Path, time_horizon: usize, action_dim: usize) -> Result<Self> {
         let cfg_path = dir.join("processor_config.json");
         if !cfg_path.exists() {
-            return Err(Error::Input(format!(
-                "FAST tokenizer directory `{}` has no processor_config.json",
-                dir.display()
-            )));
+            return Err(Error::Input(format!("FAST tokenizer directory `{}` has no processor_config.json", dir.display())));
         }
         let v = read_json(&cfg_path)?;
         let origin = cfg_path.display().to_string();
         let num = |key: &str| -> Result<Option<f64>> {
             match v.get(key) {
                 None | Some(Value::Null) => Ok(None),
-                Some(x) => x
-                    .as_f64()
-                    .map(Some)
-                    .ok_or_else(|| Error::config(&origin, key, "must be a number")),
+                Some(x) => x.as_f64().map(Some).ok_or_else(|| Error::config(&origin, key, "must be a number")),
             }
         };
-        let need = |key: &str| -> Result<f64> {
-            num(key)?.ok_or_else(|| Error::config(&origin, key, "is missing"))
-        };
+        let need = |key: &str| -> Result<f64> { num(key)?.ok_or_else(|| Error::config(&origin, key, "is missing")) };
         let scale = need("scale")?;
         let vocab_size = need("vocab_size")? as usize;
         let min_token = need("min_token")?;
@@ -188,30 +145,12 @@ impl FastTokenizer {
                 return Err(Error::config(&origin, key, format!("is {x}, the model's is {slot}")));
             }
         }
-        let tok_path = [
-            dir.join("tokenizer.json"),
-            dir.join("bpe_tokenizer").join("tokenizer.json"),
-        ]
-        .into_iter()
-        .find(|p| p.exists())
-        .ok_or_else(|| {
-            Error::Input(format!(
-                "FAST tokenizer directory `{}` has no tokenizer.json",
-                dir.display()
-            ))
-        })?;
-        let bpe = Tokenizer::from_file(&tok_path).map_err(|e| Error::Parse {
-            file: tok_path.display().to_string(),
-            message: e.to_string(),
-        })?;
-        Ok(Self {
-            bpe,
-            scale,
-            vocab_size,
-            min_token: min_token as i64,
-            time_horizon: dims[0],
-            action_dim: dims[1],
-        })
+        let tok_path = [dir.join("tokenizer.json"), dir.join("bpe_tokenizer").join("tokenizer.json")]
+            .into_iter()
+            .find(|p| p.exists())
+            .ok_or_else(|| Error::Input(format!("FAST tokenizer directory `{}` has no tokenizer.json", dir.display())))?;
+        let bpe = Tokenizer::from_file(&tok_path).map_err(|e| Error::Parse { file: tok_path.display().to_string(), message: e.to_string() })?;
+        Ok(Self { bpe, scale, vocab_size, min_token: min_token as i64, time_horizon: dims[0], action_dim: dims[1] })
     }
 
     /// Writes the hub layout: `processor_config.json` + `tokenizer.json`.
@@ -226,12 +165,9 @@ impl FastTokenizer {
             "vocab_size": self.vocab_size,
         });
         let p = dir.join("processor_config.json");
-        std::fs::write(&p, serde_json::to_string_pretty(&cfg).expect("json"))
-            .map_err(|e| Error::io(&p, e))?;
+        std::fs::write(&p, serde_json::to_string_pretty(&cfg).expect("json")).map_err(|e| Error::io(&p, e))?;
         let t = dir.join("tokenizer.json");
-        self.bpe
-            .save(&t, true)
-            .map_err(|e| Error::Input(format!("{}: {e}", t.display())))
+        self.bpe.save(&t, true).map_err(|e| Error::Input(format!("{}: {e}", t.display())))
     }
 
     /// Size of the BPE vocabulary (ids `0..n`).
@@ -242,18 +178,10 @@ impl FastTokenizer {
     /// BPE ids of one chunk `[time_horizon, action_dim]`.
     pub fn encode(&self, chunk: &Matrix) -> Result<Vec<u32>> {
         if chunk.shape() != [self.time_horizon, self.action_dim] {
-            return Err(Error::Input(format!(
-                "FAST encode: chunk is {:?}, the tokenizer takes [{}, {}]",
-                chunk.shape(),
-                self.time_horizon,
-                self.action_dim
-            )));
+            return Err(Error::Input(format!("FAST encode: chunk is {:?}, the tokenizer takes [{}, {}]", chunk.shape(), self.time_horizon, self.action_dim)));
         }
         let s = to_chars(&quantised_dct(chunk, self.scale), self.min_token)?;
-        let enc = self
-            .bpe
-            .encode(s, true)
-            .map_err(|e| Error::Input(format!("FAST encode: {e}")))?;
+        let enc = self.bpe.encode(s, true).map_err(|e| Error::Input(format!("FAST encode: {e}")))?;
         Ok(enc.get_ids().to_vec())
     }
 
@@ -262,23 +190,13 @@ impl FastTokenizer {
     pub fn decode(&self, ids: &[u32]) -> Result<Matrix> {
         let n = self.bpe_vocab_size();
         if let Some(bad) = ids.iter().find(|&&i| i as usize >= n) {
-            return Err(Error::Input(format!(
-                "FAST decode: token {bad} is outside the BPE vocabulary of {n}"
-            )));
+            return Err(Error::Input(format!("FAST decode: token {bad} is outside the BPE vocabulary of {n}")));
         }
-        let text = self
-            .bpe
-            .decode(ids, false)
-            .map_err(|e| Error::Input(format!("FAST decode: {e}")))?;
+        let text = self.bpe.decode(ids, false).map_err(|e| Error::Input(format!("FAST decode: {e}")))?;
         if text.contains(char::REPLACEMENT_CHARACTER) {
-            return Err(Error::Input(
-                "FAST decode: the tokens' bytes are not valid UTF-8 (a coefficient was cut in half)".into(),
-            ));
+            return Err(Error::Input("FAST decode: the tokens' bytes are not valid UTF-8 (a coefficient was cut in half)".into()));
         }
-        let coeffs: Vec<f64> = text
-            .chars()
-            .map(|c| (c as i64 + self.min_token) as f64 / self.scale)
-            .collect();
+        let coeffs: Vec<f64> = text.chars().map(|c| (c as i64 + self.min_token) as f64 / self.scale).collect();
         let (t, d) = (self.time_horizon, self.action_dim);
         if coeffs.len() != t * d {
             return Err(Error::Input(format!(

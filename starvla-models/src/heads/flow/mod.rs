@@ -170,12 +170,8 @@ impl FlowMatchingHeadConfig {
             state_encoder: self.state_dim.map(|s| MlpConfig::new(s, self.hidden_size, w).init(device)),
             action_encoder: ActionEncoderConfig::new(self.action_dim, w).init(device),
             action_decoder: MlpConfig::new(decoder_in, self.hidden_size, self.action_dim).init(device),
-            future_tokens: EmbeddingConfig::new(self.num_target_vision_tokens, w)
-                .with_initializer(normal.clone())
-                .init(device),
-            position_embedding: self
-                .add_pos_embed
-                .then(|| EmbeddingConfig::new(self.max_seq_len, w).with_initializer(normal).init(device)),
+            future_tokens: EmbeddingConfig::new(self.num_target_vision_tokens, w).with_initializer(normal.clone()).init(device),
+            position_embedding: self.add_pos_embed.then(|| EmbeddingConfig::new(self.max_seq_len, w).with_initializer(normal).init(device)),
             project_layers,
             settings: FlowSettings {
                 conditioning: self.conditioning,
@@ -275,13 +271,7 @@ impl<B: Backend> FlowMatchingHead<B> {
 
     /// The predicted velocity `[B, T, D]` at noisy actions `x_t` `[B, T, D]` with per-token
     /// timestep buckets `token_t` `[B, T]` and the DiT's (AdaLN) timestep `dit_t` `[B]`.
-    pub fn velocity(
-        &self,
-        x_t: Tensor<B, 3>,
-        token_t: Tensor<B, 2>,
-        dit_t: Tensor<B, 1>,
-        cond: &Condition<B>,
-    ) -> Result<Tensor<B, 3>> {
+    pub fn velocity(&self, x_t: Tensor<B, 3>, token_t: Tensor<B, 2>, dit_t: Tensor<B, 1>, cond: &Condition<B>) -> Result<Tensor<B, 3>> {
         let kv = self.encoder_kv(cond)?;
         self.velocity_kv(x_t, token_t, dit_t, cond, &kv)
     }
@@ -296,14 +286,7 @@ impl<B: Backend> FlowMatchingHead<B> {
     }
 
     /// [`Self::velocity`] with the encoder's keys and values from [`Self::encoder_kv`].
-    pub fn velocity_kv(
-        &self,
-        x_t: Tensor<B, 3>,
-        token_t: Tensor<B, 2>,
-        dit_t: Tensor<B, 1>,
-        cond: &Condition<B>,
-        kv: &EncoderKv<B>,
-    ) -> Result<Tensor<B, 3>> {
+    pub fn velocity_kv(&self, x_t: Tensor<B, 3>, token_t: Tensor<B, 2>, dit_t: Tensor<B, 1>, cond: &Condition<B>, kv: &EncoderKv<B>) -> Result<Tensor<B, 3>> {
         let [b, t, _] = x_t.dims();
         let w = self.width();
         let device = x_t.device();

@@ -13,8 +13,8 @@
 
 use burn::tensor::backend::{AutodiffBackend, Backend};
 use burn::tensor::{Bool, Tensor, TensorData};
-use starvla_core::head::ActionBatch;
 pub use starvla_core::config::{PrefixSchedule, RtcMode, RtcOptions};
+use starvla_core::head::ActionBatch;
 use starvla_core::{BackboneOutput, Error, Result};
 
 use super::{Condition, FlowMatchingHead};
@@ -51,20 +51,14 @@ impl<B: Backend> FlowMatchingHead<B> {
                 s.action_dim
             )));
         }
-        let prev = if tp < s.action_horizon {
-            Tensor::cat(vec![prev.clone(), Tensor::zeros([b, s.action_horizon - tp, d], &prev.device())], 1)
-        } else {
-            prev.clone()
-        };
+        let prev =
+            if tp < s.action_horizon { Tensor::cat(vec![prev.clone(), Tensor::zeros([b, s.action_horizon - tp, d], &prev.device())], 1) } else { prev.clone() };
         Ok(prev * cond.action_mask.clone())
     }
 
     fn check_delay(&self, opts: &RtcOptions) -> Result<()> {
         if opts.inference_delay > self.settings.action_horizon {
-            return Err(Error::Input(format!(
-                "rtc.inference_delay {} exceeds the action horizon {}",
-                opts.inference_delay, self.settings.action_horizon
-            )));
+            return Err(Error::Input(format!("rtc.inference_delay {} exceeds the action horizon {}", opts.inference_delay, self.settings.action_horizon)));
         }
         Ok(())
     }
@@ -73,13 +67,7 @@ impl<B: Backend> FlowMatchingHead<B> {
     /// the previous chunk (normalised, `T' <= T`), its first `inference_delay` actions are kept
     /// exactly. A zero delay samples as usual. [`RtcMode::Guided`] needs gradients and is
     /// [`Self::sample_realtime_guided`].
-    pub fn sample_realtime(
-        &self,
-        backbone: &BackboneOutput<B>,
-        batch: &ActionBatch<B>,
-        prev: &Tensor<B, 3>,
-        opts: &RtcOptions,
-    ) -> Result<Tensor<B, 3>> {
+    pub fn sample_realtime(&self, backbone: &BackboneOutput<B>, batch: &ActionBatch<B>, prev: &Tensor<B, 3>, opts: &RtcOptions) -> Result<Tensor<B, 3>> {
         self.check_delay(opts)?;
         let cond = self.condition(backbone, batch)?;
         let x0 = self.initial_noise(cond.batch(), &self.device());
@@ -104,9 +92,7 @@ impl<B: Backend> FlowMatchingHead<B> {
         let dt = 1.0 / n as f64;
         let delay = opts.inference_delay;
         let prefix: Vec<bool> = (0..horizon).map(|p| p < delay).collect();
-        let prefix = Tensor::<B, 1, Bool>::from_data(TensorData::new(prefix, [horizon]), &device)
-            .reshape([1, horizon, 1])
-            .expand([b, horizon, d]);
+        let prefix = Tensor::<B, 1, Bool>::from_data(TensorData::new(prefix, [horizon]), &device).reshape([1, horizon, 1]).expand([b, horizon, d]);
         let clean = (s.num_timestep_buckets - 1) as f32;
         let mut x = x0 * cond.action_mask.clone();
         let kv = self.encoder_kv(cond)?;
@@ -126,13 +112,7 @@ impl<B: Backend> FlowMatchingHead<B> {
 impl<B: AutodiffBackend> FlowMatchingHead<B> {
     /// Real-time chunking with ΠGDM guidance ([`RtcMode::Guided`]; other modes are forwarded to
     /// [`Self::sample_realtime`]). The guidance `J^T e` comes from burn's autodiff.
-    pub fn sample_realtime_guided(
-        &self,
-        backbone: &BackboneOutput<B>,
-        batch: &ActionBatch<B>,
-        prev: &Tensor<B, 3>,
-        opts: &RtcOptions,
-    ) -> Result<Tensor<B, 3>> {
+    pub fn sample_realtime_guided(&self, backbone: &BackboneOutput<B>, batch: &ActionBatch<B>, prev: &Tensor<B, 3>, opts: &RtcOptions) -> Result<Tensor<B, 3>> {
         if opts.mode != RtcMode::Guided || opts.inference_delay == 0 {
             return self.sample_realtime(backbone, batch, prev, opts);
         }
@@ -169,10 +149,8 @@ impl<B: AutodiffBackend> FlowMatchingHead<B> {
             let x1 = x_t.clone() + v.clone().mul_scalar(1.0 - t);
             let error = ((prev.clone() - x1.clone().detach()) * weights.clone()).detach();
             let grads = (x1 * error).sum().backward();
-            let correction = x_t
-                .grad(&grads)
-                .map(Tensor::<B, 3>::from_inner)
-                .ok_or_else(|| Error::Input("ΠGDM: no gradient reached the noisy actions".into()))?;
+            let correction =
+                x_t.grad(&grads).map(Tensor::<B, 3>::from_inner).ok_or_else(|| Error::Input("ΠGDM: no gradient reached the noisy actions".into()))?;
             let inv_r2 = (t * t + (1.0 - t).powi(2)) / ((1.0 - t).powi(2) + 1e-8);
             let c = (1.0 - t) / (t + 1e-8);
             let gw = (c * inv_r2).min(opts.max_guidance_weight);

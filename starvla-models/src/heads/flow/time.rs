@@ -13,11 +13,7 @@ pub use starvla_core::rng::SplitMix64;
 pub fn device_flow_times<B: Backend>(n: usize, alpha: f64, beta: f64, s: f64, device: &B::Device) -> Tensor<B, 1> {
     let u = if beta == 1.0 || alpha == 1.0 {
         let uniform = Tensor::<B, 1>::random([n], Distribution::Uniform(0.0, 1.0), device);
-        if beta == 1.0 {
-            uniform.powf_scalar(1.0 / alpha)
-        } else {
-            uniform.powf_scalar(1.0 / beta).neg().add_scalar(1.0)
-        }
+        if beta == 1.0 { uniform.powf_scalar(1.0 / alpha) } else { uniform.powf_scalar(1.0 / beta).neg().add_scalar(1.0) }
     } else {
         let mut rng = SplitMix64::from_backend::<B>(device);
         let t = sample_flow_times(&mut rng, n, alpha, beta, s);

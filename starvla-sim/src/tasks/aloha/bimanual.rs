@@ -15,9 +15,7 @@ pub const DT: f64 = 0.02;
 /// Robot joints in qpos before the objects: per arm 6 joints + 2 finger slides.
 pub const ROBOT_QPOS: usize = 16;
 /// `START_ARM_POSE` of `constants.py` (qpos and ctrl of both arms at reset).
-pub const START_ARM_POSE: [f64; 16] = [
-    0.0, -0.96, 1.16, 0.0, -0.3, 0.0, 0.02239, -0.02239, 0.0, -0.96, 1.16, 0.0, -0.3, 0.0, 0.02239, -0.02239,
-];
+pub const START_ARM_POSE: [f64; 16] = [0.0, -0.96, 1.16, 0.0, -0.3, 0.0, 0.02239, -0.02239, 0.0, -0.96, 1.16, 0.0, -0.3, 0.0, 0.02239, -0.02239];
 /// `PUPPET_GRIPPER_POSITION_OPEN` / `_CLOSE` (left finger slide, metres).
 pub const GRIPPER_OPEN: f64 = 0.05800;
 pub const GRIPPER_CLOSE: f64 = 0.01844;
@@ -79,12 +77,7 @@ impl Bimanual {
     /// through `before_forward`.
     pub fn reset(&mut self, object_qpos: &[f64], ctrl: &[f64], before_forward: impl FnOnce(&mut Physics)) -> Result<()> {
         if object_qpos.len() != self.task.object_qpos() {
-            return Err(SimError::Input(format!(
-                "{}: object pose of {} values, expected {}",
-                self.task.name(),
-                object_qpos.len(),
-                self.task.object_qpos()
-            )));
+            return Err(SimError::Input(format!("{}: object pose of {} values, expected {}", self.task.name(), object_qpos.len(), self.task.object_qpos())));
         }
         let p = &mut self.physics;
         p.reset();

@@ -27,7 +27,7 @@ use crate::error::{Result, SimError};
 use crate::experts::aloha as expert;
 use crate::physics::Physics;
 use crate::tasks::{Env, StepInfo, TaskInfo};
-use bimanual::{unnormalize_gripper, Bimanual, START_ARM_POSE};
+use bimanual::{Bimanual, START_ARM_POSE, unnormalize_gripper};
 pub use reward::MAX_REWARD;
 pub use task::AlohaTask;
 
@@ -70,9 +70,7 @@ pub const HORIZON: usize = 400;
 /// `transfer_cube` / `transfer-cube` (and the same for insertion).
 pub fn find(name: &str) -> Option<&'static AlohaDef> {
     let bare = name.strip_prefix("gym_aloha/").or_else(|| name.strip_prefix("aloha/")).unwrap_or(name);
-    TASKS
-        .iter()
-        .find(|d| d.name == bare || d.task.name() == bare || d.task.name().replace('_', "-") == bare)
+    TASKS.iter().find(|d| d.name == bare || d.task.name() == bare || d.task.name().replace('_', "-") == bare)
 }
 
 /// gym-aloha's `AlohaEnv(task, obs_type="pixels_agent_pos")` on our MuJoCo.
@@ -94,10 +92,8 @@ pub struct AlohaEnv {
 impl AlohaEnv {
     /// Loads the task's joint-position scene from the unpacked package.
     pub fn new(name: &str) -> Result<Self> {
-        let def = find(name).ok_or_else(|| SimError::UnknownTask {
-            name: name.to_string(),
-            known: TASKS.iter().map(|d| d.name).collect::<Vec<_>>().join(", "),
-        })?;
+        let def =
+            find(name).ok_or_else(|| SimError::UnknownTask { name: name.to_string(), known: TASKS.iter().map(|d| d.name).collect::<Vec<_>>().join(", ") })?;
         let physics = Physics::from_xml(assets::aloha_dir()?.join("assets").join(def.model))?;
         let scene = Bimanual::load(physics, def.task)?;
         let info = TaskInfo {
@@ -168,9 +164,7 @@ impl AlohaEnv {
 
 /// A seed as numpy's `RandomState` takes it.
 pub fn numpy_seed(seed: u64) -> Result<u32> {
-    u32::try_from(seed).map_err(|_| {
-        SimError::Input(format!("seed {seed}: gym-aloha seeds numpy's RandomState, which takes 0..=4294967295"))
-    })
+    u32::try_from(seed).map_err(|_| SimError::Input(format!("seed {seed}: gym-aloha seeds numpy's RandomState, which takes 0..=4294967295")))
 }
 
 impl Env for AlohaEnv {
@@ -189,17 +183,12 @@ impl Env for AlohaEnv {
     }
 
     fn step(&mut self, action: &[f32]) -> Result<StepInfo> {
-        let a: [f32; 14] = action.try_into().map_err(|_| {
-            SimError::Input(format!("{}: action of {} values, expected 14", self.info.name, action.len()))
-        })?;
+        let a: [f32; 14] = action.try_into().map_err(|_| SimError::Input(format!("{}: action of {} values, expected 14", self.info.name, action.len())))?;
         if let Some(i) = a.iter().position(|v| !v.is_finite()) {
             return Err(SimError::Input(format!("{}: action[{i}] = {} is not finite", self.info.name, a[i])));
         }
         if self.steps >= HORIZON {
-            return Err(SimError::Input(format!(
-                "{}: step {} past the horizon {HORIZON}; reset first",
-                self.info.name, self.steps
-            )));
+            return Err(SimError::Input(format!("{}: step {} past the horizon {HORIZON}; reset first", self.info.name, self.steps)));
         }
         self.set_action(&a.map(|v| v as f64));
         self.scene.step();

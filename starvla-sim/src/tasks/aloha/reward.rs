@@ -37,21 +37,9 @@ impl RewardGeoms {
         let g = |name: &str| physics.id(Kind::Geom, name);
         let (object, socket, pin) = match task {
             AlohaTask::TransferCube => (g("red_box")?, [usize::MAX; 4], usize::MAX),
-            AlohaTask::Insertion => (
-                g("red_peg")?,
-                [g(SOCKET[0])?, g(SOCKET[1])?, g(SOCKET[2])?, g(SOCKET[3])?],
-                g("pin")?,
-            ),
+            AlohaTask::Insertion => (g("red_peg")?, [g(SOCKET[0])?, g(SOCKET[1])?, g(SOCKET[2])?, g(SOCKET[3])?], g("pin")?),
         };
-        Ok(Self {
-            task,
-            left_finger: g(LEFT_FINGER)?,
-            right_finger: g(RIGHT_FINGER)?,
-            table: g("table")?,
-            object,
-            socket,
-            pin,
-        })
+        Ok(Self { task, left_finger: g(LEFT_FINGER)?, right_finger: g(RIGHT_FINGER)?, table: g("table")?, object, socket, pin })
     }
 
     /// The reward of the contacts in `physics` (as computed by the last `mj_step1`/`mj_forward`).

@@ -3,7 +3,7 @@
 use super::{dist, xyz};
 use crate::error::Result;
 use crate::experts::metaworld as expert;
-use crate::tasks::metaworld::sawyer::{OBS_DIM, SawyerCore, SawyerTask, FRAME_SKIP, TaskDef};
+use crate::tasks::metaworld::sawyer::{FRAME_SKIP, OBS_DIM, SawyerCore, SawyerTask, TaskDef};
 
 /// The lid's starting height: `init_config["obj_init_pos"][2]`, a float32 in the source.
 const LID_Z: f64 = 0.02f32 as f64;

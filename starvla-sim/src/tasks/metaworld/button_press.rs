@@ -9,13 +9,7 @@ use crate::error::Result;
 use crate::experts::metaworld as expert;
 use crate::tasks::metaworld::sawyer::{OBS_DIM, SawyerCore, SawyerTask, TaskDef};
 
-const fn def(
-    name: &'static str,
-    instruction: &'static str,
-    model: &'static str,
-    reset_low: &'static [f64],
-    reset_high: &'static [f64],
-) -> TaskDef {
+const fn def(name: &'static str, instruction: &'static str, model: &'static str, reset_low: &'static [f64], reset_high: &'static [f64]) -> TaskDef {
     TaskDef {
         name,
         instruction,
@@ -35,20 +29,9 @@ const fn def(
     }
 }
 
-pub const PRESS: TaskDef = def(
-    "button-press-v3",
-    "Press a button",
-    "sawyer_xyz/sawyer_button_press.xml",
-    &[-0.1, 0.85, 0.115],
-    &[0.1, 0.9, 0.115],
-);
-pub const WALL: TaskDef = def(
-    "button-press-wall-v3",
-    "Bypass a wall and press a button",
-    "sawyer_xyz/sawyer_button_press_wall.xml",
-    &[-0.05, 0.85, 0.1149],
-    &[0.05, 0.9, 0.1151],
-);
+pub const PRESS: TaskDef = def("button-press-v3", "Press a button", "sawyer_xyz/sawyer_button_press.xml", &[-0.1, 0.85, 0.115], &[0.1, 0.9, 0.115]);
+pub const WALL: TaskDef =
+    def("button-press-wall-v3", "Bypass a wall and press a button", "sawyer_xyz/sawyer_button_press_wall.xml", &[-0.05, 0.85, 0.1149], &[0.05, 0.9, 0.1151]);
 pub const TOPDOWN_WALL: TaskDef = def(
     "button-press-topdown-wall-v3",
     "Bypass a wall and press a button from the top",
@@ -103,9 +86,7 @@ impl SawyerTask for ButtonPress {
     /// The button face: `button` + 0.193 toward the arm (y) or up (z).
     fn pos_objects(&self, core: &SawyerCore) -> Vec<f64> {
         let face = if self.axis == 1 { [0.0, -0.193, 0.0] } else { [0.0, 0.0, 0.193] };
-        core.body_com("button")
-            .map(|p| vec![p[0] + face[0], p[1] + face[1], p[2] + face[2]])
-            .unwrap_or_default()
+        core.body_com("button").map(|p| vec![p[0] + face[0], p[1] + face[1], p[2] + face[2]]).unwrap_or_default()
     }
 
     fn quat_objects(&self, core: &SawyerCore) -> Vec<f64> {

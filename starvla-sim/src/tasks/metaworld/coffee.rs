@@ -7,12 +7,7 @@ use crate::error::Result;
 use crate::experts::metaworld as expert;
 use crate::tasks::metaworld::sawyer::{OBS_DIM, SawyerCore, SawyerTask, TaskDef};
 
-const fn def(
-    name: &'static str,
-    instruction: &'static str,
-    reset: (&'static [f64], &'static [f64]),
-    goal: ([f64; 3], [f64; 3]),
-) -> TaskDef {
+const fn def(name: &'static str, instruction: &'static str, reset: (&'static [f64], &'static [f64]), goal: ([f64; 3], [f64; 3])) -> TaskDef {
     TaskDef {
         name,
         instruction,

@@ -5,7 +5,7 @@
 use super::xyz;
 use crate::error::Result;
 use crate::experts::metaworld as expert;
-use crate::tasks::metaworld::sawyer::{OBS_DIM, SawyerCore, SawyerTask, TaskDef, FRAME_SKIP};
+use crate::tasks::metaworld::sawyer::{FRAME_SKIP, OBS_DIM, SawyerCore, SawyerTask, TaskDef};
 
 const HAND_LOW: [f64; 3] = [-0.5, 0.40, -0.15];
 const HAND_HIGH: [f64; 3] = [0.5, 1.0, 0.5];
@@ -31,11 +31,7 @@ const fn def(name: &'static str, instruction: &'static str, goal: ([f64; 3], [f6
 
 /// door-lock's goal space is the hand bounds.
 pub const LOCK: TaskDef = def("door-lock-v3", "Lock the door by rotating the lock clockwise", (HAND_LOW, HAND_HIGH));
-pub const UNLOCK: TaskDef = def(
-    "door-unlock-v3",
-    "Unlock the door by rotating the lock counter-clockwise",
-    ([0.0, 0.64, 0.2100], [0.2, 0.7, 0.2111]),
-);
+pub const UNLOCK: TaskDef = def("door-unlock-v3", "Unlock the door by rotating the lock counter-clockwise", ([0.0, 0.64, 0.2100], [0.2, 0.7, 0.2111]));
 
 pub struct DoorLock {
     def: &'static TaskDef,

@@ -56,11 +56,7 @@ impl Faucet {
 
     /// (the goal site, the other one, the observed handle-end site)
     fn sites(&self) -> (&'static str, &'static str, &'static str) {
-        if self.opens() {
-            ("goal_open", "goal_close", "handleStartOpen")
-        } else {
-            ("goal_close", "goal_open", "handleStartClose")
-        }
+        if self.opens() { ("goal_open", "goal_close", "handleStartOpen") } else { ("goal_close", "goal_open", "handleStartClose") }
     }
 }
 

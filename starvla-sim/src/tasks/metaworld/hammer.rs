@@ -1,8 +1,8 @@
 //! `hammer-v3` (`metaworld/envs/sawyer_hammer_v3.py`): pick up a hammer and drive a nail into a
 //! box on the wall.
 
-use crate::error::Result;
 use super::xyz;
+use crate::error::Result;
 use crate::experts::metaworld as expert;
 use crate::physics::Kind;
 use crate::tasks::metaworld::sawyer::{OBS_DIM, SawyerCore, SawyerTask, TaskDef};

@@ -120,14 +120,7 @@ impl Handle {
     }
 
     pub fn pull_side() -> Self {
-        Self {
-            def: &PULL_SIDE,
-            site: "handleCenter",
-            metric: Metric::Distance,
-            threshold: 0.08,
-            policy: expert::handle_pull_side,
-            ..Self::pull()
-        }
+        Self { def: &PULL_SIDE, site: "handleCenter", metric: Metric::Distance, threshold: 0.08, policy: expert::handle_pull_side, ..Self::pull() }
     }
 }
 

@@ -10,9 +10,9 @@
 //! LeRobot's seeded reset (`env.seed(seed)`, then `env.reset()`), and draw from numpy's generator
 //! bit for bit ([`crate::rng`]), so seed `s` puts objects and goals where Python's does.
 
-mod sawyer;
 mod quat;
+mod sawyer;
 pub mod tasks;
 
-pub use sawyer::{SawyerCore, SawyerEnv, SawyerTask, TaskDef, OBS_DIM};
+pub use sawyer::{OBS_DIM, SawyerCore, SawyerEnv, SawyerTask, TaskDef};
 pub use tasks::TASKS;

@@ -111,10 +111,7 @@ impl SawyerCore {
         };
         let mocap_id = physics.model().body_mocapid()[ids.mocap];
         if mocap_id != 0 {
-            return Err(SimError::Input(format!(
-                "{}: body `mocap` has mocap id {mocap_id}, MetaWorld drives mocap 0",
-                physics.path().display()
-            )));
+            return Err(SimError::Input(format!("{}: body `mocap` has mocap id {mocap_id}, MetaWorld drives mocap 0", physics.path().display())));
         }
         Ok(Self {
             physics,
@@ -220,11 +217,7 @@ impl SawyerCore {
         let mut qpos = self.physics.qpos().to_vec();
         let mut qvel = self.physics.qvel().to_vec();
         if qvel.len() < 15 {
-            return Err(SimError::Input(format!(
-                "{}: {} velocities, the coffee tasks need 15",
-                self.physics.path().display(),
-                qvel.len()
-            )));
+            return Err(SimError::Input(format!("{}: {} velocities, the coffee tasks need 15", self.physics.path().display(), qvel.len())));
         }
         qpos[0..3].copy_from_slice(&pos);
         qvel[9..15].fill(0.0);
@@ -398,13 +391,7 @@ impl SawyerEnv {
             robot_tag: "sawyer",
             fps: 80.0,
         };
-        Ok(Self {
-            core,
-            task,
-            info,
-            obs: [0.0; OBS_DIM],
-            path_length: 0,
-        })
+        Ok(Self { core, task, info, obs: [0.0; OBS_DIM], path_length: 0 })
     }
 
     /// MetaWorld's flat 39-D observation of the current step.
@@ -477,23 +464,14 @@ impl Env for SawyerEnv {
     }
 
     fn step(&mut self, action: &[f32]) -> Result<StepInfo> {
-        let action: [f32; 4] = action.try_into().map_err(|_| {
-            SimError::Input(format!("{}: action of {} values, expected 4", self.info.name, action.len()))
-        })?;
+        let action: [f32; 4] = action.try_into().map_err(|_| SimError::Input(format!("{}: action of {} values, expected 4", self.info.name, action.len())))?;
         if self.path_length >= self.info.horizon {
-            return Err(SimError::Input(format!(
-                "{}: step {} past the horizon {}; reset first",
-                self.info.name, self.path_length, self.info.horizon
-            )));
+            return Err(SimError::Input(format!("{}: step {} past the horizon {}; reset first", self.info.name, self.path_length, self.info.horizon)));
         }
         self.apply(&action);
         self.path_length += 1;
         let success = self.task.success(&self.core, &self.obs, &action);
-        Ok(StepInfo {
-            success,
-            truncated: self.path_length == self.info.horizon,
-            reward: None,
-        })
+        Ok(StepInfo { success, truncated: self.path_length == self.info.horizon, reward: None })
     }
 
     fn state(&self) -> Vec<f32> {

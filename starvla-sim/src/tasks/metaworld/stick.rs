@@ -127,9 +127,7 @@ impl SawyerTask for Stick {
             held && near
         } else {
             let Ok(end) = core.site_pos("stick_end") else { return false };
-            let inserted = end[0] >= thermos[0]
-                && (end[1] - thermos[1]).abs() <= 0.040
-                && (end[2] - thermos[2]).abs() <= 0.060;
+            let inserted = end[0] >= thermos[0] && (end[1] - thermos[1]).abs() <= 0.040 && (end[2] - thermos[2]).abs() <= 0.060;
             near && inserted
         }
     }

@@ -43,12 +43,12 @@ mod lever_pull;
 mod nut;
 #[path = "peg_insert_side.rs"]
 mod peg_insert_side;
-#[path = "pick_place.rs"]
-mod pick_place;
 #[path = "peg_unplug_side.rs"]
 mod peg_unplug_side;
 #[path = "pick_out_of_hole.rs"]
 mod pick_out_of_hole;
+#[path = "pick_place.rs"]
+mod pick_place;
 #[path = "plate_slide.rs"]
 mod plate_slide;
 #[path = "push.rs"]
@@ -57,6 +57,8 @@ mod push;
 mod push_back;
 #[path = "push_wall.rs"]
 mod push_wall;
+#[path = "reach.rs"]
+mod reach;
 #[path = "shelf_place.rs"]
 mod shelf_place;
 #[path = "soccer.rs"]
@@ -67,8 +69,6 @@ mod stick;
 mod sweep;
 #[path = "sweep_into.rs"]
 mod sweep_into;
-#[path = "reach.rs"]
-mod reach;
 #[path = "window_close.rs"]
 mod window_close;
 #[path = "window_open.rs"]
@@ -189,10 +189,7 @@ pub fn build(name: &str) -> Result<Box<dyn SawyerTask>> {
         "disassemble-v3" => Box::new(nut::Nut::disassemble()),
         "basketball-v3" => Box::new(basketball::Basketball),
         _ => {
-            return Err(SimError::UnknownTask {
-                name: name.to_string(),
-                known: TASKS.iter().map(|t| t.name).collect::<Vec<_>>().join(", "),
-            });
+            return Err(SimError::UnknownTask { name: name.to_string(), known: TASKS.iter().map(|t| t.name).collect::<Vec<_>>().join(", ") });
         }
     })
 }
