@@ -7,11 +7,12 @@ use std::path::{Path, PathBuf};
 
 use burn::backend::NdArray;
 use starvla_core::config::TrainConfig;
+use starvla_core::conversation::{Conversation, Segment};
 use starvla_core::framework::IntoScalarF64;
 use starvla_core::tensor_io::TensorSource;
 use starvla_core::{Backbone, BackboneRequest, Example, RgbImage};
 use starvla_models::frameworks::{AnyFramework, build, qwen_backbone};
-use starvla_models::qwen3_vl::{ChatSample, Precision, QwenBackbone};
+use starvla_models::qwen3_vl::{Precision, QwenBackbone};
 
 type B = NdArray<f32>;
 
@@ -89,13 +90,18 @@ fn starvla_prompt_ids_hidden_states_and_placeholders_match_transformers() {
 #[test]
 fn lm_loss_of_conversations_matches_transformers() {
     let m = meta();
-    let samples: Vec<ChatSample> = m["lm_loss"]["samples"]
+    let samples: Vec<Conversation> = m["lm_loss"]["samples"]
         .as_array()
         .unwrap()
         .iter()
-        .map(|s| ChatSample {
+        .map(|s| Conversation {
             images: s["images"].as_array().unwrap().iter().map(|n| png(n.as_str().unwrap())).collect(),
-            segments: s["segments"].as_array().unwrap().iter().map(|g| (g["text"].as_str().unwrap().to_string(), g["loss"].as_bool().unwrap())).collect(),
+            segments: s["segments"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|g| Segment { text: g["text"].as_str().unwrap().to_string(), loss: g["loss"].as_bool().unwrap() })
+                .collect(),
         })
         .collect();
     let backbone = model_a();
@@ -109,14 +115,7 @@ fn lm_loss_of_conversations_matches_transformers() {
     let want = m["lm_loss"]["loss"].as_f64().unwrap();
     // The framework-level entry the trainer co-trains with: QwenOFT built from the snapshot.
     let oft = build::<B>(&cfg(""), &Default::default()).unwrap();
-    let conversations: Vec<starvla_core::Conversation> = samples
-        .iter()
-        .map(|s| starvla_core::Conversation {
-            images: s.images.clone(),
-            segments: s.segments.iter().map(|(t, l)| starvla_core::conversation::Segment { text: t.clone(), loss: *l }).collect(),
-        })
-        .collect();
-    let framework_loss = starvla_core::Framework::vlm_loss(&oft, &conversations).unwrap().into_scalar_f64();
+    let framework_loss = starvla_core::Framework::vlm_loss(&oft, &samples).unwrap().into_scalar_f64();
     assert!((framework_loss - want).abs() < 1e-4 * want.abs(), "{framework_loss} vs {want}");
     println!("lm_loss: ours {loss:.6}, transformers {want:.6}");
     assert!((loss - want).abs() < 1e-4 * want.abs(), "{loss} vs {want}");

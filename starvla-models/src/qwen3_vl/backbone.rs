@@ -31,22 +31,6 @@ pub struct QwenBackbone<B: Backend> {
     pub cot_prompt: Option<String>,
 }
 
-/// A chat conversation for the causal-LM loss (VLM co-training): images in `<|image_pad|>`
-/// order and the rendered chat text as segments, each saying whether its tokens carry the loss
-/// (assistant turns). starvla-data's `VlmSample` converts to this.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ChatSample {
-    pub images: Vec<RgbImage>,
-    /// `(text, carries_loss)`; text holds one `<|image_pad|>` per image.
-    pub segments: Vec<(String, bool)>,
-}
-
-impl From<&starvla_core::Conversation> for ChatSample {
-    fn from(c: &starvla_core::Conversation) -> Self {
-        Self { images: c.images.clone(), segments: c.segments.iter().map(|s| (s.text.clone(), s.loss)).collect() }
-    }
-}
-
 impl<B: Backend> From<Qwen3Vl<B>> for QwenBackbone<B> {
     fn from(v: Qwen3Vl<B>) -> Self {
         Self { model: v.model, config: v.config, processor: v.processor, tokenizer: v.tokenizer, chat_template: v.chat_template, cot_prompt: None }
@@ -151,8 +135,7 @@ impl<B: Backend> Backbone<B> for QwenBackbone<B> {
     }
 
     fn lm_loss(&self, conversations: &[starvla_core::Conversation]) -> Result<burn::tensor::Tensor<B, 1>> {
-        let samples: Vec<ChatSample> = conversations.iter().map(ChatSample::from).collect();
-        QwenBackbone::lm_loss(self, &samples)
+        QwenBackbone::lm_loss(self, conversations)
     }
 
     fn encode(&self, request: &BackboneRequest<'_>) -> Result<BackboneOutput<B>> {

@@ -6,10 +6,11 @@ use burn::tensor::activation::log_softmax;
 use burn::tensor::{DType, Int, Tensor, TensorData, backend::Backend};
 use starvla_core::{Error, Result};
 
-use super::backbone::{ChatSample, QwenBackbone};
+use super::backbone::QwenBackbone;
 use super::chat::{IMAGE_PAD, expand_image_pads};
 use super::processor::ProcessedImage;
 use super::{MultimodalBatch, left_pad};
+use starvla_core::Conversation;
 
 /// The label HF ignores.
 pub const IGNORE_INDEX: i64 = -100;
@@ -56,7 +57,7 @@ impl<B: Backend> QwenBackbone<B> {
     /// Ids and labels of conversations tokenised segment by segment (special tokens never merge
     /// across segments, so this equals tokenising the whole text), `<|image_pad|>` expanded to
     /// each image's visual tokens; left-padded, labels `-100` on padding and non-loss segments.
-    pub fn tokenize_chats(&self, samples: &[ChatSample]) -> Result<(MultimodalBatch, Vec<Vec<i64>>)> {
+    pub fn tokenize_chats(&self, samples: &[Conversation]) -> Result<(MultimodalBatch, Vec<Vec<i64>>)> {
         let merge = self.processor.config.merge_size;
         let mut rows = Vec::with_capacity(samples.len());
         let mut label_rows = Vec::with_capacity(samples.len());
@@ -64,16 +65,16 @@ impl<B: Backend> QwenBackbone<B> {
         for (i, s) in samples.iter().enumerate() {
             let processed: Vec<ProcessedImage> = s.images.iter().map(|im| self.processor.process(im)).collect::<Result<_>>()?;
             let tokens: Vec<usize> = processed.iter().map(|p| p.num_tokens(merge)).collect();
-            let pads: usize = s.segments.iter().map(|(t, _)| t.matches(IMAGE_PAD).count()).sum();
+            let pads: usize = s.segments.iter().map(|g| g.text.matches(IMAGE_PAD).count()).sum();
             if pads != tokens.len() {
                 return Err(Error::Input(format!("conversation {i} has {pads} image placeholders for {} images", tokens.len())));
             }
             let (mut ids, mut labels, mut used) = (Vec::new(), Vec::new(), 0);
-            for (text, loss) in &s.segments {
-                let n = text.matches(IMAGE_PAD).count();
-                let t = self.tokenizer.encode(&expand_image_pads(text, &tokens[used..used + n])?)?;
+            for seg in &s.segments {
+                let n = seg.text.matches(IMAGE_PAD).count();
+                let t = self.tokenizer.encode(&expand_image_pads(&seg.text, &tokens[used..used + n])?)?;
                 used += n;
-                labels.extend(t.iter().map(|&x| if *loss { x as i64 } else { IGNORE_INDEX }));
+                labels.extend(t.iter().map(|&x| if seg.loss { x as i64 } else { IGNORE_INDEX }));
                 ids.extend(t);
             }
             rows.push(ids);
@@ -95,7 +96,7 @@ impl<B: Backend> QwenBackbone<B> {
 
     /// The causal-LM loss of a batch of conversations, labels on the loss segments only
     /// (StarVLA's `forward_vlm` -> `vlm_loss`).
-    pub fn lm_loss(&self, samples: &[ChatSample]) -> Result<Tensor<B, 1>> {
+    pub fn lm_loss(&self, samples: &[Conversation]) -> Result<Tensor<B, 1>> {
         let (batch, labels) = self.tokenize_chats(samples)?;
         let out = self.model.forward(&self.config, &batch, false, None)?;
         let last = out.hidden_states.last().expect("final hidden").clone();

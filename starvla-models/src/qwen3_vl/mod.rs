@@ -40,7 +40,7 @@ use burn::tensor::{Bool, Distribution, Int, Tensor, TensorData, backend::Backend
 use starvla_core::tensor_io::{LoadOptions, LoadReport, TensorSource, load_module};
 use starvla_core::{Backbone, BackboneOutput, BackboneRequest, Error, Result, RgbImage};
 
-pub use backbone::{ChatSample, QwenBackbone};
+pub use backbone::QwenBackbone;
 use chat::QwenTokenizer;
 use config::Qwen3VlConfig;
 use processor::{ImageProcessor, ImageProcessorConfig, ProcessedImage};

@@ -16,13 +16,13 @@ use std::path::Path;
 
 use burn::module::Module;
 use burn::tensor::{Tensor, TensorData, backend::Backend};
+use starvla_core::conversation::{Conversation, Segment};
 use starvla_core::example::validate_batch;
 use starvla_core::{BackboneRequest, Error, Example, Framework, Losses, Matrix, Result};
 
 use super::tokenizer::FastTokenizer;
 use super::{ACTION_TOKEN_COUNT, action_token};
 use crate::qwen3_vl::QwenBackbone;
-use crate::qwen3_vl::backbone::ChatSample;
 use crate::qwen3_vl::chat::IM_END;
 use crate::qwen3_vl::generate::{GenerateOptions, greedy_constrained};
 use crate::qwen3_vl::lm_loss::causal_lm_loss;
@@ -146,19 +146,19 @@ impl<B: Backend> QwenFast<B> {
         tok.decode(&bpe)
     }
 
-    fn chats(&self, examples: &[Example], answers: Option<&[Vec<u32>]>) -> Result<Vec<ChatSample>> {
+    fn chats(&self, examples: &[Example], answers: Option<&[Vec<u32>]>) -> Result<Vec<Conversation>> {
         let bb = &self.qwen_vl_interface;
         let turns = bb.user_turns(&BackboneRequest::plain(examples))?;
         Ok(turns
             .into_iter()
             .enumerate()
             .map(|(i, (images, prompt))| {
-                let mut segments = vec![(prompt, false)];
+                let mut segments = vec![Segment { text: prompt, loss: false }];
                 if let Some(answers) = answers {
                     let actions: String = answers[i].iter().map(|&id| action_token((id - self.action_token_base) as usize)).collect();
-                    segments.push((format!("{actions}{IM_END}\n"), true));
+                    segments.push(Segment { text: format!("{actions}{IM_END}\n"), loss: true });
                 }
-                ChatSample { images, segments }
+                Conversation { images, segments }
             })
             .collect())
     }
