@@ -85,6 +85,24 @@ fn max_diff(a: &std::collections::BTreeMap<String, Vec<f32>>, b: &std::collectio
     a.iter().flat_map(|(k, va)| va.iter().zip(&b[k]).map(|(x, y)| (x - y).abs())).fold(0.0, f32::max)
 }
 
+/// [`max_diff`] without the key bias of the attention's fused `qkv.bias` (its middle third): a
+/// bias added to every key shifts all of a query's scores alike, so softmax makes its gradient
+/// exactly zero, and what the backward pass computes there is rounding noise that AdamW scales up
+/// to a step of about the learning rate, in a direction that depends on summation order.
+fn max_diff_of_trained(a: &std::collections::BTreeMap<String, Vec<f32>>, b: &std::collections::BTreeMap<String, Vec<f32>>) -> f32 {
+    let mut d = 0.0f32;
+    for (k, va) in a {
+        let third = va.len() / 3;
+        for (i, (x, y)) in va.iter().zip(&b[k]).enumerate() {
+            if k.ends_with("qkv.bias") && (third..2 * third).contains(&i) {
+                continue;
+            }
+            d = d.max((x - y).abs());
+        }
+    }
+    d
+}
+
 fn run(cfg: &TrainConfig, source: &mut dyn BatchSource, dir: &std::path::Path, stop: Option<u64>) -> AnyFramework<AB> {
     let run = RunDir::create(dir).unwrap();
     let opts = TrainOptions { max_steps: stop, progress: false };
@@ -101,7 +119,7 @@ fn four_micro_batches_of_two_equal_one_batch_of_eight() {
         &tmp.path().join("b"),
         None,
     );
-    let d = max_diff(&params(&big), &params(&acc));
+    let d = max_diff_of_trained(&params(&big), &params(&acc));
     assert!(d < 1e-5, "accumulated and full-batch parameters differ by {d}");
     // And accumulation is not a no-op: one micro-batch of 2 gives different parameters.
     let one = run(&cfg(&[("trainer.max_train_steps", "2")]), &mut Fixed { examples: examples(16), size: 2, cursor: 0 }, &tmp.path().join("c"), None);
