@@ -134,3 +134,44 @@ fn fit_rejects_a_range_wider_than_the_vocabulary() {
     let err = FastTokenizer::fit(&wide, 10.0, 64).unwrap_err().to_string();
     assert!(err.contains("too small for the range"), "{err}");
 }
+
+/// The generation constraint: every answer it allows decodes to one chunk, the Python
+/// processor's own answers are allowed token by token, and a broken prefix is named.
+#[test]
+fn length_constraint_allows_exactly_the_answers_that_decode_to_a_chunk() {
+    let m = meta();
+    let tok = FastTokenizer::from_dir(&fixtures().join("fast_tokenizer"), 8, 3).unwrap();
+    let c = tok.length_constraint().unwrap();
+    for answer in python_tokens(&m) {
+        for k in 0..answer.len() {
+            let (ids, can_end) = c.allowed(&answer[..k]).unwrap();
+            assert!(ids.contains(&answer[k]) && !can_end, "prefix {k} of {answer:?}");
+        }
+        assert_eq!(c.allowed(&answer).unwrap(), (vec![], true));
+    }
+    // Random walks through the allowed tokens (an untrained model's answers) always decode.
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut lengths = Vec::new();
+    for _ in 0..200 {
+        let mut answer = Vec::new();
+        loop {
+            let (ids, can_end) = c.allowed(&answer).unwrap();
+            if can_end {
+                break;
+            }
+            assert!(!ids.is_empty(), "dead end after {answer:?}");
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            answer.push(ids[(state >> 33) as usize % ids.len()]);
+            assert!(answer.len() <= c.max_tokens(), "{answer:?}");
+        }
+        let chunk = tok.decode(&answer).unwrap_or_else(|e| panic!("{answer:?}: {e}"));
+        assert_eq!(chunk.shape(), [8, 3]);
+        lengths.push(answer.len());
+    }
+    println!("200 constrained random answers decode; token counts {}..{}", lengths.iter().min().unwrap(), lengths.iter().max().unwrap());
+    // A prefix that already breaks the chunk is an error, not an empty choice.
+    let mut long = python_tokens(&m)[0].clone();
+    long.extend(python_tokens(&m)[0].clone());
+    let err = c.allowed(&long).unwrap_err().to_string();
+    assert!(err.contains("does not continue the answer"), "{err}");
+}

@@ -59,41 +59,53 @@ pub fn greedy<B: Backend>(
     greedy_constrained(model, config, batch, options, None)
 }
 
-/// [`greedy`] restricted to the `allowed` token ids (the argmax over those only; FAST decodes
-/// over its action tokens and the end token). `None` allows every token.
+/// Which tokens sequence `b` may emit next, given the tokens it has emitted so far (FAST allows
+/// only the action tokens that keep its answer decodable); an empty list is an error.
+pub type AllowedNext<'a> = &'a dyn Fn(usize, &[u32]) -> Result<Vec<u32>>;
+
+/// [`greedy`] restricted, at every step, to the tokens `allowed` names for each sequence (the
+/// argmax over those only). `None` allows every token.
 pub fn greedy_constrained<B: Backend>(
     model: &Qwen3VlForConditionalGeneration<B>,
     config: &Qwen3VlConfig,
     batch: &MultimodalBatch,
     options: &GenerateOptions,
-    allowed: Option<&[u32]>,
+    allowed: Option<AllowedNext<'_>>,
 ) -> Result<Vec<Vec<u32>>> {
     let b = batch.batch_size();
-    let bias = match allowed {
-        Some(ids) => {
-            let v = model.vocab_rows();
-            let mut row = vec![f32::NEG_INFINITY; v];
-            for &i in ids {
-                let slot = row.get_mut(i as usize).ok_or_else(|| starvla_core::Error::Input(format!("allowed token {i} is outside the vocabulary of {v}")))?;
-                *slot = 0.0;
+    let v = model.vocab_rows();
+    let device = model.model.language_model.embed_tokens.weight.device();
+    // `[B, 1, V]`: 0 where a sequence may go, -inf elsewhere (a finished sequence: anywhere, it
+    // is padded over).
+    let bias = |out: &[Vec<u32>], done: &[bool]| -> Result<Option<Tensor<B, 3>>> {
+        let Some(allowed) = allowed else { return Ok(None) };
+        let mut rows = vec![f32::NEG_INFINITY; b * v];
+        for (i, row) in rows.chunks_mut(v).enumerate() {
+            if done[i] {
+                row.fill(0.0);
+                continue;
             }
-            let device = model.model.language_model.embed_tokens.weight.device();
-            Some(Tensor::<B, 3>::from_data(TensorData::new(row, [1, 1, v]), &device))
+            let ids = allowed(i, &out[i])?;
+            if ids.is_empty() {
+                return Err(starvla_core::Error::Input(format!("generation: no token may follow sequence {i}'s {} tokens", out[i].len())));
+            }
+            for id in ids {
+                *row.get_mut(id as usize).ok_or_else(|| starvla_core::Error::Input(format!("allowed token {id} is outside the vocabulary of {v}")))? = 0.0;
+            }
         }
-        None => None,
+        Ok(Some(Tensor::<B, 3>::from_data(TensorData::new(rows, [b, 1, v]), &device)))
     };
     let mut out = vec![Vec::with_capacity(options.max_new_tokens); b];
     if options.max_new_tokens == 0 {
         return Ok(out);
     }
-    let device = model.model.language_model.embed_tokens.weight.device();
     let mut cache = KvCache::new(model.num_layers());
     let prefill = model.forward(config, batch, false, Some(&mut cache))?;
     let base = prefill.rope.next_positions(&batch.attention_mask);
     let mut mask: Vec<bool> = batch.attention_mask.iter().flatten().copied().collect();
     let mut len = batch.seq_len();
-    let mut next = argmax_last(model, prefill.hidden_states.last().expect("final hidden").clone(), bias.as_ref());
     let mut done = vec![false; b];
+    let mut next = argmax_last(model, prefill.hidden_states.last().expect("final hidden").clone(), bias(&out, &done)?.as_ref());
     for step in 0..options.max_new_tokens {
         for (i, tok) in next.iter_mut().enumerate() {
             if done[i] {
@@ -121,7 +133,7 @@ pub fn greedy_constrained<B: Backend>(
         let pos: Vec<i64> = (0..3).flat_map(|_| base.iter().map(|p| p + step as i64)).collect();
         let pos = Tensor::<B, 3, Int>::from_data(TensorData::new(pos, [3, b, 1]), &device);
         let hidden = model.model.language_model.forward(embeds, pos, &key_mask, None, Some(&mut cache), false);
-        next = argmax_last(model, hidden.last().expect("final hidden").clone(), bias.as_ref());
+        next = argmax_last(model, hidden.last().expect("final hidden").clone(), bias(&out, &done)?.as_ref());
     }
     Ok(out)
 }

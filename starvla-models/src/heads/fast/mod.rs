@@ -5,11 +5,13 @@
 //! - [`dct`]: the orthonormal DCT-II along time and its inverse;
 //! - [`tokenizer`]: scale, round, offset, byte-level BPE (fitted here or loaded from a FAST
 //!   processor directory);
+//! - [`length_constraint`]: which BPE tokens keep a partial answer decodable to one chunk;
 //! - [`qwen_fast`]: the `QwenFast` framework: BPE id `k` is the LLM token `<robot_action_k>`,
 //!   training is causal-LM cross-entropy on the action answer, inference a generation constrained
-//!   to action tokens and the end token.
+//!   to answers that decode to one chunk.
 
 pub mod dct;
+pub mod length_constraint;
 pub mod qwen_fast;
 pub mod tokenizer;
 

@@ -4,9 +4,11 @@
 //! the vocabulary, embedding and `lm_head` rows drawn from N(0, 0.02)). Training: the prompt is
 //! StarVLA's user turn (images, `CoT_prompt`, generation prompt) and the answer the action tokens
 //! followed by `<|im_end|>\n`; labels are -100 before the first action token and on padding, the
-//! loss causal-LM cross-entropy. Inference: greedy generation constrained to the BPE's action
-//! tokens and `<|im_end|>`, then BPE decode, un-offset, un-scale and inverse DCT; a sequence that
-//! does not decode to a whole chunk is an error naming the example, never zeros.
+//! loss causal-LM cross-entropy. Inference: greedy generation constrained, step by step, to the
+//! action tokens that keep the answer decodable to exactly one `[T, D]` chunk and to `<|im_end|>`
+//! once it does ([`super::length_constraint`]; StarVLA decodes unconstrained and returns zeros for a
+//! malformed answer), then BPE decode, un-offset, un-scale and inverse DCT. An answer from
+//! elsewhere that does not decode to a whole chunk is an error naming why, never zeros.
 //!
 //! Cross-embodiment: chunks are padded to the model's action dimension with zeros, and dimensions
 //! an example's `action_mask` marks as padding are zeroed before tokenising, so padding carries
@@ -163,20 +165,24 @@ impl<B: Backend> QwenFast<B> {
             .collect())
     }
 
-    /// Per example, the greedy answer ids (constrained, end token included when reached).
+    /// Per example, the greedy answer ids, constrained to decode to one chunk (end token included).
     pub fn generate(&self, examples: &[Example]) -> Result<Vec<Vec<u32>>> {
         let tok = self.tokenizer()?;
+        let constraint = tok.length_constraint()?;
         let bb = &self.qwen_vl_interface;
         let chats = self.chats(examples, None)?;
         let (batch, _) = bb.tokenize_chats(&chats)?;
-        let mut allowed: Vec<u32> = (0..tok.bpe_vocab_size() as u32).map(|k| self.action_token_base + k).collect();
-        allowed.push(self.end_token);
-        let options = GenerateOptions {
-            // Every BPE token decodes to at least one coefficient.
-            max_new_tokens: self.action_horizon * self.action_dim + 1,
-            eos_token_ids: vec![self.end_token],
-            pad_token_id: self.end_token,
+        let (base, end) = (self.action_token_base, self.end_token);
+        let allowed = |_: usize, emitted: &[u32]| -> Result<Vec<u32>> {
+            // Until the end token every emitted token is an action token (the constraint saw to it).
+            let bpe = emitted
+                .iter()
+                .map(|&t| t.checked_sub(base).ok_or_else(|| Error::Input(format!("FAST decode: token {t} is not an action token"))))
+                .collect::<Result<Vec<_>>>()?;
+            let (ids, can_end) = constraint.allowed(&bpe)?;
+            Ok(ids.into_iter().map(|k| base + k).chain(can_end.then_some(end)).collect())
         };
+        let options = GenerateOptions { max_new_tokens: constraint.max_tokens() + 1, eos_token_ids: vec![end], pad_token_id: end };
         greedy_constrained(&bb.model, &bb.config, &batch, &options, Some(&allowed))
     }
 }

@@ -13,6 +13,7 @@
 //!
 //! Decoding is strict where the Python code returns zeros: ids outside the BPE vocabulary, bytes
 //! that are not UTF-8 and a coefficient count other than `T * D` are errors naming the fault.
+//! (`QwenFast` never generates such answers: [`super::length_constraint`].)
 
 use std::collections::HashSet;
 use std::path::Path;
@@ -26,6 +27,7 @@ use tokenizers::pre_tokenizers::byte_level::ByteLevel;
 use tokenizers::{Tokenizer, processors::byte_level::ByteLevel as ByteLevelProcessor};
 
 use super::dct::{dct_ortho, idct_ortho};
+use super::length_constraint::ChunkLengthConstraint;
 
 /// A fitted FAST tokenizer.
 #[derive(Clone)]
@@ -173,6 +175,11 @@ impl FastTokenizer {
     /// Size of the BPE vocabulary (ids `0..n`).
     pub fn bpe_vocab_size(&self) -> usize {
         self.bpe.get_vocab_size(true)
+    }
+
+    /// The constraint that keeps a generated answer decodable to one `[time_horizon, action_dim]` chunk.
+    pub fn length_constraint(&self) -> Result<ChunkLengthConstraint> {
+        ChunkLengthConstraint::new(&self.bpe.get_vocab(true), self.bpe_vocab_size(), self.time_horizon * self.action_dim)
     }
 
     /// BPE ids of one chunk `[time_horizon, action_dim]`.
