@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-use burn::tensor::{Bool, Tensor, backend::Backend};
+use burn::tensor::{Bool, DType, Tensor, backend::Backend};
 
 use crate::error::{Error, Result};
 use crate::example::Example;
@@ -32,7 +32,7 @@ impl<'a> BackboneRequest<'a> {
 #[derive(Debug, Clone)]
 pub struct BackboneOutput<B: Backend> {
     /// `hidden_states[0]` is the embedding output, `hidden_states[k]` the output of layer `k`;
-    /// each `[B, L, H]`.
+    /// each `[B, L, H]`, in the backbone's dtype (bf16 for a bf16 Qwen-VL).
     pub hidden_states: Vec<Tensor<B, 3>>,
     /// `[B, L]`, `true` at real tokens, `false` at padding.
     pub attention_mask: Tensor<B, 2, Bool>,
@@ -40,19 +40,26 @@ pub struct BackboneOutput<B: Backend> {
     pub named_positions: BTreeMap<String, Vec<Vec<usize>>>,
 }
 
+/// The action heads keep f32 parameters: a head reads f32 states (the gradient flows back through
+/// the cast in the backbone's dtype), so no product mixes two dtypes. Cast only what a head
+/// reads: a 4B Qwen-VL has 37 hidden states and a head one to a few.
+fn as_f32<B: Backend>(h: &Tensor<B, 3>) -> Tensor<B, 3> {
+    if h.dtype() == DType::F32 { h.clone() } else { h.clone().cast(DType::F32) }
+}
+
 impl<B: Backend> BackboneOutput<B> {
-    /// The last layer's hidden states `[B, L, H]`.
-    pub fn last_hidden(&self) -> &Tensor<B, 3> {
-        self.hidden_states.last().expect("a backbone returns at least one hidden state")
+    /// The last layer's hidden states `[B, L, H]`, in f32.
+    pub fn last_hidden(&self) -> Tensor<B, 3> {
+        as_f32(self.hidden_states.last().expect("a backbone returns at least one hidden state"))
     }
 
-    /// The outputs of the last `n` layers (PI's layer-wise cross-attention).
-    pub fn last_layers(&self, n: usize) -> Result<&[Tensor<B, 3>]> {
+    /// The outputs of the last `n` layers (PI's layer-wise cross-attention), in f32.
+    pub fn last_layers(&self, n: usize) -> Result<Vec<Tensor<B, 3>>> {
         let layers = self.hidden_states.len().saturating_sub(1);
         if n > layers {
             return Err(Error::Input(format!("asked for the last {n} layers of a backbone with {layers}")));
         }
-        Ok(&self.hidden_states[self.hidden_states.len() - n..])
+        Ok(self.hidden_states[self.hidden_states.len() - n..].iter().map(as_f32).collect())
     }
 
     /// Positions of `token` per example, or an error naming it.

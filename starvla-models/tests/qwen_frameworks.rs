@@ -131,7 +131,7 @@ fn added_tokens_get_new_rows_and_leave_the_old_model_unchanged() {
     let backbone = model_a();
     let examples = vec![Example::new(vec![png("img_128x128.png")], "put the bowl on the plate")];
     let before = backbone.encode(&BackboneRequest::plain(&examples)).unwrap();
-    let logits_before = backbone.model.logits(before.last_hidden().clone());
+    let logits_before = backbone.model.logits(before.last_hidden());
     let old_rows = backbone.model.vocab_rows();
     let names: Vec<String> = (0..5).map(|k| format!("<robot_action_{k}>")).collect();
     let (backbone, first) = backbone.add_tokens(&names).unwrap();
@@ -140,7 +140,7 @@ fn added_tokens_get_new_rows_and_leave_the_old_model_unchanged() {
     assert_eq!(backbone.config.text_config.vocab_size, old_rows + 5);
     assert_eq!(backbone.tokenizer.encode("<robot_action_3><robot_action_0>").unwrap(), vec![first + 3, first]);
     let after = backbone.encode(&BackboneRequest::plain(&examples)).unwrap();
-    let logits_after = backbone.model.logits(after.last_hidden().clone());
+    let logits_after = backbone.model.logits(after.last_hidden());
     let [b, l, v] = logits_after.dims();
     let old: Vec<f32> = logits_after.clone().narrow(2, 0, old_rows).into_data().iter::<f32>().collect();
     let reference: Vec<f32> = logits_before.into_data().iter::<f32>().collect();

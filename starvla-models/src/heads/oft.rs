@@ -122,7 +122,7 @@ impl<B: Backend> OftHead<B> {
 
     fn predict(&self, backbone: &BackboneOutput<B>) -> Result<Tensor<B, 3>> {
         let positions = backbone.positions(&self.placeholder)?;
-        let states = gather_positions(backbone.last_hidden(), positions, self.action_horizon)?;
+        let states = gather_positions(&backbone.last_hidden(), positions, self.action_horizon)?;
         Ok(self.forward(states))
     }
 }

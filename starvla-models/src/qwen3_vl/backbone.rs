@@ -143,10 +143,7 @@ impl<B: Backend> Backbone<B> for QwenBackbone<B> {
         let batch = self.prepare_rendered(&self.user_turns(request)?)?;
         let named_positions = named_positions(&self.tokenizer, &batch, &request.named_tokens)?;
         let out = self.model.forward(&self.config, &batch, true, None)?;
-        // The action heads keep f32 parameters: a bf16 backbone hands them f32 states (its
-        // gradients flow back through the cast in bf16), so no product mixes the two dtypes.
-        let hidden_states =
-            out.hidden_states.into_iter().map(|h| if h.dtype() == burn::tensor::DType::F32 { h } else { h.cast(burn::tensor::DType::F32) }).collect();
-        Ok(BackboneOutput { hidden_states, attention_mask: out.attention_mask, named_positions })
+        // In the model's dtype: BackboneOutput casts to f32 only the layers a head reads.
+        Ok(BackboneOutput { hidden_states: out.hidden_states, attention_mask: out.attention_mask, named_positions })
     }
 }

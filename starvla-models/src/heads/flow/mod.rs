@@ -235,18 +235,18 @@ impl<B: Backend> FlowMatchingHead<B> {
     /// Picks (and projects) the VLM states this head reads from a backbone's output.
     pub fn condition(&self, backbone: &BackboneOutput<B>, batch: &ActionBatch<B>) -> Result<Condition<B>> {
         let layers = match self.settings.conditioning {
-            Conditioning::LastLayer => vec![backbone.last_hidden().clone()],
+            Conditioning::LastLayer => vec![backbone.last_hidden()],
             Conditioning::Layerwise => {
                 let n = self.model.transformer_blocks.len();
                 let layers = backbone.last_layers(n)?;
                 if self.project_layers.is_empty() {
-                    layers.to_vec()
+                    layers
                 } else {
                     layers
-                        .iter()
+                        .into_iter()
                         .zip(&self.project_layers)
                         .map(|(h, proj)| {
-                            proj.iter().fold(h.clone(), |x, l| match l {
+                            proj.iter().fold(h, |x, l| match l {
                                 ProjectorLayer::Norm(n) => n.forward(x),
                                 ProjectorLayer::Linear(lin) => lin.forward(x),
                             })
