@@ -55,7 +55,7 @@ END = "### END GENERATED SECTION"
 def unit_graph(args):
     env = dict(os.environ, __CARGO_TEST_CHANNEL_OVERRIDE_DO_NOT_USE_THIS="nightly")
     # The hack crate itself is left out of the query: the question is what the builds need.
-    cmd = ["cargo", *args, "--offline", "--target", TRIPLE, "--unit-graph", "-Z", "unstable-options"]
+    cmd = ["cargo", *args, "--target", TRIPLE, "--unit-graph", "-Z", "unstable-options"]
     out = subprocess.run(cmd, cwd=ROOT, env=env, check=True, capture_output=True, text=True).stdout
     return json.loads(out)
 

@@ -108,7 +108,7 @@ fn max_error(pred: burn::tensor::Tensor<NdArray<f32>, 3>, examples: &[Example]) 
 }
 
 #[test]
-#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
+#[ignore = "slow learning test: cargo test --release --workspace -- --ignored (CI's slow-test step)"]
 fn qwen_oft_learns_the_image_and_instruction_task() {
     let _rng = rng_lock();
     let model = seeded_build(&cfg("QwenOFT", ""), 5);
@@ -125,7 +125,7 @@ fn qwen_oft_learns_the_image_and_instruction_task() {
 }
 
 #[test]
-#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
+#[ignore = "slow learning test: cargo test --release --workspace -- --ignored (CI's slow-test step)"]
 fn qwen_fast_learns_the_task_and_decodes_its_answers() {
     let _rng = rng_lock();
     let mut model = seeded_build(&cfg("QwenFast", ""), 6);
@@ -172,7 +172,7 @@ fn qwen_fast_learns_the_task_and_decodes_its_answers() {
 /// (+-0.5, written into the prompt as bins 64 / 192) sets y and the instruction the x direction,
 /// so only a model that reads the state text can fit it.
 #[test]
-#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
+#[ignore = "slow learning test: cargo test --release --workspace -- --ignored (CI's slow-test step)"]
 fn qwen_oft_reads_the_state_written_as_text() {
     let _rng = rng_lock();
     let text = format!(
@@ -287,7 +287,7 @@ fn check_flow_learns(label: &str, cfg: &TrainConfig, seed: u64, lr: f64, max_ste
 }
 
 #[test]
-#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
+#[ignore = "slow learning test: cargo test --release --workspace -- --ignored (CI's slow-test step)"]
 fn qwen_gr00t_learns_the_image_and_instruction_task() {
     let head = "    action_model_type: DiT-B\n    diffusion_model_cfg: {num_layers: 4, attention_mode: interleaved, \
                 num_attention_heads: 2, attention_head_dim: 16, output_dim: 32, dropout: 0.0}";
@@ -295,7 +295,7 @@ fn qwen_gr00t_learns_the_image_and_instruction_task() {
 }
 
 #[test]
-#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
+#[ignore = "slow learning test: cargo test --release --workspace -- --ignored (CI's slow-test step)"]
 fn qwen_pi_learns_the_image_and_instruction_task() {
     // Width = the LLM's 64, one DiT block per LLM layer (3).
     let head = "    action_model_type: LayerwiseFM\n    diffusion_model_cfg: {attention_head_dim: 16, output_dim: 32, dropout: 0.0}";
@@ -303,7 +303,7 @@ fn qwen_pi_learns_the_image_and_instruction_task() {
 }
 
 #[test]
-#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
+#[ignore = "slow learning test: cargo test --release --workspace -- --ignored (CI's slow-test step)"]
 fn qwen_pi_v3_learns_the_image_and_instruction_task() {
     // Projectors 64 -> 32 per LLM layer, all-cross-attention DiT.
     let head = "    action_model_type: LayerwiseFM\n    diffusion_model_cfg: {action_dit_hidden_dim: 32, attention_head_dim: 16, output_dim: 32, dropout: 0.0}";

@@ -28,7 +28,7 @@ fn shipped_qwen_configs() -> Vec<PathBuf> {
 }
 
 #[test]
-#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
+#[ignore = "slow learning test: cargo test --release --workspace -- --ignored (CI's slow-test step)"]
 fn every_shipped_qwen_config_trains_two_steps_on_the_cpu_in_f32() {
     let configs = shipped_qwen_configs();
     let names: Vec<String> = configs.iter().map(|p| p.file_stem().unwrap().to_string_lossy().into_owned()).collect();

@@ -12,7 +12,7 @@ use starvla_train::builtin_reach::{BUILTIN_CONFIG, ROBOT_TAG, reach_example, run
 use starvla_train::trainer::TrainOptions;
 
 #[test]
-#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
+#[ignore = "slow learning test: cargo test --release --workspace -- --ignored (CI's slow-test step)"]
 fn builtin_reach_job_runs_end_to_end_and_its_checkpoint_reloads() {
     let tmp = tempfile::tempdir().unwrap();
     let steps = std::env::var("STARVLA_TEST_BUILTIN_STEPS").unwrap_or_else(|_| "150".into());

@@ -181,14 +181,14 @@ fn steps(default: u64) -> u64 {
 }
 
 #[test]
-#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
+#[ignore = "slow learning test: cargo test --release --workspace -- --ignored (CI's slow-test step)"]
 fn vit_gr00t_learns_image_and_instruction_to_action() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     check_learns("VitGR00T", &config("VitGR00T", GR00T_HEAD, steps(300)));
 }
 
 #[test]
-#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
+#[ignore = "slow learning test: cargo test --release --workspace -- --ignored (CI's slow-test step)"]
 fn vit_pi_learns_and_real_time_chunking_keeps_the_prefix() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let t = check_learns("VitPI", &config("VitPI", PI_HEAD, steps(300)));
@@ -209,7 +209,7 @@ fn vit_pi_learns_and_real_time_chunking_keeps_the_prefix() {
 }
 
 #[test]
-#[ignore = "slow learning test: cargo test --workspace -- --ignored (CI's slow-test step)"]
+#[ignore = "slow learning test: cargo test --release --workspace -- --ignored (CI's slow-test step)"]
 fn vit_pi_v3_projects_every_layer_and_learns() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = config("VitPI_v3", PI_V3_HEAD, steps(250));
