@@ -1,6 +1,6 @@
 //! Broken datasets give errors (and `verify` problems) naming the file and the episode.
 
-mod common;
+use crate::common;
 use common::*;
 
 use std::path::{Path, PathBuf};

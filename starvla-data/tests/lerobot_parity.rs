@@ -1,7 +1,7 @@
 //! Our samples and statistics against lerobot 0.6.1's own reading of the same datasets
 //! (fixtures/lerobot/make_fixtures.py writes the datasets and lerobot's reference outputs).
 
-mod common;
+use crate::common;
 use common::*;
 
 use serde_json::Value;

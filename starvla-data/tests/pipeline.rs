@@ -1,7 +1,7 @@
 //! Writer round trip, statistics merge and normalisation, mixtures, the loader, modality.json,
 //! LLaVA data and the CLI.
 
-mod common;
+use crate::common;
 use common::written::{picture, write_demo};
 use common::*;
 

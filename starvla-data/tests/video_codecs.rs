@@ -1,6 +1,6 @@
 //! HEVC and H.264 with B-frames decode frame-exact at their timestamps, in any request order.
 
-mod common;
+use crate::common;
 use common::*;
 
 use std::path::PathBuf;

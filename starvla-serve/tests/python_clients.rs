@@ -6,7 +6,7 @@
 //! Python: `$STARVLA_PYTHON`, else `<workspace>/.venv/bin/python`, with
 //! `starvla-serve/PYTHON_REQUIREMENTS.txt` installed. Missing Python fails the test.
 
-mod common;
+use crate::common;
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};

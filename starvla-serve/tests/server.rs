@@ -2,7 +2,7 @@
 //! checkpoint, un-normalisation per `unnorm_key`, every malformed input answered while other
 //! clients carry on, API keys, `/healthz`, 32 clients x 200 requests, micro-batching.
 
-mod common;
+use crate::common;
 
 use std::io::{Read, Write};
 use std::net::TcpStream;

@@ -1,0 +1,12 @@
+//! The integration tests of this crate, one module per concern, built as one test binary:
+//! one link and one instantiation of the generic model code instead of one per file, which
+//! is most of what a clean `cargo test --release --workspace` spends. Run one module with
+//! `cargo test --release -p starvla-models --test integration <module>::`.
+
+mod fast_tokenizer;
+mod flow_head_parity;
+mod flow_head_sizes;
+mod qwen3_vl_parity;
+mod qwen_frameworks;
+mod qwen_training;
+mod starvla_vlm_cli;
