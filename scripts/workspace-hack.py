@@ -44,6 +44,12 @@ BUILDS = [
     ["check", "--workspace"],
 ] + [["test", "-p", m, "--no-run"] for m in MEMBERS]
 
+# The builds one README run makes one after the other (.ci/run): they must also agree on the
+# workspace's own libraries, or each rebuilds them and all that sits above them (a `default`
+# feature named by one build and not by the other did that: minutes of release build). No list
+# can fix that; the crates' feature declarations must.
+README_BUILDS = BUILDS[:6] + [["test", "--workspace", "--no-run"]]
+
 # Never forced into every build: native libraries (FFmpeg, MuJoCo) that the GPU machine's build
 # leaves out, and the GPU stacks themselves.
 EXCLUDE_PREFIXES = ("ffmpeg", "mujoco", "burn", "cubecl", "cudarc", "wgpu", "naga", "starvla")
@@ -72,22 +78,31 @@ def parse_pkg_id(pkg_id):
 
 
 def collect():
-    """(name, version, side) -> list of feature sets, one per build that compiles it."""
+    """(name, version, side) -> list of feature sets, one per build that compiles it; and the
+    same for the workspace's own libraries over the builds of README_BUILDS."""
     seen = defaultdict(list)
+    members = defaultdict(list)
     for args in BUILDS:
         per_build = {}
+        per_build_members = {}
         for unit in unit_graph(args)["units"]:
             kinds = unit["target"]["kind"]
             if unit["mode"] not in ("build", "check") or not ({"lib", "rlib", "proc-macro"} & set(kinds)):
                 continue
             source, name, version = parse_pkg_id(unit["pkg_id"])
+            side = "target" if unit["platform"] == TRIPLE else "host"
+            if source.startswith("path+"):
+                if args in README_BUILDS:
+                    per_build_members.setdefault((name, version, side), set()).update(unit["features"])
+                continue
             if not source.startswith("registry+") or name.startswith(EXCLUDE_PREFIXES):
                 continue
-            side = "target" if unit["platform"] == TRIPLE else "host"
             per_build.setdefault((name, version, side), set()).update(unit["features"])
         for key, feats in per_build.items():
             seen[key].append(frozenset(feats))
-    return seen
+        for key, feats in per_build_members.items():
+            members[key].append(frozenset(feats))
+    return seen, members
 
 
 def entry(name, version, feats, alias):
@@ -130,7 +145,7 @@ def main():
     empty = head + BEGIN + "\n[dependencies]\n\n[build-dependencies]\n" + END + "\n" + tail
     try:
         HACK.write_text(empty)
-        new = head + render(collect()) + tail
+        new = head + render(collect()[0]) + tail
     finally:
         HACK.write_text(text)
     if new != text:
@@ -140,9 +155,15 @@ def main():
         HACK.write_text(new)
         print(f"{HACK.relative_to(ROOT)} rewritten")
     # With the list in place every build must agree on every package's features.
-    left = disagreements(collect())
+    seen, members = collect()
+    left = disagreements(seen)
     if left:
         print("still built with different features by different builds:", *left, sep="\n  ", file=sys.stderr)
+        return 1
+    left = disagreements(members)
+    if left:
+        print("workspace crates built with different features by the README's builds (make their",
+              "feature declarations agree):", *left, sep="\n  ", file=sys.stderr)
         return 1
     print(f"{HACK.relative_to(ROOT)}: every build agrees on every dependency's features")
     return 0
