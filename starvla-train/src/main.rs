@@ -20,7 +20,9 @@ const USAGE: &str = "usage: starvla-train [--config FILE] [--a.b value ...] [--b
   --max-steps N (or STARVLA_MAX_STEPS): stop after N optimizer steps
   --make-demos N (or STARVLA_DEMOS): first record (or reuse) N expert demonstrations of
                trainer.sim_eval.task into datasets.vla_data.data_root_dir as the mixture data_mix,
-               and H held-out ones (default 2) for the action error";
+               and H held-out ones (default 2) for the action error
+  STARVLA_EVAL_EPISODES=N: closed-loop episodes of trainer.sim_eval, unless
+               --trainer.sim_eval.episodes is given";
 
 struct Cli {
     config: Option<String>,
@@ -28,6 +30,7 @@ struct Cli {
     max_steps: Option<u64>,
     make_demos: Option<usize>,
     heldout_demos: Option<usize>,
+    eval_episodes: Option<usize>,
     overrides: Vec<String>,
 }
 
@@ -45,6 +48,7 @@ fn parse_cli(args: &[String]) -> Result<Cli> {
             .transpose()?,
         make_demos: std::env::var("STARVLA_DEMOS").ok().map(|v| count("environment", "STARVLA_DEMOS", &v)).transpose()?,
         heldout_demos: None,
+        eval_episodes: std::env::var("STARVLA_EVAL_EPISODES").ok().map(|v| count("environment", "STARVLA_EVAL_EPISODES", &v)).transpose()?,
         overrides: Vec::new(),
     };
     let mut i = 0;
@@ -81,6 +85,13 @@ fn parse_cli(args: &[String]) -> Result<Cli> {
                 i += 1;
             }
         }
+    }
+    // An explicit `--trainer.sim_eval.episodes` wins over the environment.
+    let explicit = |a: &str| {
+        ["--trainer.sim_eval.episodes", "--trainer.sim_eval", "--trainer"].iter().any(|k| a == *k || a.strip_prefix(k).is_some_and(|r| r.starts_with('=')))
+    };
+    if cli.overrides.iter().any(|a| explicit(a)) {
+        cli.eval_episodes = None;
     }
     Ok(cli)
 }
@@ -124,17 +135,31 @@ fn print_mixture_report(r: &starvla_train::lerobot_job::MixtureReport) {
     println!("run directory         {}  (metrics.jsonl, training_curves.png, report.json, checkpoints/)", r.run_dir.display());
 }
 
+/// `STARVLA_EVAL_EPISODES`: the closed-loop evaluation's episode count, for a shortened run.
+fn shorten_eval(mut cfg: TrainConfig, episodes: Option<usize>) -> Result<TrainConfig> {
+    if let Some(n) = episodes {
+        let sim_eval = cfg
+            .trainer
+            .sim_eval
+            .as_mut()
+            .ok_or_else(|| Error::config("environment", "STARVLA_EVAL_EPISODES", "the config has no trainer.sim_eval closed-loop evaluation to shorten"))?;
+        sim_eval.episodes = n;
+    }
+    Ok(cfg)
+}
+
 fn run(args: &[String]) -> Result<()> {
     // Only the simulator's default job fills in `--make-demos`.
     #[cfg_attr(not(feature = "sim"), allow(unused_mut))]
     let mut cli = parse_cli(args)?;
     let overrides = parse_override_args(&cli.overrides)?;
     let cfg = match &cli.config {
-        Some(path) => TrainConfig::load(std::path::Path::new(path), &overrides)?,
+        Some(path) => shorten_eval(TrainConfig::load(std::path::Path::new(path), &overrides)?, cli.eval_episodes)?,
         #[cfg(feature = "sim")]
         None => {
             use starvla_train::default_job::{DEFAULT_CONFIG, DEFAULT_DEMOS};
-            let cfg = TrainConfig::from_yaml_with_overrides(DEFAULT_CONFIG, "configs/default_job.yaml (embedded)", &overrides)?;
+            let cfg =
+                shorten_eval(TrainConfig::from_yaml_with_overrides(DEFAULT_CONFIG, "configs/default_job.yaml (embedded)", &overrides)?, cli.eval_episodes)?;
             let demos = *cli.make_demos.get_or_insert(DEFAULT_DEMOS);
             let (task, episodes) = cfg.trainer.sim_eval.as_ref().map_or(("?", 0), |s| (s.task.as_str(), s.episodes));
             eprintln!(

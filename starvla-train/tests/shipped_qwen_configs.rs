@@ -42,6 +42,7 @@ fn every_shipped_qwen_config_trains_two_steps_on_the_cpu_in_f32() {
             .current_dir(dir.path())
             .env_remove("STARVLA_DEMOS")
             .env_remove("STARVLA_MAX_STEPS")
+            .env_remove("STARVLA_EVAL_EPISODES")
             .arg("--config")
             .arg(config)
             .args(["--max-steps", "2", "--make-demos", "1", "--heldout-demos", "1"])
