@@ -91,11 +91,12 @@ fn unknown_keys_are_errors_naming_their_full_path() {
 fn wrong_types_and_bad_values_name_the_key() {
     let err = TrainConfig::from_yaml_str("framework: {name: QwenOFT}\ntrainer: {max_train_steps: many}\n", "f.yaml").unwrap_err().to_string();
     assert!(err.contains("trainer.max_train_steps"), "{err}");
-    let err = TrainConfig::from_yaml_str("framework: {name: X}\ntrainer: {gradient_accumulation_steps: 0}\n", "f.yaml").unwrap_err().to_string();
+    let err = TrainConfig::from_yaml_str("framework: {name: VitOFT}\ntrainer: {gradient_accumulation_steps: 0}\n", "f.yaml").unwrap_err().to_string();
     assert!(err.contains("trainer.gradient_accumulation_steps"), "{err}");
-    let err = TrainConfig::from_yaml_str("framework: {name: X}\ntrainer: {optimizer: {name: SGD}}\n", "f.yaml").unwrap_err().to_string();
+    let err = TrainConfig::from_yaml_str("framework: {name: VitOFT}\ntrainer: {optimizer: {name: SGD}}\n", "f.yaml").unwrap_err().to_string();
     assert!(err.contains("trainer.optimizer.name") && err.contains("SGD"), "{err}");
-    let err = TrainConfig::from_yaml_str("framework: {name: X}\ntrainer: {gradient_clipping: 1.0, max_grad_norm: 2.0}\n", "f.yaml").unwrap_err().to_string();
+    let err =
+        TrainConfig::from_yaml_str("framework: {name: VitOFT}\ntrainer: {gradient_clipping: 1.0, max_grad_norm: 2.0}\n", "f.yaml").unwrap_err().to_string();
     assert!(err.contains("trainer.max_grad_norm"), "{err}");
     let err = TrainConfig::from_yaml_str("trainer: {}\n", "f.yaml").unwrap_err().to_string();
     assert!(err.contains("framework"), "{err}");
@@ -180,5 +181,21 @@ fn sim_eval_takes_defaults_and_rejects_bad_values() {
     ] {
         let err = TrainConfig::from_yaml_str(&format!("framework: {{name: VitOFT}}\n{yaml}\n"), "s.yaml").unwrap_err().to_string();
         assert!(err.contains(key), "{yaml} -> {err}");
+    }
+}
+
+#[test]
+fn a_framework_not_built_here_is_refused_on_its_name_before_its_heads_keys() {
+    // A StarVLA world-model config: its head's keys would be "unknown" to every head built here.
+    let yaml = "framework:\n  name: CosmoPredict2GR00T\n  world_model: {base_wm: /models/Cosmos-Predict2-2B}\n  action_model: {action_model_type: DiT-B, extract_layers: [27]}\n";
+    let err = TrainConfig::from_yaml_str(yaml, "cosmos.yaml").unwrap_err().to_string();
+    assert!(err.contains("cosmos.yaml") && err.contains("framework.name") && err.contains("CosmoPredict2GR00T"), "{err}");
+    assert!(err.contains("Cosmos-Predict2") && err.contains("QwenGR00T") && !err.contains("unknown key"), "{err}");
+    let err = TrainConfig::from_yaml_str("framework: {name: QwenXYZ, bogus: 1}\n", "f.yaml").unwrap_err().to_string();
+    assert!(err.contains("unknown framework `QwenXYZ`") && err.contains("VitOFT") && !err.contains("bogus"), "{err}");
+    let err = TrainConfig::from_yaml_str("framework: {name: [QwenOFT]}\n", "f.yaml").unwrap_err().to_string();
+    assert!(err.contains("framework.name"), "{err}");
+    for name in starvla_core::config::framework::BUILT_FRAMEWORKS {
+        TrainConfig::from_yaml_str(&format!("framework: {{name: {name}}}\n"), "f.yaml").unwrap();
     }
 }

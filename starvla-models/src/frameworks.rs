@@ -402,3 +402,16 @@ impl<B: burn::tensor::backend::AutodiffBackend, V: Backbone<B> + Module<B> + Mod
         self.action_model.sample_realtime_guided(&out, &batch, prev, opts)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    /// The config refuses every name outside `BUILT_FRAMEWORKS` before the registry is asked, so the
+    /// two lists must be the same.
+    #[test]
+    fn the_registry_builds_exactly_the_frameworks_the_config_accepts() {
+        let names = super::registry::<burn::backend::NdArray<f32>>().names();
+        let mut built: Vec<String> = starvla_core::config::framework::BUILT_FRAMEWORKS.iter().map(|s| s.to_string()).collect();
+        built.sort();
+        assert_eq!(names, built);
+    }
+}

@@ -6,11 +6,43 @@ use serde::{Deserialize, Serialize};
 
 use super::lenient::opt_f64_lenient;
 
+/// The `framework.name`s built here, aliases included; `starvla_models::frameworks::registry`
+/// registers exactly these (a test there holds the two equal). A config naming any other framework
+/// is refused on its name, before the keys of its head are read: judged by a head it does not use,
+/// they would give a misleading "unknown key".
+pub const BUILT_FRAMEWORKS: &[&str] =
+    &["QwenFM", "QwenFast", "QwenGR00T", "QwenOFT", "QwenPI", "QwenPI_v3", "VitFM", "VitGR00T", "VitOFT", "VitPI", "VitPI_v3"];
+
+/// StarVLA frameworks that are not built here, with what they are, so the refusal says so.
+const STARVLA_NOT_BUILT: &[(&str, &str)] = &[
+    ("CosmoPredict2GR00T", "the Cosmos-Predict2 world model with the GR00T head"),
+    ("CosmoPredict2OFT", "the Cosmos-Predict2 world model with the OFT head"),
+    ("CosmoPredict2PI", "the Cosmos-Predict2 world model with the PI head"),
+    ("WanGR00T", "the Wan2.2 world model with the GR00T head"),
+    ("WanOFT", "the Wan2.2 world model with the OFT head"),
+    ("WanPI", "the Wan2.2 world model with the PI head"),
+    ("ACT", "the vision-only ACT policy"),
+    ("DiffusionPolicy", "the vision-only Diffusion Policy"),
+    ("QwenMIP", "Qwen with the two-stage MIP action head"),
+];
+
+/// Refuses a `framework.name` that is not built here; `Ok` for a built one.
+pub fn check_framework_name(name: &str) -> Result<(), String> {
+    if BUILT_FRAMEWORKS.contains(&name) {
+        return Ok(());
+    }
+    let built = BUILT_FRAMEWORKS.join(", ");
+    Err(match STARVLA_NOT_BUILT.iter().find(|(n, _)| *n == name) {
+        Some((_, what)) => format!("`{name}` ({what}) is a StarVLA framework that starvla does not build yet; built: {built}"),
+        None => format!("unknown framework `{name}`; built: {built}"),
+    })
+}
+
 /// `framework:`
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FrameworkConfig {
-    /// Registry name (`starvla_models::frameworks::registry`): `VitOFT`, `VitGR00T`, `VitPI`
+    /// Registry name (`starvla_models::frameworks::registry`, one of [`BUILT_FRAMEWORKS`]): `VitOFT`, `VitGR00T`, `VitPI`
     /// (alias `VitFM`), `VitPI_v3` on the small ViT; `QwenOFT`, `QwenFast`, `QwenGR00T`, `QwenPI`
     /// (alias `QwenFM`), `QwenPI_v3` on Qwen3-VL.
     pub name: String,

@@ -142,6 +142,12 @@ impl TrainConfig {
         if !tree.is_object() {
             return Err(Error::config(file, "<root>", "the config must be a map"));
         }
+        // The framework first: its name decides which keys its head has.
+        match tree.get("framework").and_then(|f| f.get("name")) {
+            Some(Value::String(name)) => framework::check_framework_name(name).map_err(|m| Error::config(file, "framework.name", m))?,
+            Some(other) => return Err(Error::config(file, "framework.name", format!("must be a framework's name, got {other}"))),
+            None => {} // reported as missing by the typed pass
+        }
         let full_tree = tree.clone();
         let mut typed_tree = tree;
         let mut ignored = Vec::new();
