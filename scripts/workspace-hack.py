@@ -48,7 +48,7 @@ BUILDS = [
 # workspace's own libraries, or each rebuilds them and all that sits above them (a `default`
 # feature named by one build and not by the other did that: minutes of release build). No list
 # can fix that; the crates' feature declarations must.
-README_BUILDS = BUILDS[:6] + [["test", "--workspace", "--no-run"]]
+README_BUILDS = BUILDS[:7]  # the README's release builds, the workspace build, the tests
 
 # Never forced into every build: native libraries (FFmpeg, MuJoCo) that the GPU machine's build
 # leaves out, and the GPU stacks themselves.

@@ -86,13 +86,6 @@ fn parse_cli(args: &[String]) -> Result<Cli> {
             }
         }
     }
-    // An explicit `--trainer.sim_eval.episodes` wins over the environment.
-    let explicit = |a: &str| {
-        ["--trainer.sim_eval.episodes", "--trainer.sim_eval", "--trainer"].iter().any(|k| a == *k || a.strip_prefix(k).is_some_and(|r| r.starts_with('=')))
-    };
-    if cli.overrides.iter().any(|a| explicit(a)) {
-        cli.eval_episodes = None;
-    }
     Ok(cli)
 }
 
@@ -149,10 +142,12 @@ fn shorten_eval(mut cfg: TrainConfig, episodes: Option<usize>) -> Result<TrainCo
 }
 
 fn run(args: &[String]) -> Result<()> {
-    // Only the simulator's default job fills in `--make-demos`.
-    #[cfg_attr(not(feature = "sim"), allow(unused_mut))]
     let mut cli = parse_cli(args)?;
     let overrides = parse_override_args(&cli.overrides)?;
+    // An override that sets the episodes (or the map holding them) wins over the environment.
+    if overrides.iter().any(|o| ["trainer", "trainer.sim_eval", "trainer.sim_eval.episodes"].contains(&o.key.as_str())) {
+        cli.eval_episodes = None;
+    }
     let cfg = match &cli.config {
         Some(path) => shorten_eval(TrainConfig::load(std::path::Path::new(path), &overrides)?, cli.eval_episodes)?,
         #[cfg(feature = "sim")]
