@@ -35,7 +35,7 @@ fn grouped_adamw_with_global_clipping_matches_torch() {
     );
     let (mut net, _) = load_module(Net::<AB> { lin: LinearConfig::new(4, 3).init(&dev) }, &init, &LoadOptions::default()).unwrap();
     let cfg = TrainConfig::from_yaml_str(
-        "framework: {name: x}\ntrainer: {learning_rate: {base: 0.1}, gradient_clipping: 1.0, \
+        "framework: {name: VitOFT}\ntrainer: {learning_rate: {base: 0.1}, gradient_clipping: 1.0, \
          optimizer: {betas: [0.9, 0.95], eps: 1.0e-8, weight_decay: 0.1}}\n",
         "t.yaml",
     )
