@@ -6,7 +6,8 @@
 #   check      cuBLASLt against burn's kernels
 #   gemm       the GEMM table (ours, then torch.matmul at the same shapes)
 #   FRAMEWORK  a framework's training and predict_action (QwenGR00T, QwenOFT, QwenPI, QwenFast,
-#              NAME:frozen), ours then PyTorch's, each in its own process (an OOM ends only that run)
+#              NAME:frozen, NAME:recompute = activations recomputed per layer on both sides),
+#              ours then PyTorch's, each in its own process (an OOM ends only that run)
 # Knobs: STEPS (10), WARMUP (3), INFER_RUNS (10), BATCH (8), SIZE (4b), TORCH=0 skips PyTorch,
 # LIMIT (seconds per process, 300), CKPT=balanced (our training with burn's activation
 # checkpointing; a FRAMEWORK+ckpt entry does it for that entry alone, ours only). Every result goes to $OUT as it comes: ours.jsonl,

@@ -344,6 +344,9 @@ def bench_vla(row, qc, args, sampler):
     if frozen:
         vla.qwen_vl_interface.requires_grad_(False)
         vla.qwen_vl_interface.to(torch.bfloat16)
+    if row.get("variant") == "recompute":
+        # What StarVLA's enable_gradient_checkpointing does: HF's per-layer recomputation.
+        vla.qwen_vl_interface.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
     params = sum(p.numel() for p in vla.parameters())
     trainable = sum(p.numel() for p in vla.parameters() if p.requires_grad)
     opt = torch.optim.AdamW(param_groups(vla, {"qwen_vl_interface": 1e-5, "action_model": 1e-4}), betas=(0.9, 0.95),

@@ -36,11 +36,12 @@ const USAGE: &str = "usage: starvla-bench [all|vla|gemm|check|table] [options]
 options:
   --backend cpu|cuda|wgpu   (default: cuda when compiled in, else cpu)
   --size 4b|2b|tiny         (default: 4b on a GPU, tiny on the CPU)
-  --frameworks A,B          QwenGR00T,QwenOFT,QwenPI,QwenFast (default); NAME:frozen freezes the VLM
+  --frameworks A,B          QwenGR00T,QwenOFT,QwenPI,QwenFast (default); NAME:frozen freezes the VLM,
+                            NAME:recompute recomputes its activations per layer (enable_gradient_checkpointing)
   --batch N (8)  --views N (2)  --side PX (224)  --steps N (10)  --warmup N (3)
   --infer-batches 1,8  --infer-runs N (10)  --gemm-reps N (20)  --out FILE (append JSON lines)
-  --checkpointing none|balanced   burn's activation checkpointing (what StarVLA's
-                      framework.qwenvl.enable_gradient_checkpointing turns on in starvla-train)";
+  --checkpointing none|balanced   burn's BalancedCheckpointing strategy (recomputes the ops it
+                      marks memory-bound; not what enable_gradient_checkpointing does)";
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum BackendChoice {
@@ -195,7 +196,9 @@ where
             let mut overrides = match variant.as_deref() {
                 None => Vec::new(),
                 Some("frozen") => vec!["--trainer.freeze_modules".into(), "qwen_vl_interface".into()],
-                Some(other) => return Err(Error::config("command line", "--frameworks", format!("unknown variant `{other}` (known: frozen)"))),
+                // StarVLA's switch for per-layer recomputation (PyTorch: HF's gradient checkpointing).
+                Some("recompute") => vec!["--framework.qwenvl.enable_gradient_checkpointing".into(), "true".into()],
+                Some(other) => return Err(Error::config("command line", "--frameworks", format!("unknown variant `{other}` (known: frozen, recompute)"))),
             };
             if size == Size::Tiny {
                 overrides.extend(workload::tiny_head_overrides(name));

@@ -37,6 +37,7 @@ pub mod gpu;
 pub mod head;
 pub mod nn;
 pub mod normalize;
+pub mod recompute;
 pub mod registry;
 pub mod resize;
 pub mod rng;

@@ -6,10 +6,13 @@ use std::marker::PhantomData;
 
 use burn::module::Module;
 use burn::module::ModuleDisplay;
+use burn::optim::{GradientsAccumulator, GradientsParams};
+use burn::tensor::backend::AutodiffBackend;
 use burn::tensor::{Device, Tensor, backend::Backend};
 use starvla_core::config::TrainConfig;
 use starvla_core::example::validate_batch;
 use starvla_core::head::ActionBatch;
+use starvla_core::recompute::{GradientSink, Objective, RecomputedTraining};
 use starvla_core::registry::Registry;
 use starvla_core::{ActionHead, Backbone, BackboneRequest, Example, Framework, Losses, Result};
 
@@ -75,6 +78,26 @@ impl<B: Backend, V: Backbone<B> + Module<B> + ModuleDisplay, H: ActionHead<B> + 
             starvla_core::Error::Unsupported(m) => starvla_core::Error::Unsupported(format!("framework `{}`: {m}", self.name)),
             other => other,
         })
+    }
+}
+
+impl<AB: AutodiffBackend, H: ActionHead<AB> + Module<AB> + ModuleDisplay> Vla<AB, QwenBackbone<AB>, H> {
+    /// [`Framework::forward`] and the backward pass of `objective`, the backbone's activations
+    /// recomputed layer by layer (`framework.qwenvl.enable_gradient_checkpointing`).
+    fn recomputed_loss(&self, examples: &[Example], objective: Objective<'_, AB>, sink: GradientSink<'_, AB>) -> Result<Losses<AB>> {
+        validate_batch(examples)?;
+        let prompt_suffixes = examples.iter().map(|ex| self.action_model.prompt_suffix(ex)).collect::<Result<Vec<_>>>()?;
+        let request = BackboneRequest { examples, prompt_suffixes, named_tokens: self.action_model.named_tokens() };
+        let batch = ActionBatch::from_examples(examples, self.action_horizon, self.action_dim, self.state_dim, true, &self.device())?;
+        self.qwen_vl_interface.train_recomputed(
+            &request,
+            |out| {
+                let losses = self.action_model.loss(out, &batch)?;
+                let total = objective(&losses)?;
+                Ok((losses, total))
+            },
+            sink,
+        )
     }
 }
 
@@ -147,6 +170,24 @@ impl<B: Backend> Framework<B> for AnyFramework<B> {
     }
     fn vlm_loss(&self, conversations: &[starvla_core::Conversation]) -> Result<Tensor<B, 1>> {
         delegate!(self, f => f.vlm_loss(conversations))
+    }
+}
+
+/// The Qwen frameworks with an action head recompute their backbone's activations when
+/// `framework.qwenvl.enable_gradient_checkpointing` is on; the others (and QwenFast, whose loss
+/// is the language model's) train through one backward pass.
+impl<AB: AutodiffBackend> RecomputedTraining<AB> for AnyFramework<AB> {
+    fn recomputed_step(&self, examples: &[Example], objective: Objective<'_, AB>) -> Option<Result<(Losses<AB>, GradientsParams)>> {
+        let mut acc = GradientsAccumulator::<Self>::new();
+        let mut sink = |grads: AB::Gradients| acc.accumulate::<AB>(self, GradientsParams::from_grads(grads, self));
+        let losses = match self {
+            AnyFramework::QwenOft(f) if f.qwen_vl_interface.gradient_checkpointing => f.recomputed_loss(examples, objective, &mut sink),
+            AnyFramework::QwenGr00t(f) | AnyFramework::QwenPi(f) if f.qwen_vl_interface.gradient_checkpointing => {
+                f.recomputed_loss(examples, objective, &mut sink)
+            }
+            _ => return None,
+        };
+        Some(losses.map(|l| (l, acc.grads())))
     }
 }
 
@@ -250,7 +291,7 @@ pub fn qwen_backbone<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Resul
         }
     }
     let cot = cfg.datasets.vla_data.as_ref().and_then(|v| v.cot_prompt.clone());
-    Ok(backbone.with_cot_prompt(cot))
+    Ok(backbone.with_cot_prompt(cot).with_gradient_checkpointing(q.enable_gradient_checkpointing.unwrap_or(false)))
 }
 
 /// `framework.qwenvl.use_bf16` on a backend that has bf16 (CUDA); f32 elsewhere. Every shipped
@@ -294,7 +335,13 @@ fn build_qwen_fast<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<
     // StarVLA's QwenFast default chunk.
     let horizon = am.horizon_or(16);
     let action_dim = am.padded_action_dim();
-    let mut fast = QwenFast::new(qwen_backbone::<B>(cfg, device)?, horizon, action_dim)?;
+    let backbone = qwen_backbone::<B>(cfg, device)?;
+    if backbone.gradient_checkpointing {
+        eprintln!(
+            "starvla: note: framework.qwenvl.enable_gradient_checkpointing: QwenFast's loss is the language model's own; it trains with every activation kept"
+        );
+    }
+    let mut fast = QwenFast::new(backbone, horizon, action_dim)?;
     if let Some(dir) = &am.fast_tokenizer {
         let tok = FastTokenizer::from_dir(std::path::Path::new(dir), horizon, action_dim)?;
         fast = fast.with_action_tokenizer(tok)?;

@@ -9,4 +9,5 @@ mod flow_head_sizes;
 mod qwen3_vl_parity;
 mod qwen_frameworks;
 mod qwen_training;
+mod recompute;
 mod starvla_vlm_cli;

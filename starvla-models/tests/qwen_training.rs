@@ -28,7 +28,7 @@ fn model_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/qwen3_vl/model_a")
 }
 
-fn cfg(name: &str, extra: &str) -> TrainConfig {
+pub(crate) fn cfg(name: &str, extra: &str) -> TrainConfig {
     let text = format!(
         "framework:\n  name: {name}\n  qwenvl: {{base_vlm: '{}', random_init: true}}\n  action_model: {{action_dim: {D}, action_horizon: {T}{extra}}}\n",
         model_dir().display()
@@ -39,13 +39,13 @@ fn cfg(name: &str, extra: &str) -> TrainConfig {
 /// burn's RNG is global and the tests of this binary run in parallel threads: each training test
 /// holds this lock from its seeded build to its last prediction, and every other test that
 /// initialises parameters holds it too, so that no test draws from the RNG in between.
-fn rng_lock() -> std::sync::MutexGuard<'static, ()> {
+pub(crate) fn rng_lock() -> std::sync::MutexGuard<'static, ()> {
     static RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
     RNG.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 /// Seeded build with every (lazily initialised) parameter materialised; call under [`rng_lock`].
-fn seeded_build(cfg: &TrainConfig, seed: u64) -> AnyFramework<AB> {
+pub(crate) fn seeded_build(cfg: &TrainConfig, seed: u64) -> AnyFramework<AB> {
     <AB as burn::tensor::backend::Backend>::seed(&Default::default(), seed);
     let m = build::<AB>(cfg, &Default::default()).unwrap();
     starvla_core::tensor_io::param_shapes::<AB, _>(&m);
@@ -72,7 +72,7 @@ fn example(color: usize, dir: usize, variant: u32) -> Example {
     Example::new(vec![RgbImage::new(32, 32, data).unwrap()], instruction).with_action(target(color, dir))
 }
 
-fn task(variant: u32) -> Vec<Example> {
+pub(crate) fn task(variant: u32) -> Vec<Example> {
     (0..4).map(|k| example(k / 2, k % 2, variant + k as u32)).collect()
 }
 
@@ -208,7 +208,7 @@ fn qwen_oft_reads_the_state_written_as_text() {
 }
 
 /// A flow framework's config: StarVLA's keys, the DiT scaled down to the 64-wide backbone.
-fn flow_cfg(name: &str, head: &str) -> TrainConfig {
+pub(crate) fn flow_cfg(name: &str, head: &str) -> TrainConfig {
     let text = format!(
         "framework:\n  name: {name}\n  qwenvl: {{base_vlm: '{}', random_init: true}}\n  action_model:\n    \
          action_dim: {D}\n    action_horizon: {T}\n    hidden_size: 64\n    num_target_vision_tokens: 4\n    \

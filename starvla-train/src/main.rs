@@ -208,11 +208,9 @@ fn run(args: &[String]) -> Result<()> {
     #[cfg(not(feature = "sim"))]
     let heldout: Option<std::path::PathBuf> = None;
     let heldout = heldout.as_deref();
-    let checkpointing = cfg.framework.qwenvl.as_ref().and_then(|q| q.enable_gradient_checkpointing).unwrap_or(false);
-    if checkpointing && cli.backend != BackendChoice::Cuda {
+    if cfg.framework.qwenvl.as_ref().and_then(|q| q.enable_gradient_checkpointing).unwrap_or(false) {
         eprintln!(
-            "note: framework.qwenvl.enable_gradient_checkpointing applies on the CUDA backend (burn's BalancedCheckpointing); this {:?} run keeps every activation",
-            cli.backend
+            "activation checkpointing: on (framework.qwenvl.enable_gradient_checkpointing): the Qwen-VL backbone's activations are recomputed layer by layer in the backward pass"
         );
     }
     match cli.backend {
@@ -220,13 +218,6 @@ fn run(args: &[String]) -> Result<()> {
         BackendChoice::Cpu => run_on::<burn::backend::Autodiff<burn::backend::NdArray<f32>>>(&cfg, builtin, &options, heldout),
         #[cfg(feature = "wgpu")]
         BackendChoice::Wgpu => run_on::<burn::backend::Autodiff<burn::backend::Wgpu>>(&cfg, builtin, &options, heldout),
-        #[cfg(any(feature = "cuda", feature = "cuda-unfused"))]
-        BackendChoice::Cuda if checkpointing => {
-            eprintln!("activation checkpointing: on (framework.qwenvl.enable_gradient_checkpointing; burn's BalancedCheckpointing)");
-            run_on::<burn::backend::Autodiff<burn::backend::Cuda, burn::backend::autodiff::checkpoint::strategy::BalancedCheckpointing>>(
-                &cfg, builtin, &options, heldout,
-            )
-        }
         #[cfg(any(feature = "cuda", feature = "cuda-unfused"))]
         BackendChoice::Cuda => run_on::<burn::backend::Autodiff<burn::backend::Cuda>>(&cfg, builtin, &options, heldout),
         #[allow(unreachable_patterns)]

@@ -14,6 +14,7 @@ use starvla_core::checkpoint::{RunDir, TrainState};
 use starvla_core::config::{LoraSave, TrainConfig};
 use starvla_core::framework::IntoScalarF64;
 use starvla_core::nn::{is_lora_param, merge_lora};
+use starvla_core::recompute::RecomputedTraining;
 use starvla_core::tensor_io::{HostTensor, LoadOptions, TensorSource, collect_params, load_module};
 use starvla_core::{Error, Example, Framework, Losses, Result};
 
@@ -114,7 +115,7 @@ pub fn train<AB, M>(
 ) -> Result<TrainOutcome<M>>
 where
     AB: AutodiffBackend,
-    M: AutodiffModule<AB> + Framework<AB>,
+    M: AutodiffModule<AB> + Framework<AB> + RecomputedTraining<AB>,
     M::InnerModule: Framework<AB::InnerBackend>,
 {
     train_with_closed_loop::<AB, M>(cfg, model, data, eval_batch, run, options, None)
@@ -167,7 +168,7 @@ pub fn train_step<AB, M>(
 ) -> Result<(M, StepOutput<AB::InnerBackend>)>
 where
     AB: AutodiffBackend,
-    M: AutodiffModule<AB> + Framework<AB>,
+    M: AutodiffModule<AB> + Framework<AB> + RecomputedTraining<AB>,
 {
     let t = &cfg.trainer;
     let accum = t.gradient_accumulation_steps;
@@ -179,24 +180,48 @@ where
         Some(a) => a + v,
         None => v,
     };
+    let weight = |n: &str| t.loss_scale.weight(n);
+    let share = |v: &Tensor<AB, 1>| v.clone().inner().cast(burn::tensor::DType::F32).div_scalar(accum as f64);
     for _ in 0..accum {
         let batch = data.next_batch()?;
         samples += batch.len();
-        let mut losses = model.forward(&batch)?;
-        if cfg.datasets.vlm_data.is_some() {
-            let conversations =
-                data.next_vlm_batch()?.ok_or_else(|| Error::config("config", "datasets.vlm_data", "is set but the trainer was given no VLM data source"))?;
-            losses.insert(Losses::<AB>::VLM, model.vlm_loss(&conversations)?);
-        }
-        let total = losses.weighted_total(|n| t.loss_scale.weight(n))?;
-        let share = |v: &Tensor<AB, 1>| v.clone().inner().cast(burn::tensor::DType::F32).div_scalar(accum as f64);
-        objective = Some(add(objective.take(), share(&total)));
+        let mut vlm_batch =
+            || data.next_vlm_batch()?.ok_or_else(|| Error::config("config", "datasets.vlm_data", "is set but the trainer was given no VLM data source"));
+        let objective_of = |l: &Losses<AB>| Ok(l.weighted_total(weight)?.div_scalar(accum as f64));
+        let losses = match model.recomputed_step(&batch, &objective_of) {
+            // Activations recomputed per layer: the action losses' gradients are in; the VLM
+            // loss, when co-training, gets its own backward pass.
+            Some(step) => {
+                let (mut losses, grads) = step?;
+                accumulator.accumulate::<AB>(&model, grads);
+                if cfg.datasets.vlm_data.is_some() {
+                    let mut vlm = Losses::<AB>::default();
+                    vlm.insert(Losses::<AB>::VLM, model.vlm_loss(&vlm_batch()?)?);
+                    let grads = objective_of(&vlm)?.backward();
+                    accumulator.accumulate::<AB>(&model, GradientsParams::from_grads(grads, &model));
+                    losses.insert(Losses::<AB>::VLM, vlm.get(Losses::<AB>::VLM).expect("just inserted").clone());
+                }
+                losses
+            }
+            None => {
+                let mut losses = model.forward(&batch)?;
+                if cfg.datasets.vlm_data.is_some() {
+                    losses.insert(Losses::<AB>::VLM, model.vlm_loss(&vlm_batch()?)?);
+                }
+                let grads = objective_of(&losses)?.backward();
+                accumulator.accumulate::<AB>(&model, GradientsParams::from_grads(grads, &model));
+                losses
+            }
+        };
+        // Read from the inner backend: the graphs are spent.
+        let mut inner = Losses::<AB::InnerBackend>::default();
         for (name, v) in losses.iter() {
+            inner.insert(name, v.clone().inner());
             let prev = sums.remove(name);
             sums.insert(name.to_string(), add(prev, share(v)));
         }
-        let grads = total.div_scalar(accum as f64).backward();
-        accumulator.accumulate::<AB>(&model, GradientsParams::from_grads(grads, &model));
+        let total = inner.weighted_total(weight)?.cast(burn::tensor::DType::F32).div_scalar(accum as f64);
+        objective = Some(add(objective.take(), total));
     }
     let (model, stats) = opt.step(model, accumulator.grads(), lr_factor)?;
     let objective = objective.ok_or_else(|| Error::config("trainer", "trainer.gradient_accumulation_steps", "must be at least 1"))?;
@@ -332,7 +357,7 @@ pub fn train_with_closed_loop<AB, M>(
 ) -> Result<TrainOutcome<M>>
 where
     AB: AutodiffBackend,
-    M: AutodiffModule<AB> + Framework<AB>,
+    M: AutodiffModule<AB> + Framework<AB> + RecomputedTraining<AB>,
     M::InnerModule: Framework<AB::InnerBackend>,
 {
     let t = &cfg.trainer;

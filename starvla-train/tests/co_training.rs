@@ -7,7 +7,7 @@ use burn::backend::{Autodiff, NdArray};
 use burn::tensor::backend::Backend;
 use starvla_core::checkpoint::RunDir;
 use starvla_core::config::{Override, TrainConfig};
-use starvla_models::frameworks::build;
+use starvla_models::frameworks::{AnyFramework, build};
 use starvla_train::builtin_reach::reach_example;
 use starvla_train::data::{CoTrainSource, InMemorySource, conversation_source};
 use starvla_train::trainer::{TrainOptions, train};
@@ -99,4 +99,45 @@ fn co_training_adds_the_scaled_vlm_loss_and_both_losses_fall() {
     eprintln!("co-training: vlm_loss {vlm_first:.4} -> {vlm_last:.4}, action_loss {act_first:.4} -> {act_last:.4}");
     assert!(vlm_last < vlm_first / 3.0, "the VLM loss should fall at least 3x: {vlm_first} -> {vlm_last}");
     assert!(act_last < act_first / 2.0, "the action loss should fall at least 2x: {act_first} -> {act_last}");
+}
+
+/// `framework.qwenvl.enable_gradient_checkpointing` (activations recomputed per layer, the VLM
+/// loss in its own backward pass) trains as the one-backward path does: the same objective and
+/// losses at the first step (same weights), the same within rounding after it, with two
+/// micro-batches a step.
+#[test]
+fn recomputed_activations_train_as_one_backward_pass_with_co_training() {
+    let tmp = tempfile::tempdir().unwrap();
+    write_vlm_data(tmp.path());
+    let steps = 3;
+    let mut cfg = config(tmp.path(), 0.5, steps);
+    cfg.trainer.gradient_accumulation_steps = 2;
+    // One build, its (lazy) parameters materialised, cloned: the two runs start from the same
+    // weights whatever other tests draw from the global RNG meanwhile.
+    let built = build::<AB>(&cfg, &Default::default()).unwrap();
+    starvla_core::tensor_io::param_shapes::<AB, _>(&built);
+    let history = |recompute: bool| {
+        let model = match built.clone() {
+            AnyFramework::QwenOft(mut f) => {
+                f.qwen_vl_interface.gradient_checkpointing = recompute;
+                AnyFramework::QwenOft(f)
+            }
+            _ => unreachable!("QwenOFT builds the QwenOft variant"),
+        };
+        let actions = InMemorySource::new((0..16).map(|i| reach_example(i, 4)).collect(), 4, 5);
+        let vlm = conversation_source(&cfg).unwrap().expect("datasets.vlm_data gives a VLM source");
+        let run = RunDir::create(tmp.path().join(format!("run-{recompute}"))).unwrap();
+        let opts = TrainOptions { max_steps: None, progress: false };
+        train::<AB, _>(&cfg, model, &mut CoTrainSource::new(actions, vlm), None, &run, &opts).unwrap().history
+    };
+    let (whole, recomputed) = (history(false), history(true));
+    assert_eq!(whole.len() as u64, steps);
+    for (a, b) in whole.iter().zip(&recomputed) {
+        let tol = if a.step == 1 { 1e-5 } else { 1e-3 };
+        let close = |x: f64, y: f64| (x - y).abs() <= tol * x.abs().max(1.0);
+        assert!(close(a.loss, b.loss), "step {}: objective {} vs recomputed {}", a.step, a.loss, b.loss);
+        for key in ["action_loss", "vlm_loss"] {
+            assert!(close(a.losses[key], b.losses[key]), "step {}: {key} {} vs recomputed {}", a.step, a.losses[key], b.losses[key]);
+        }
+    }
 }

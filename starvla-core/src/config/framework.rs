@@ -95,9 +95,9 @@ pub struct QwenVlConfig {
     pub num_vl_layers: Option<usize>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub use_bf16: Option<bool>,
-    /// Activation checkpointing: on the CUDA backend training runs under burn's
-    /// `BalancedCheckpointing` (cheap elementwise results are recomputed in the backward pass
-    /// instead of kept); other backends keep every activation and say so.
+    /// Activation checkpointing (HF's `gradient_checkpointing`): training keeps only the states
+    /// between the backbone's layers and recomputes each layer in the backward pass
+    /// (`starvla_core::recompute`; QwenOFT, QwenGR00T, QwenPI; QwenFast keeps every activation).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub enable_gradient_checkpointing: Option<bool>,
     /// Not a StarVLA key: build the model from `base_vlm`'s `config.json`, tokenizer and processor

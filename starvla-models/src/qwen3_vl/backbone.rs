@@ -29,11 +29,22 @@ pub struct QwenBackbone<B: Backend> {
     pub chat_template: ChatTemplate,
     /// StarVLA's `datasets.vla_data.CoT_prompt` (with `{instruction}`); `None` = the instruction.
     pub cot_prompt: Option<String>,
+    /// `framework.qwenvl.enable_gradient_checkpointing`: training recomputes the activations
+    /// layer by layer ([`super::recompute`]) instead of keeping them.
+    pub gradient_checkpointing: bool,
 }
 
 impl<B: Backend> From<Qwen3Vl<B>> for QwenBackbone<B> {
     fn from(v: Qwen3Vl<B>) -> Self {
-        Self { model: v.model, config: v.config, processor: v.processor, tokenizer: v.tokenizer, chat_template: v.chat_template, cot_prompt: None }
+        Self {
+            model: v.model,
+            config: v.config,
+            processor: v.processor,
+            tokenizer: v.tokenizer,
+            chat_template: v.chat_template,
+            cot_prompt: None,
+            gradient_checkpointing: false,
+        }
     }
 }
 
@@ -63,11 +74,17 @@ impl<B: Backend> QwenBackbone<B> {
             config,
             model,
             cot_prompt: None,
+            gradient_checkpointing: false,
         })
     }
 
     pub fn with_cot_prompt(mut self, cot_prompt: Option<String>) -> Self {
         self.cot_prompt = cot_prompt;
+        self
+    }
+
+    pub fn with_gradient_checkpointing(mut self, on: bool) -> Self {
+        self.gradient_checkpointing = on;
         self
     }
 

@@ -27,6 +27,7 @@ pub mod generate;
 pub mod lm_loss;
 pub mod positions;
 pub mod processor;
+pub mod recompute;
 pub mod text;
 pub mod vision;
 pub mod weights;
@@ -199,47 +200,118 @@ impl<B: Backend> Qwen3VlForConditionalGeneration<B> {
     /// The prompt forward pass: embeddings with the images' features at their tokens, then the
     /// decoder with deepstack. Fills `cache` when given.
     pub fn forward(&self, config: &Qwen3VlConfig, batch: &MultimodalBatch, all_hidden: bool, cache: Option<&mut KvCache<B>>) -> Result<ForwardOutput<B>> {
+        let inputs = ForwardInputs::new(config, batch)?;
         let device = self.model.language_model.embed_tokens.weight.device();
+        let vis = inputs.pixels::<B>(&device).map(|pv| self.model.visual.forward(pv, &inputs.grids));
+        if let Some(v) = &vis {
+            inputs.check_features(v.embeds.dims()[0])?;
+        }
+        let embeds = self.embeddings(&inputs, vis.as_ref().map(|v| v.embeds.clone()));
+        let deepstack = vis.map(|v| Deepstack { gather: inputs.deepstack_gather::<B>(&device), features: v.deepstack });
+        let mask = inputs.mask::<B>(&device);
+        let hidden_states = self.model.language_model.forward(embeds, inputs.positions::<B>(&device), &mask, deepstack.as_ref(), cache, all_hidden);
+        Ok(ForwardOutput { hidden_states, attention_mask: mask, rope: inputs.rope })
+    }
+
+    /// The token embeddings `[B, L, H]` with the image features `[tokens, H]` (when there are
+    /// images) written at the image tokens.
+    pub fn embeddings(&self, inputs: &ForwardInputs, image_features: Option<Tensor<B, 2>>) -> Tensor<B, 3> {
+        let device = self.model.language_model.embed_tokens.weight.device();
+        let (b, l, h) = (inputs.batch, inputs.len, self.hidden_size());
+        let embeds = self.model.language_model.embed(int_tensor::<B, 2>(inputs.ids.clone(), [b, l], &device));
+        match image_features {
+            Some(feat) => {
+                let dtype = embeds.dtype();
+                let table = Tensor::cat(vec![embeds.reshape([b * l, h]), feat.cast(dtype)], 0);
+                table.select(0, int_tensor::<B, 1>(inputs.take.clone(), [b * l], &device)).reshape([b, l, h])
+            }
+            None => embeds,
+        }
+    }
+}
+
+/// The host-side inputs of one forward pass, checked: token ids, pixels, where each image
+/// feature goes, the multimodal positions and the mask. The device tensors are made from it on
+/// any backend (the recomputing trainer makes them twice: with and without autodiff).
+#[derive(Debug, Clone)]
+pub struct ForwardInputs {
+    pub batch: usize,
+    pub len: usize,
+    /// `[B * L]` token ids, row-major.
+    pub ids: Vec<i64>,
+    /// `[rows, row_len]` processor patches of every image, in order; empty without images.
+    pub pixels: Vec<f32>,
+    pub row_len: usize,
+    pub grids: Vec<[usize; 3]>,
+    /// Row of `[embeddings (B * L) | image features]` each token takes (`B * L + k` at the k-th
+    /// image token).
+    pub take: Vec<i64>,
+    /// Row of `[0 | deepstack features]` each token adds (`k + 1` at the k-th image token).
+    pub deepstack_take: Vec<i64>,
+    pub image_tokens: usize,
+    pub rope: positions::RopeIndex,
+    pub attention_mask: Vec<Vec<bool>>,
+}
+
+impl ForwardInputs {
+    pub fn new(config: &Qwen3VlConfig, batch: &MultimodalBatch) -> Result<Self> {
         let (b, l) = (batch.batch_size(), batch.seq_len());
-        let h = self.hidden_size();
         let image_id = config.image_token_id;
         if batch.input_ids.iter().flatten().any(|&t| t == config.video_token_id) {
             return Err(Error::Unsupported(format!("the prompt holds video tokens (id {}): Qwen3-VL video inputs are not supported", config.video_token_id)));
         }
         let ids: Vec<i64> = batch.input_ids.iter().flatten().map(|&x| x as i64).collect();
-        let mut embeds = self.model.language_model.embed(int_tensor::<B, 2>(ids, [b, l], &device));
-
         let (pixels, row_len, grids) = batch.pixel_values();
         let image_slots: Vec<usize> = batch.input_ids.iter().flatten().enumerate().filter(|(_, id)| **id == image_id).map(|(i, _)| i).collect();
-        let mut deepstack = None;
-        if !batch.images.is_empty() {
-            let n_rows = pixels.len() / row_len;
-            let pv = Tensor::<B, 2>::from_data(TensorData::new(pixels, [n_rows, row_len]), &device);
-            let vis = self.model.visual.forward(pv, &grids);
-            let n_feat = vis.embeds.dims()[0];
-            if n_feat != image_slots.len() {
-                return Err(Error::Input(format!("Image features and image tokens do not match, tokens: {}, features: {n_feat}", image_slots.len())));
-            }
-            // Gather rows from [text embeddings | image features]: HF's masked_scatter.
-            let mut take: Vec<i64> = (0..(b * l) as i64).collect();
-            let mut ds_take = vec![0i64; b * l];
-            for (k, &slot) in image_slots.iter().enumerate() {
-                take[slot] = (b * l + k) as i64;
-                ds_take[slot] = k as i64 + 1;
-            }
-            let dtype = embeds.dtype();
-            let table = Tensor::cat(vec![embeds.reshape([b * l, h]), vis.embeds.cast(dtype)], 0);
-            embeds = table.select(0, int_tensor::<B, 1>(take, [b * l], &device)).reshape([b, l, h]);
-            deepstack = Some(Deepstack { gather: int_tensor::<B, 1>(ds_take, [b * l], &device), features: vis.deepstack });
-        } else if !image_slots.is_empty() {
+        if batch.images.is_empty() && !image_slots.is_empty() {
             return Err(Error::Input(format!("the prompts have {} image tokens but no images were given", image_slots.len())));
         }
-
+        let mut take: Vec<i64> = (0..(b * l) as i64).collect();
+        let mut deepstack_take = vec![0i64; b * l];
+        for (k, &slot) in image_slots.iter().enumerate() {
+            take[slot] = (b * l + k) as i64;
+            deepstack_take[slot] = k as i64 + 1;
+        }
         let rope = positions::rope_index(&batch.input_ids, &batch.attention_mask, image_id, &grids, config.vision_config.spatial_merge_size)?;
-        let pos = int_tensor::<B, 3>(rope.flat(), [3, b, l], &device);
-        let mask = bool_tensor::<B>(&batch.attention_mask, &device);
-        let hidden_states = self.model.language_model.forward(embeds, pos, &mask, deepstack.as_ref(), cache, all_hidden);
-        Ok(ForwardOutput { hidden_states, attention_mask: mask, rope })
+        Ok(Self {
+            batch: b,
+            len: l,
+            ids,
+            pixels: if batch.images.is_empty() { Vec::new() } else { pixels },
+            row_len,
+            grids,
+            take,
+            deepstack_take,
+            image_tokens: image_slots.len(),
+            rope,
+            attention_mask: batch.attention_mask.clone(),
+        })
+    }
+
+    /// `[rows, row_len]` pixels, `None` without images.
+    pub fn pixels<B: Backend>(&self, device: &B::Device) -> Option<Tensor<B, 2>> {
+        (!self.pixels.is_empty()).then(|| Tensor::from_data(TensorData::new(self.pixels.clone(), [self.pixels.len() / self.row_len, self.row_len]), device))
+    }
+
+    /// HF's check that the vision tower gave one feature per image token.
+    pub fn check_features(&self, features: usize) -> Result<()> {
+        if features != self.image_tokens {
+            return Err(Error::Input(format!("Image features and image tokens do not match, tokens: {}, features: {features}", self.image_tokens)));
+        }
+        Ok(())
+    }
+
+    pub fn deepstack_gather<B: Backend>(&self, device: &B::Device) -> Tensor<B, 1, Int> {
+        int_tensor::<B, 1>(self.deepstack_take.clone(), [self.batch * self.len], device)
+    }
+
+    /// `[3, B, L]` multimodal positions.
+    pub fn positions<B: Backend>(&self, device: &B::Device) -> Tensor<B, 3, Int> {
+        int_tensor::<B, 3>(self.rope.flat(), [3, self.batch, self.len], device)
+    }
+
+    pub fn mask<B: Backend>(&self, device: &B::Device) -> Tensor<B, 2, Bool> {
+        bool_tensor::<B>(&self.attention_mask, device)
     }
 }
 

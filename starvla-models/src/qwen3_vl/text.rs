@@ -243,7 +243,6 @@ impl<B: Backend> TextModel<B> {
         mut cache: Option<&mut KvCache<B>>,
         all_hidden: bool,
     ) -> Vec<Tensor<B, 3>> {
-        let [b, l, h] = inputs_embeds.dims();
         let (cos, sin) = self.rotary_emb.cos_sin(positions);
         let mut hidden = Vec::new();
         if all_hidden {
@@ -259,13 +258,20 @@ impl<B: Backend> TextModel<B> {
             if let Some(ds) = deepstack
                 && let Some(feat) = ds.features.get(i)
             {
-                let dtype = x.dtype();
-                let zeros = Tensor::<B, 2>::zeros([1, h], &x.device()).cast(dtype);
-                let table = Tensor::cat(vec![zeros, feat.clone().cast(dtype)], 0);
-                x = x + table.select(0, ds.gather.clone()).reshape([b, l, h]);
+                x = add_deepstack(x, &ds.gather, feat);
             }
         }
         hidden.push(self.norm.forward(x));
         hidden
     }
+}
+
+/// `x` `[B, L, H]` plus one deepstack level `feature` `[tokens, H]` at the image tokens
+/// (`gather`: [`Deepstack::gather`]).
+pub fn add_deepstack<B: Backend>(x: Tensor<B, 3>, gather: &Tensor<B, 1, Int>, feature: &Tensor<B, 2>) -> Tensor<B, 3> {
+    let [b, l, h] = x.dims();
+    let dtype = x.dtype();
+    let zeros = Tensor::<B, 2>::zeros([1, h], &x.device()).cast(dtype);
+    let table = Tensor::cat(vec![zeros, feature.clone().cast(dtype)], 0);
+    x + table.select(0, gather.clone()).reshape([b, l, h])
 }

@@ -394,21 +394,42 @@ impl<B: Backend> VisionModel<B> {
     /// `patches`: `[N, C*T*P*P]` from the processor; `grids`: `(t, h, w)` per image in patches.
     pub fn forward(&self, patches: Tensor<B, 2>, grids: &[[usize; 3]]) -> VisionOutput<B> {
         let device = patches.device();
-        let lengths: Vec<usize> = grids.iter().map(|g| g[0] * g[1] * g[2]).collect();
-        let n: usize = lengths.iter().sum();
-        assert_eq!(patches.dims()[0], n, "pixel rows do not match image_grid_thw");
-        let mut x = self.patch_embed.forward(patches);
-        x = x.clone() + self.interpolated_pos_embed(grids, &device).cast(x.dtype());
+        let lengths = patch_lengths(grids);
+        let mut x = self.stem(patches, grids);
         let (cos, sin) = self.rotary_tables(grids, &device);
         let mut deepstack = Vec::with_capacity(self.deepstack_visual_indexes.len());
         for (i, block) in self.blocks.iter().enumerate() {
             x = block.forward(x, &cos, &sin, &lengths);
-            if let Some(level) = self.deepstack_visual_indexes.iter().position(|&d| d == i) {
+            if let Some(level) = self.deepstack_level(i) {
                 deepstack.push(self.deepstack_merger_list[level].forward(x.clone()));
             }
         }
         VisionOutput { embeds: self.merger.forward(x), deepstack }
     }
+
+    /// The patch embedding plus the interpolated position embedding: `[N, E]`.
+    pub fn stem(&self, patches: Tensor<B, 2>, grids: &[[usize; 3]]) -> Tensor<B, 2> {
+        let n: usize = patch_lengths(grids).iter().sum();
+        assert_eq!(patches.dims()[0], n, "pixel rows do not match image_grid_thw");
+        let device = patches.device();
+        let x = self.patch_embed.forward(patches);
+        x.clone() + self.interpolated_pos_embed(grids, &device).cast(x.dtype())
+    }
+
+    /// The 2D rotary tables of [`Self::stem`]'s rows: `(cos, sin)`, each `[N, head_dim]` in f32.
+    pub fn rotary(&self, grids: &[[usize; 3]], device: &B::Device) -> (Tensor<B, 2>, Tensor<B, 2>) {
+        self.rotary_tables(grids, device)
+    }
+
+    /// The deepstack level taken after block `i`, if any.
+    pub fn deepstack_level(&self, i: usize) -> Option<usize> {
+        self.deepstack_visual_indexes.iter().position(|&d| d == i)
+    }
+}
+
+/// Patches per image (attention runs within each image).
+pub fn patch_lengths(grids: &[[usize; 3]]) -> Vec<usize> {
+    grids.iter().map(|g| g[0] * g[1] * g[2]).collect()
 }
 
 /// The float dtype of the tower's parameters.
