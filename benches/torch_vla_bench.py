@@ -333,6 +333,34 @@ def sync(dev):
         torch.cuda.synchronize()
 
 
+def phases(vla, inp, runs, dev):
+    """Where a step's time goes, as starvla-bench splits it (medians of `runs` after one untimed
+    run): the forward pass without a graph, and forward + backward without clipping and the
+    optimizer."""
+    def timed(f):
+        ts = []
+        for i in range(runs + 1):
+            t = time.perf_counter()
+            f()
+            sync(dev)
+            if i > 0:
+                ts.append(time.perf_counter() - t)
+        ts.sort()
+        return ts[len(ts) // 2]
+
+    def forward():
+        with torch.no_grad(), torch.autocast(dev, dtype=torch.bfloat16):
+            vla(inp)
+
+    def forward_backward():
+        with torch.autocast(dev, dtype=torch.bfloat16):
+            loss = vla(inp)
+        loss.backward()
+        vla.zero_grad(set_to_none=True)
+
+    return {"forward_s_median": timed(forward), "forward_backward_s_median": timed(forward_backward)}
+
+
 def bench_vla(row, qc, args, sampler):
     dev = args.device
     torch.manual_seed(0)
@@ -389,6 +417,7 @@ def bench_vla(row, qc, args, sampler):
         if dev == "cuda":
             res.update(torch_max_allocated_mib=torch.cuda.max_memory_allocated() / 2**20,
                        torch_max_reserved_mib=torch.cuda.max_memory_reserved() / 2**20)
+        res.update(phases(vla, inp, args.steps, dev))
     except torch.OutOfMemoryError as e:
         res["train_error"] = "OOM: " + str(e).split("\n")[0]
     del opt

@@ -5,9 +5,11 @@ use std::path::Path;
 use std::time::Instant;
 
 use burn::module::{AutodiffModule, Module};
+use burn::optim::GradientsParams;
 use burn::tensor::backend::{AutodiffBackend, Backend};
 use serde_json::{Value, json};
-use starvla_core::{ActionHead, BackboneRequest, Error, Example, Framework, Result};
+use starvla_core::recompute::RecomputedTraining;
+use starvla_core::{ActionHead, BackboneRequest, Error, Example, Framework, Losses, Result};
 use starvla_models::frameworks::{AnyFramework, build};
 use starvla_models::qwen3_vl::{MultimodalBatch, named_positions};
 use starvla_train::data::BatchSource;
@@ -16,6 +18,51 @@ use starvla_train::trainer::train_step;
 
 use crate::memory::MemorySampler;
 use crate::workload::{self, Size};
+
+/// Where a training step's time goes, each a median of `runs` synchronised runs on `examples`
+/// after one untimed run: the forward pass without a graph (the losses), and the forward and
+/// backward passes as [`train_step`] runs them (recomputed per layer when the framework does),
+/// without clipping and the optimizer. The step's time minus the second is the optimizer's.
+fn phases<AB: AutodiffBackend>(
+    cfg: &starvla_core::config::TrainConfig,
+    model: &AnyFramework<AB>,
+    examples: &[Example],
+    runs: usize,
+    device: &AB::Device,
+) -> Result<(f64, f64)>
+where
+    AnyFramework<AB>: AutodiffModule<AB, InnerModule = AnyFramework<AB::InnerBackend>>,
+{
+    let weight = |n: &str| cfg.trainer.loss_scale.weight(n);
+    let valid = model.valid();
+    // One run more than timed, first: kernels the training step did not use compile there.
+    let mut forward = Vec::new();
+    for i in 0..=runs {
+        let t = Instant::now();
+        let losses = valid.forward(examples)?;
+        sync::<AB>(device)?;
+        if i > 0 {
+            forward.push(t.elapsed().as_secs_f64());
+        }
+        drop(losses);
+    }
+    drop(valid);
+    let objective = |l: &Losses<AB>| l.weighted_total(weight);
+    let mut forward_backward = Vec::new();
+    for i in 0..=runs {
+        let t = Instant::now();
+        let grads = match model.recomputed_step(examples, &objective) {
+            Some(step) => step?.1,
+            None => GradientsParams::from_grads(objective(&model.forward(examples)?)?.backward(), model),
+        };
+        sync::<AB>(device)?;
+        if i > 0 {
+            forward_backward.push(t.elapsed().as_secs_f64());
+        }
+        drop(grads);
+    }
+    Ok((median(forward), median(forward_backward)))
+}
 
 /// What one framework run measures.
 #[derive(Debug, Clone)]
@@ -214,12 +261,16 @@ where
         t.elapsed().as_secs_f64() / args.steps.max(1) as f64
     };
     let train_peak = sampler.map(MemorySampler::peak_mib);
+    let (forward_s, forward_backward_s) = phases::<AB>(&cfg, &model, &examples, args.steps.max(1), device)?;
     let step_s = median(times.clone());
     eprintln!(
         "[{framework}] step {:.3} s median ({:.1} samples/s), pipelined {:.3} s, peak {train_peak:?} MiB, loss {losses:?}",
         step_s,
         args.batch as f64 / step_s,
         pipelined
+    );
+    eprintln!(
+        "[{framework}] of a step: forward without a graph {forward_s:.3} s, forward + backward (as the trainer runs them, no optimizer) {forward_backward_s:.3} s (medians)"
     );
     drop(opt);
 
@@ -253,6 +304,7 @@ where
         "params": count_params::<AB::InnerBackend, _>(&valid),
         "init_s": init_s, "first_step_s": first_step_s, "step_s_median": step_s, "samples_per_s": args.batch as f64 / step_s,
         "step_s_pipelined": pipelined, "samples_per_s_pipelined": args.batch as f64 / pipelined,
+        "forward_s_median": forward_s, "forward_backward_s_median": forward_backward_s,
         "steps": args.steps, "warmup": args.warmup, "loss_first_last": losses, "peak_gpu_mib": train_peak,
         "head": head_json(&cfg, hidden, layers)?,
         "overrides": args.overrides,

@@ -29,6 +29,9 @@ fn every_framework_trains_and_answers_on_the_tiny_model() {
             assert!(l.as_f64().unwrap().is_finite(), "{name}: loss {l}");
         }
         assert!(r["trainable_params"].as_u64().unwrap() > 0);
+        // The step split into its forward pass and its forward + backward passes.
+        let (fwd, fwd_bwd) = (r["forward_s_median"].as_f64().unwrap(), r["forward_backward_s_median"].as_f64().unwrap());
+        assert!(fwd > 0.0 && fwd_bwd > 0.0 && fwd.is_finite() && fwd_bwd.is_finite(), "{name}: forward {fwd} s, forward + backward {fwd_bwd} s");
         if name == "QwenFast" {
             continue;
         }

@@ -173,6 +173,25 @@ impl<B: Backend> Framework<B> for AnyFramework<B> {
     }
 }
 
+/// Which backbone a framework is built on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BackboneKind {
+    /// Qwen3-VL: any number of images per example, placed in the prompt.
+    Qwen3Vl,
+    /// The small ViT: a fixed number of camera views (`framework.vit.num_cameras`).
+    Vit,
+}
+
+impl<B: Backend> AnyFramework<B> {
+    /// The backbone this framework is built on (from its variant, not its name).
+    pub fn backbone_kind(&self) -> BackboneKind {
+        match self {
+            AnyFramework::VitOft(_) | AnyFramework::VitGr00t(_) | AnyFramework::VitPi(_) => BackboneKind::Vit,
+            AnyFramework::QwenOft(_) | AnyFramework::QwenFast(_) | AnyFramework::QwenGr00t(_) | AnyFramework::QwenPi(_) => BackboneKind::Qwen3Vl,
+        }
+    }
+}
+
 /// The Qwen frameworks with an action head recompute their backbone's activations when
 /// `framework.qwenvl.enable_gradient_checkpointing` is on; the others (and QwenFast, whose loss
 /// is the language model's) train through one backward pass.

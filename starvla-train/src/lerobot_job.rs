@@ -9,7 +9,7 @@ use starvla_core::config::{TrainConfig, VitConfig};
 use starvla_core::{Error, Example, Framework, Result};
 use starvla_data::loader::{Loader, LoaderOptions};
 use starvla_data::mixture::{Mixture, MixtureEntry, MixtureOptions, vla_mixture};
-use starvla_models::frameworks::{AnyFramework, build};
+use starvla_models::frameworks::{AnyFramework, BackboneKind, build};
 
 use crate::data::BatchSource;
 use crate::metrics::ClosedLoop;
@@ -165,10 +165,13 @@ fn resolve_against_data<AB: AutodiffBackend>(cfg: &TrainConfig, device: &AB::Dev
     vla.obs_image_size = Some(vla.image_size());
     let vla = vla.clone();
     // The horizon the framework will predict decides the chunk the loader cuts.
-    let horizon = build::<AB>(&cfg, device)?.action_horizon();
+    let probe_model = build::<AB>(&cfg, device)?;
+    let horizon = probe_model.action_horizon();
+    let backbone = probe_model.backbone_kind();
+    drop(probe_model);
     let mixture = Arc::new(vla_mixture(&vla, horizon, cfg.seed)?);
     let probe = mixture.get(0, 0)?;
-    if cfg.framework.name.starts_with("Vit") {
+    if backbone == BackboneKind::Vit {
         let vit = cfg.framework.vit.get_or_insert_with(VitConfig::default);
         vit.num_cameras.get_or_insert(probe.images.len());
     }
