@@ -210,7 +210,7 @@ fn run(args: &[String]) -> Result<()> {
     let heldout = heldout.as_deref();
     if cfg.framework.qwenvl.as_ref().and_then(|q| q.enable_gradient_checkpointing).unwrap_or(false) {
         eprintln!(
-            "activation checkpointing: on (framework.qwenvl.enable_gradient_checkpointing): the Qwen-VL backbone's activations are recomputed layer by layer in the backward pass"
+            "activation checkpointing: on (framework.qwenvl.enable_gradient_checkpointing): QwenOFT, QwenGR00T and QwenPI recompute the Qwen-VL backbone's activations layer by layer in the backward pass"
         );
     }
     match cli.backend {

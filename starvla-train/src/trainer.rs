@@ -195,11 +195,12 @@ where
                 let (mut losses, grads) = step?;
                 accumulator.accumulate::<AB>(&model, grads);
                 if cfg.datasets.vlm_data.is_some() {
+                    let vlm_loss = model.vlm_loss(&vlm_batch()?)?;
                     let mut vlm = Losses::<AB>::default();
-                    vlm.insert(Losses::<AB>::VLM, model.vlm_loss(&vlm_batch()?)?);
+                    vlm.insert(Losses::<AB>::VLM, vlm_loss.clone());
                     let grads = objective_of(&vlm)?.backward();
                     accumulator.accumulate::<AB>(&model, GradientsParams::from_grads(grads, &model));
-                    losses.insert(Losses::<AB>::VLM, vlm.get(Losses::<AB>::VLM).expect("just inserted").clone());
+                    losses.insert(Losses::<AB>::VLM, vlm_loss);
                 }
                 losses
             }

@@ -53,7 +53,7 @@ impl<AB: AutodiffBackend> QwenBackbone<AB> {
         let mut features: Vec<Tensor<Inner<AB>, 2>> = Vec::new();
         let mut image_features = None;
         if let Some(pv) = inputs.pixels::<Inner<AB>>(&device) {
-            let (cos, sin) = ivm.rotary(grids, &device);
+            let (cos, sin) = ivm.rotary_tables(grids, &device);
             let mut x = ivm.stem(pv, grids);
             for (i, block) in ivm.blocks.iter().enumerate() {
                 vx.push(x.clone());
@@ -160,12 +160,13 @@ impl<AB: AutodiffBackend> QwenBackbone<AB> {
             other => (Vec::new(), other.map(Tensor::<AB, 2>::from_inner)),
         };
         let got = backward_segment::<AB, 2>(&image_in, |t| vec![flat(model.embeddings(&inputs, t.first().cloned().or(constant)))], &[g_x0], sink);
-        let Some(g_image) = got.into_iter().next() else {
+        // (Empty when the vision tower does not train: nothing below is run.)
+        let Some(mut g_image) = got.into_iter().next() else {
             return Ok(value);
         };
 
         // Vision blocks, top down, then the patch embedding.
-        let (cos, sin) = vm.rotary(grids, &device);
+        let (cos, sin) = vm.rotary_tables(grids, &device);
         let n_blocks = vm.blocks.len();
         let mut level_feature = vec![None; n_blocks];
         let mut k = 0;
@@ -176,7 +177,6 @@ impl<AB: AutodiffBackend> QwenBackbone<AB> {
             }
         }
         let mut g_v = None;
-        let mut g_image = g_image;
         for i in (0..n_blocks).rev() {
             let last = i + 1 == n_blocks;
             let ds = level_feature[i];

@@ -366,8 +366,9 @@ impl<B: Backend> VisionModel<B> {
         it.fold(first, |acc, p| acc + p)
     }
 
-    /// The 2D rotary tables (HF's `rot_pos_emb`): `(cos, sin)`, each `[N, head_dim]` in f32.
-    fn rotary_tables(&self, grids: &[[usize; 3]], device: &B::Device) -> (Tensor<B, 2>, Tensor<B, 2>) {
+    /// The 2D rotary tables (HF's `rot_pos_emb`) of [`Self::stem`]'s rows: `(cos, sin)`, each
+    /// `[N, head_dim]` in f32.
+    pub fn rotary_tables(&self, grids: &[[usize; 3]], device: &B::Device) -> (Tensor<B, 2>, Tensor<B, 2>) {
         let hd = self.head_dim();
         let dim = hd / 2; // HF's Qwen3VLVisionRotaryEmbedding(head_dim // 2)
         let inv_freq: Vec<f32> = (0..dim).step_by(2).map(|i| 1.0f32 / 10000f32.powf(i as f32 / dim as f32)).collect();
@@ -414,11 +415,6 @@ impl<B: Backend> VisionModel<B> {
         let device = patches.device();
         let x = self.patch_embed.forward(patches);
         x.clone() + self.interpolated_pos_embed(grids, &device).cast(x.dtype())
-    }
-
-    /// The 2D rotary tables of [`Self::stem`]'s rows: `(cos, sin)`, each `[N, head_dim]` in f32.
-    pub fn rotary(&self, grids: &[[usize; 3]], device: &B::Device) -> (Tensor<B, 2>, Tensor<B, 2>) {
-        self.rotary_tables(grids, device)
     }
 
     /// The deepstack level taken after block `i`, if any.
