@@ -333,10 +333,10 @@ def sync(dev):
         torch.cuda.synchronize()
 
 
-def phases(vla, inp, runs, dev):
+def phases(vla, opt, inp, runs, dev):
     """Where a step's time goes, as starvla-bench splits it (medians of `runs` after one untimed
-    run): the forward pass without a graph, and forward + backward without clipping and the
-    optimizer."""
+    run): the forward pass without a graph, forward + backward without clipping and the
+    optimizer, the gradient norm alone, and the optimizer step (norm, clipping, AdamW)."""
     def timed(f):
         ts = []
         for i in range(runs + 1):
@@ -358,7 +358,45 @@ def phases(vla, inp, runs, dev):
         loss.backward()
         vla.zero_grad(set_to_none=True)
 
-    return {"forward_s_median": timed(forward), "forward_backward_s_median": timed(forward_backward)}
+    trained = [p for p in vla.parameters() if p.requires_grad]
+    norm_ts, opt_ts = [], []
+    for i in range(runs + 1):
+        with torch.autocast(dev, dtype=torch.bfloat16):
+            loss = vla(inp)
+        loss.backward()
+        sync(dev)
+        t = time.perf_counter()
+        # What clip_grad_norm_ computes before it scales (foreach norms, one stacked norm).
+        torch.linalg.vector_norm(torch.stack(torch._foreach_norm([p.grad for p in trained])))
+        sync(dev)
+        t_opt = time.perf_counter()
+        torch.nn.utils.clip_grad_norm_(trained, 1.0)
+        opt.step()
+        opt.zero_grad(set_to_none=True)
+        sync(dev)
+        if i > 0:
+            norm_ts.append(t_opt - t)
+            opt_ts.append(time.perf_counter() - t_opt)
+    norm_ts.sort()
+    opt_ts.sort()
+    return {"forward_s_median": timed(forward), "forward_backward_s_median": timed(forward_backward),
+            "grad_norm_s_median": norm_ts[len(norm_ts) // 2], "optimizer_s_median": opt_ts[len(opt_ts) // 2]}
+
+
+def profile_forward(vla, inp, dev, path):
+    """The forward pass without a graph under torch.profiler: GPU time per kernel, summed over
+    calls (what starvla-bench's cubecl profile gives for ours)."""
+    from torch.profiler import ProfilerActivity, profile
+    acts = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if dev == "cuda" else [])
+    with torch.no_grad(), torch.autocast(dev, dtype=torch.bfloat16):
+        vla(inp)
+        sync(dev)
+        with profile(activities=acts) as prof:
+            vla(inp)
+            sync(dev)
+    key = "self_cuda_time_total" if dev == "cuda" else "self_cpu_time_total"
+    with open(path, "w") as f:
+        f.write(prof.key_averages().table(sort_by=key, row_limit=60, max_name_column_width=90))
 
 
 def bench_vla(row, qc, args, sampler):
@@ -417,7 +455,9 @@ def bench_vla(row, qc, args, sampler):
         if dev == "cuda":
             res.update(torch_max_allocated_mib=torch.cuda.max_memory_allocated() / 2**20,
                        torch_max_reserved_mib=torch.cuda.max_memory_reserved() / 2**20)
-        res.update(phases(vla, inp, args.steps, dev))
+        res.update(phases(vla, opt, inp, args.steps, dev))
+        if args.profile_forward:
+            profile_forward(vla, inp, dev, args.profile_forward)
     except torch.OutOfMemoryError as e:
         res["train_error"] = "OOM: " + str(e).split("\n")[0]
     del opt
@@ -485,6 +525,7 @@ def main():
     ap.add_argument("--gemm-reps", type=int, default=20)
     ap.add_argument("--frameworks", default="")
     ap.add_argument("--skip-gemm", action="store_true")
+    ap.add_argument("--profile-forward", help="write the kernel profile of one forward pass without a graph to this file")
     ap.add_argument("--device", default="cuda", help="cuda, or cpu for a check of the script on the tiny model")
     args = ap.parse_args()
     args.infer_batches = [int(b) for b in args.infer_batches.split(",")]

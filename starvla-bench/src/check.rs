@@ -1,6 +1,7 @@
 //! The cuBLASLt matmul against burn's own kernels on the same inputs (CUDA only): plain, batched,
 //! broadcast, transposed and odd-shaped products, and a Linear's forward and both gradients
 //! through autodiff. Every case reports its largest error relative to the largest reference value.
+//! Then the gradient norm's sum-of-squares kernel against the host.
 
 use burn::backend::Autodiff;
 use burn::module::Module;
@@ -100,6 +101,24 @@ pub fn run() -> Result<Vec<Value>> {
         let _ = lin.num_params();
     }
     cublas::install();
+    // The gradient norm's sum of squares (f32 accumulation, one launch per tensor) against the
+    // host's f64 sum of the same values; burn's `square().sum()` in the tensor's dtype beside it.
+    for dtype in [DType::BF16, DType::F32] {
+        let lens = [1usize, 7, 255, 4097, 1 << 20, 3_000_001, 25_000_000];
+        let ts: Vec<Tensor<C, 1>> = lens.iter().map(|&n| rand([n], dtype)).collect();
+        let host_sum = |t: &Tensor<C, 1>| -> f64 {
+            t.clone().cast(DType::F32).into_data().to_vec::<f32>().unwrap_or_default().iter().map(|x| (*x as f64) * (*x as f64)).sum()
+        };
+        let host: f64 = ts.iter().map(host_sum).sum();
+        let read = |t: Tensor<C, 1>| t.cast(DType::F32).into_data().to_vec::<f32>().ok().and_then(|v| v.first().copied()).map(f64::from);
+        let ours = starvla_core::gpu::sum_of_squares(&ts).and_then(read);
+        let burn_sum = ts.iter().map(|t| t.clone().square().sum()).reduce(|a, b| a + b).and_then(read);
+        let e = |x: Option<f64>| x.map_or(f64::INFINITY, |x| (x - host).abs() / host);
+        let (ours_e, burn_e) = (e(ours), e(burn_sum));
+        eprintln!("[check] {dtype:?} sum of squares of {} tensors     rel. error {ours_e:.2e} (burn's square().sum(): {burn_e:.2e})", lens.len());
+        out.push(json!({"bench": "check", "case": "sum of squares (gradient norm)", "dtype": format!("{dtype:?}"), "rel_err": ours_e,
+                        "burn_square_sum_rel_err": burn_e, "ok": ours_e <= 1e-5}));
+    }
     // A product accepted on the calling thread and refused on CubeCL's server thread leaves its
     // output unwritten: report it as a failed case of its own.
     let failed = cublas::failures();

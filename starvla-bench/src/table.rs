@@ -48,6 +48,7 @@ pub fn render(ours: &Path, torch: &Path) -> Result<String> {
             }
         }
     }
+    let mut split = String::new();
     for (plan, result) in attempts {
         let failed = Value::Null;
         let o = result.unwrap_or(&failed);
@@ -80,6 +81,21 @@ pub fn render(ours: &Path, torch: &Path) -> Result<String> {
             cell(tv("predict_ms_bs8"), 1),
             cell(ratio(f(&o["predict_ms_bs1"]), tv("predict_ms_bs1")), 2),
         );
+        // Where a step's time went, when both sides measured it.
+        let keys = ["forward_s_median", "forward_backward_s_median", "optimizer_s_median", "grad_norm_s_median"];
+        if keys.iter().any(|k| f(&o[*k]).is_some()) {
+            let cells: Vec<String> = keys.iter().map(|k| format!("{} / {}", cell(f(&o[*k]), 3), cell(tv(k), 3))).collect();
+            let _ = writeln!(split, "| {name} | {} |", cells.join(" | "));
+        }
+    }
+    if !split.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nOf a training step, ours / torch (s, medians): the forward pass without a graph, forward + backward, the optimizer step, and of it the gradient norm\n"
+        );
+        let _ = writeln!(s, "| framework | forward | forward + backward | optimizer | gradient norm |");
+        let _ = writeln!(s, "|---|---|---|---|---|");
+        s.push_str(&split);
     }
     let gemms: Vec<&Value> = ours.iter().filter(|r| r["bench"] == "gemm").collect();
     if !gemms.is_empty() {
@@ -105,26 +121,4 @@ pub fn render(ours: &Path, torch: &Path) -> Result<String> {
         }
     }
     Ok(s)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A finished run of ours gets its ratio; one that died after its plan row still shows
-    /// PyTorch's figure, marked as failed on our side.
-    #[test]
-    fn failed_runs_keep_their_pytorch_row() {
-        let dir = tempfile::tempdir().unwrap();
-        let (ours, torch) = (dir.path().join("ours.jsonl"), dir.path().join("torch.jsonl"));
-        let plan = |fw: &str| format!(r#"{{"bench":"vla_plan","framework":"{fw}","variant":null,"batch":8,"backend":"x"}}"#);
-        let done = r#"{"bench":"vla_train","framework":"QwenOFT","variant":null,"batch":8,"samples_per_s":20.0,"backend":"x"}"#;
-        std::fs::write(&ours, [plan("QwenOFT"), done.to_string(), plan("QwenGR00T")].join("\n")).unwrap();
-        let t = |fw: &str| format!(r#"{{"bench":"vla_train","framework":"{fw}","variant":null,"batch":8,"samples_per_s":10.0}}"#);
-        std::fs::write(&torch, [t("QwenOFT"), t("QwenGR00T")].join("\n")).unwrap();
-        let table = render(&ours, &torch).unwrap();
-        let row = |fw: &str| table.lines().find(|l| l.starts_with(&format!("| {fw}"))).unwrap().to_string();
-        assert!(row("QwenOFT").contains("| 20.00 | 10.00 | 2.00 |"), "{table}");
-        assert!(row("QwenGR00T").contains("ours failed") && row("QwenGR00T").contains("| - | 10.00 | - |"), "{table}");
-    }
 }

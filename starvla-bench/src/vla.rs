@@ -19,17 +19,29 @@ use starvla_train::trainer::train_step;
 use crate::memory::MemorySampler;
 use crate::workload::{self, Size};
 
-/// Where a training step's time goes, each a median of `runs` synchronised runs on `examples`
-/// after one untimed run: the forward pass without a graph (the losses), and the forward and
-/// backward passes as [`train_step`] runs them (recomputed per layer when the framework does),
-/// without clipping and the optimizer. The step's time minus the second is the optimizer's.
+/// Where a training step's time went (seconds, medians).
+struct Phases {
+    /// The forward pass without a graph (the losses).
+    forward: f64,
+    /// The forward and backward passes as [`train_step`] runs them (recomputed per layer when the
+    /// framework does), without clipping and the optimizer.
+    forward_backward: f64,
+    /// The global gradient norm alone.
+    grad_norm: f64,
+    /// The whole optimizer step (norm, clipping factor, AdamW), on the gradients of a backward pass.
+    optimizer: f64,
+}
+
+/// Each phase a median of `runs` synchronised runs on `examples` after one untimed run. The
+/// optimizer's runs update `model` (returned) as training would.
 fn phases<AB: AutodiffBackend>(
     cfg: &starvla_core::config::TrainConfig,
-    model: &AnyFramework<AB>,
+    mut model: AnyFramework<AB>,
+    opt: &mut GroupedAdamW<AB>,
     examples: &[Example],
     runs: usize,
     device: &AB::Device,
-) -> Result<(f64, f64)>
+) -> Result<(Phases, AnyFramework<AB>)>
 where
     AnyFramework<AB>: AutodiffModule<AB, InnerModule = AnyFramework<AB::InnerBackend>>,
 {
@@ -48,20 +60,31 @@ where
     }
     drop(valid);
     let objective = |l: &Losses<AB>| l.weighted_total(weight);
-    let mut forward_backward = Vec::new();
+    let (mut forward_backward, mut grad_norm, mut optimizer) = (Vec::new(), Vec::new(), Vec::new());
     for i in 0..=runs {
         let t = Instant::now();
         let grads = match model.recomputed_step(examples, &objective) {
             Some(step) => step?.1,
-            None => GradientsParams::from_grads(objective(&model.forward(examples)?)?.backward(), model),
+            None => GradientsParams::from_grads(objective(&model.forward(examples)?)?.backward(), &model),
         };
         sync::<AB>(device)?;
+        let t_norm = Instant::now();
+        let norm = opt.grad_norm(&model, &grads);
+        sync::<AB>(device)?;
+        drop(norm);
+        let t_opt = Instant::now();
+        let (m, stats) = opt.step(model, grads, 1.0)?;
+        model = m;
+        sync::<AB>(device)?;
+        drop(stats);
         if i > 0 {
-            forward_backward.push(t.elapsed().as_secs_f64());
+            forward_backward.push((t_norm - t).as_secs_f64());
+            grad_norm.push((t_opt - t_norm).as_secs_f64());
+            optimizer.push(t_opt.elapsed().as_secs_f64());
         }
-        drop(grads);
     }
-    Ok((median(forward), median(forward_backward)))
+    let p = Phases { forward: median(forward), forward_backward: median(forward_backward), grad_norm: median(grad_norm), optimizer: median(optimizer) };
+    Ok((p, model))
 }
 
 /// What one framework run measures.
@@ -261,7 +284,7 @@ where
         t.elapsed().as_secs_f64() / args.steps.max(1) as f64
     };
     let train_peak = sampler.map(MemorySampler::peak_mib);
-    let (forward_s, forward_backward_s) = phases::<AB>(&cfg, &model, &examples, args.steps.max(1), device)?;
+    let (p, model) = phases::<AB>(&cfg, model, &mut opt, &examples, args.steps.max(1), device)?;
     let step_s = median(times.clone());
     eprintln!(
         "[{framework}] step {:.3} s median ({:.1} samples/s), pipelined {:.3} s, peak {train_peak:?} MiB, loss {losses:?}",
@@ -270,7 +293,8 @@ where
         pipelined
     );
     eprintln!(
-        "[{framework}] of a step: forward without a graph {forward_s:.3} s, forward + backward (as the trainer runs them, no optimizer) {forward_backward_s:.3} s (medians)"
+        "[{framework}] of a step: forward without a graph {:.3} s, forward + backward (as the trainer runs them, no optimizer) {:.3} s, optimizer {:.3} s of which the gradient norm {:.3} s (medians)",
+        p.forward, p.forward_backward, p.optimizer, p.grad_norm
     );
     drop(opt);
 
@@ -304,7 +328,8 @@ where
         "params": count_params::<AB::InnerBackend, _>(&valid),
         "init_s": init_s, "first_step_s": first_step_s, "step_s_median": step_s, "samples_per_s": args.batch as f64 / step_s,
         "step_s_pipelined": pipelined, "samples_per_s_pipelined": args.batch as f64 / pipelined,
-        "forward_s_median": forward_s, "forward_backward_s_median": forward_backward_s,
+        "forward_s_median": p.forward, "forward_backward_s_median": p.forward_backward,
+        "optimizer_s_median": p.optimizer, "grad_norm_s_median": p.grad_norm,
         "steps": args.steps, "warmup": args.warmup, "loss_first_last": losses, "peak_gpu_mib": train_peak,
         "head": head_json(&cfg, hidden, layers)?,
         "overrides": args.overrides,

@@ -3,4 +3,5 @@
 //! is most of what a clean `cargo test --release --workspace` spends. Run one module with
 //! `cargo test --release -p starvla-bench --test integration <module>::`.
 
+mod table;
 mod tiny_cpu;

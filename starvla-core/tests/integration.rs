@@ -6,6 +6,8 @@
 mod checkpoint;
 mod config;
 mod dit_parity;
+#[cfg(feature = "wgpu")]
+mod gpu_kernels;
 mod lora;
 mod nn_parity;
 mod normalize_and_statistics;

@@ -204,18 +204,18 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
         })
     }
 
-    /// One update with the learning rate of each group multiplied by `lr_factor`. Nothing is read
-    /// back to the host: the norm and the clipping factor stay on the device ([`StepStats`]), and
-    /// a non-finite gradient norm leaves every parameter and moment as it was.
-    pub fn step<M: AutodiffModule<B>>(&mut self, model: M, mut grads: GradientsParams, lr_factor: f64) -> Result<(M, StepStats<B::InnerBackend>)> {
-        // Pass 1: the global norm over the gradients that will be applied.
-        struct Norm<'a, B: AutodiffBackend> {
+    /// The L2 norm over every gradient in `grads` that [`step`](Self::step) would apply (those of
+    /// parameters in a group), as an f32 `[1]` tensor on the device (zero without any). Squares
+    /// are summed in f32 whatever the gradients' dtype: one kernel per tensor on CubeCL
+    /// backends ([`gpu::sum_of_squares`]), tensor ops elsewhere.
+    pub fn grad_norm<M: AutodiffModule<B>>(&self, model: &M, grads: &GradientsParams) -> Tensor<B::InnerBackend, 1> {
+        struct Collect<'a, B: AutodiffBackend> {
             stack: ModulePath,
             groups: &'a ParamGroups,
             grads: &'a GradientsParams,
-            sum: Option<Tensor<B::InnerBackend, 1>>,
+            out: Vec<Tensor<B::InnerBackend, 1>>,
         }
-        impl<B: AutodiffBackend> ModuleVisitor<B> for Norm<'_, B> {
+        impl<B: AutodiffBackend> ModuleVisitor<B> for Collect<'_, B> {
             fn enter_module(&mut self, name: &str, container_type: &str) {
                 self.stack.enter(name, container_type);
             }
@@ -223,24 +223,28 @@ impl<B: AutodiffBackend> GroupedAdamW<B> {
                 self.stack.exit();
             }
             fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<B, D>>) {
-                let path = self.stack.path();
-                if !matches!(self.groups.assignment.get(&path), Some(Some(_))) {
+                if !matches!(self.groups.assignment.get(&self.stack.path()), Some(Some(_))) {
                     return;
                 }
                 if let Some(g) = self.grads.get::<B::InnerBackend, D>(param.id) {
-                    // Squares in the gradient's dtype, the sum accumulated and kept in f32.
-                    let sq = g.square().sum().cast(DType::F32);
-                    self.sum = Some(match self.sum.take() {
-                        Some(s) => s + sq,
-                        None => sq,
-                    });
+                    let n: usize = g.dims().iter().product();
+                    self.out.push(g.reshape([n]));
                 }
             }
         }
-        let mut norm = Norm::<B> { stack: ModulePath::default(), groups: &self.groups, grads: &grads, sum: None };
-        model.visit(&mut norm);
+        let mut collect = Collect::<B> { stack: ModulePath::default(), groups: &self.groups, grads, out: Vec::new() };
+        model.visit(&mut collect);
         let device = model.devices().into_iter().next().unwrap_or_default();
-        let grad_norm = norm.sum.map(|s| s.sqrt()).unwrap_or_else(|| Tensor::<B::InnerBackend, 1>::zeros([1], &device).cast(DType::F32));
+        let sum = gpu::sum_of_squares(&collect.out).or_else(|| collect.out.into_iter().map(|g| g.cast(DType::F32).square().sum()).reduce(|a, b| a + b));
+        sum.map(|s| s.sqrt()).unwrap_or_else(|| Tensor::<B::InnerBackend, 1>::zeros([1], &device).cast(DType::F32))
+    }
+
+    /// One update with the learning rate of each group multiplied by `lr_factor`. Nothing is read
+    /// back to the host: the norm and the clipping factor stay on the device ([`StepStats`]), and
+    /// a non-finite gradient norm leaves every parameter and moment as it was.
+    pub fn step<M: AutodiffModule<B>>(&mut self, model: M, mut grads: GradientsParams, lr_factor: f64) -> Result<(M, StepStats<B::InnerBackend>)> {
+        // Pass 1: the global norm over the gradients that will be applied.
+        let grad_norm = self.grad_norm(&model, &grads);
         // torch's clip_grad_norm_: max_norm / (norm + 1e-6), at most 1 (NaN stays NaN).
         let clip_coef = match self.clip_norm {
             Some(max) => grad_norm.clone().add_scalar(1e-6).recip().mul_scalar(max).clamp_max(1.0),

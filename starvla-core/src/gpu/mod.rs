@@ -1,6 +1,7 @@
 //! GPU paths of burn's CubeCL backends (CUDA, wgpu) that burn 0.21 lacks, reached from generic
-//! code: [`fused_adamw`] (feature `cuda` or `wgpu`) runs one kernel per parameter when the
-//! backend is a CubeCL one and returns `None` otherwise (the caller then uses tensor ops);
+//! code: [`fused_adamw`] (feature `cuda` or `wgpu`) runs one kernel per parameter and
+//! [`sum_of_squares`] one per tensor (plus one) for a global norm, when the backend is a CubeCL
+//! one, and return `None` otherwise (the caller then uses tensor ops);
 //! [`cublas`] (feature `cublas`, built by `scripts/gpu-build.sh` with the patches in `patches/`)
 //! runs every CUDA matrix product through cuBLASLt.
 
@@ -8,6 +9,8 @@
 pub mod adamw;
 #[cfg(feature = "cublas")]
 pub mod cublas;
+#[cfg(any(feature = "cuda", feature = "wgpu"))]
+pub mod sum_squares;
 
 use burn::tensor::{Tensor, backend::Backend};
 
@@ -76,6 +79,32 @@ pub fn fused_adamw<B: Backend>(
         try_runtime!(burn_cubecl::cubecl::wgpu::WgpuRuntime);
     }
     let _ = (grad, clip, m, v, master, param, step);
+    None
+}
+
+/// The sum of the squares of every element of `tensors` (any lengths, f32/f16/bf16), accumulated
+/// in f32, as a new f32 `[1]` tensor, in one kernel launch per tensor and one more (see
+/// [`sum_squares`]), when `B` is a CubeCL backend compiled in. `None`: not one, a tensor is not
+/// contiguous or of another dtype, or `tensors` is empty; nothing was launched.
+pub fn sum_of_squares<B: Backend>(tensors: &[Tensor<B, 1>]) -> Option<Tensor<B, 1>> {
+    #[cfg(any(feature = "cuda", feature = "wgpu"))]
+    {
+        macro_rules! try_runtime {
+            ($r:ty) => {
+                let cubes: Option<Vec<_>> = tensors.iter().map(|t| cube::<B, $r>(t)).collect();
+                if let Some(cubes) = cubes
+                    && !cubes.is_empty()
+                {
+                    return sum_squares::sum_of_squares::<$r>(&cubes).map(from_cube::<B, $r>);
+                }
+            };
+        }
+        #[cfg(feature = "cuda")]
+        try_runtime!(burn_cubecl::cubecl::cuda::CudaRuntime);
+        #[cfg(feature = "wgpu")]
+        try_runtime!(burn_cubecl::cubecl::wgpu::WgpuRuntime);
+    }
+    let _ = tensors;
     None
 }
 
