@@ -1,7 +1,9 @@
 //! The cuBLASLt matmul against burn's own kernels on the same inputs (CUDA only): plain, batched,
 //! broadcast, transposed and odd-shaped products, and a Linear's forward and both gradients
 //! through autodiff. Every case reports its largest error relative to the largest reference value.
-//! Then the gradient norm's sum-of-squares kernel against the host.
+//! Then the gradient norm's sum-of-squares kernel against the host, and the shared modules'
+//! kernels (RMSNorm, LayerNorm, attention's softmax, rotary, GELU, SwiGLU) against burn's tensor
+//! ops.
 
 use burn::backend::Autodiff;
 use burn::module::Module;
@@ -119,10 +121,153 @@ pub fn run() -> Result<Vec<Value>> {
         out.push(json!({"bench": "check", "case": "sum of squares (gradient norm)", "dtype": format!("{dtype:?}"), "rel_err": ours_e,
                         "burn_square_sum_rel_err": burn_e, "ok": ours_e <= 1e-5}));
     }
+    fused_modules(&mut out);
     // A product accepted on the calling thread and refused on CubeCL's server thread leaves its
     // output unwritten: report it as a failed case of its own.
     let failed = cublas::failures();
     eprintln!("[check] products that failed on the server thread: {failed}");
     out.push(json!({"bench": "check", "case": "server-thread launches", "failures": failed, "ok": failed == 0}));
     Ok(out)
+}
+
+/// Every output and gradient of the shared modules at Qwen3-VL-4B's shapes (batch 8), flattened.
+fn module_results(dtype: DType, fused: bool, inputs: &ModuleInputs) -> Vec<(&'static str, Tensor<C, 1>)> {
+    use burn::module::Param;
+    use starvla_core::nn::{LayerNormConfig, RmsNormConfig, apply_rotary, attention, gelu_tanh, silu_mul};
+    starvla_core::gpu::set_fused_kernels(fused);
+    let device = Default::default();
+    let leaf = |t: &Tensor<C, 4>| Tensor::<AC, 4>::from_inner(t.clone().cast(dtype)).require_grad();
+    let param = |t: &Tensor<C, 1>| Param::from_tensor(Tensor::<AC, 1>::from_inner(t.clone().cast(dtype)).require_grad());
+    let flat = |t: Tensor<C, 4>| t.cast(DType::F32).flatten::<1>(0, 3);
+    let flat1 = |t: Tensor<C, 1>| t.cast(DType::F32);
+    let mut out = Vec::new();
+    // A loss weighing every output differently.
+    let loss = |y: &Tensor<AC, 4>| (y.clone().cast(DType::F32) * Tensor::<AC, 4>::from_inner(inputs.loss_weights(y.dims()))).sum();
+
+    let mut norm = RmsNormConfig::new(2560).init::<AC>(&device);
+    norm.weight = param(&inputs.norm_weight);
+    let x = leaf(&inputs.hidden);
+    let y = norm.forward(x.clone());
+    let g = loss(&y).backward();
+    out.push(("RMSNorm output", flat(y.inner())));
+    out.push(("RMSNorm grad x", flat(x.grad(&g).unwrap())));
+    out.push(("RMSNorm grad weight", flat1(norm.weight.val().grad(&g).unwrap())));
+
+    let mut ln = LayerNormConfig::new(1024).with_eps(1e-6).init::<AC>(&device);
+    ln.weight = Some(param(&inputs.ln_weight));
+    ln.bias = Some(param(&inputs.ln_bias));
+    let x = leaf(&inputs.vision);
+    let y = ln.forward(x.clone());
+    let g = loss(&y).backward();
+    out.push(("LayerNorm output", flat(y.inner())));
+    out.push(("LayerNorm grad x", flat(x.grad(&g).unwrap())));
+    out.push(("LayerNorm grad weight", flat1(ln.weight.as_ref().unwrap().val().grad(&g).unwrap())));
+    out.push(("LayerNorm grad bias", flat1(ln.bias.as_ref().unwrap().val().grad(&g).unwrap())));
+
+    // Queries as the text model hands them: the projection [B, L, H, D] seen as [B, H, L, D].
+    let (q, k, v) = (leaf(&inputs.q), leaf(&inputs.k), leaf(&inputs.v));
+    let (cos, sin) = (Tensor::<AC, 3>::from_inner(inputs.cos.clone()), Tensor::<AC, 3>::from_inner(inputs.sin.clone()));
+    let qr = apply_rotary(q.clone().swap_dims(1, 2), &cos, &sin);
+    let kr = apply_rotary(k.clone().swap_dims(1, 2), &cos, &sin);
+    let mask = Tensor::<AC, 2, burn::tensor::Bool>::from_inner(inputs.key_mask.clone());
+    let o = attention(qr, kr, v.clone().swap_dims(1, 2), Some(&mask), true, None);
+    let g = loss(&o).backward();
+    out.push(("rotary + attention output", flat(o.inner())));
+    out.push(("rotary + attention grad q", flat(q.grad(&g).unwrap())));
+    out.push(("rotary + attention grad k", flat(k.grad(&g).unwrap())));
+    out.push(("attention grad v", flat(v.grad(&g).unwrap())));
+
+    let (a, gate, up) = (leaf(&inputs.act), leaf(&inputs.gate), leaf(&inputs.up));
+    let y = gelu_tanh(a.clone());
+    let s = silu_mul(gate.clone(), up.clone());
+    let g = (loss(&y) + loss(&s)).backward();
+    out.push(("GELU(tanh) output", flat(y.inner())));
+    out.push(("GELU(tanh) grad", flat(a.grad(&g).unwrap())));
+    out.push(("silu(gate) * up output", flat(s.inner())));
+    out.push(("silu(gate) * up grad gate", flat(gate.grad(&g).unwrap())));
+    out.push(("silu(gate) * up grad up", flat(up.grad(&g).unwrap())));
+    out
+}
+
+/// The inputs of [`module_results`], drawn once (f32).
+struct ModuleInputs {
+    hidden: Tensor<C, 4>,
+    norm_weight: Tensor<C, 1>,
+    vision: Tensor<C, 4>,
+    ln_weight: Tensor<C, 1>,
+    ln_bias: Tensor<C, 1>,
+    q: Tensor<C, 4>,
+    k: Tensor<C, 4>,
+    v: Tensor<C, 4>,
+    cos: Tensor<C, 3>,
+    sin: Tensor<C, 3>,
+    key_mask: Tensor<C, 2, burn::tensor::Bool>,
+    act: Tensor<C, 4>,
+    gate: Tensor<C, 4>,
+    up: Tensor<C, 4>,
+    weights: std::cell::RefCell<Vec<([usize; 4], Tensor<C, 4>)>>,
+}
+
+impl ModuleInputs {
+    fn new() -> Self {
+        let device = Default::default();
+        let r = |shape: [usize; 4], lo: f64, hi: f64| Tensor::<C, 4>::random(shape, Distribution::Uniform(lo, hi), &device);
+        let r1 = |n: usize, lo: f64, hi: f64| Tensor::<C, 1>::random([n], Distribution::Uniform(lo, hi), &device);
+        let (b, l) = (8, 150);
+        // Left padding of 0..35 tokens per row (the causal mask then leaves some rows no key).
+        let mask: Vec<bool> = (0..b).flat_map(|i| (0..l).map(move |j| j >= i * 5)).collect();
+        let angles = Tensor::<C, 3>::random([b, l, 128], Distribution::Uniform(-3.0, 3.0), &device);
+        Self {
+            hidden: r([8, 150, 1, 2560], -3.0, 3.0),
+            norm_weight: r1(2560, 0.5, 1.5),
+            vision: r([1, 1, 3136, 1024], -2.0, 4.0),
+            ln_weight: r1(1024, 0.5, 1.5),
+            ln_bias: r1(1024, -0.5, 0.5),
+            q: r([b, l, 32, 128], -2.0, 2.0),
+            k: r([b, l, 8, 128], -2.0, 2.0),
+            v: r([b, l, 8, 128], -1.0, 1.0),
+            cos: angles.clone().cos(),
+            sin: angles.sin(),
+            key_mask: Tensor::from_data(burn::tensor::TensorData::new(mask, [b, l]), &device),
+            act: r([1, 1, 3136, 4096], -4.0, 4.0),
+            gate: r([1, 1, 1200, 9728], -6.0, 6.0),
+            up: r([1, 1, 1200, 9728], -2.0, 2.0),
+            weights: Default::default(),
+        }
+    }
+
+    /// The same loss weights for every run at a shape.
+    fn loss_weights(&self, shape: [usize; 4]) -> Tensor<C, 4> {
+        let mut w = self.weights.borrow_mut();
+        if let Some((_, t)) = w.iter().find(|(s, _)| *s == shape) {
+            return t.clone();
+        }
+        let t = Tensor::<C, 4>::random(shape, Distribution::Uniform(-1.0, 1.0), &Default::default());
+        w.push((shape, t.clone()));
+        t
+    }
+}
+
+/// The modules' kernels against burn's tensor ops: in bf16, both against burn's ops in f32 on the
+/// same inputs (the kernels compute in f32 and round once, so their error should be at most
+/// burn's); in f32, the kernels against burn's ops directly.
+fn fused_modules(out: &mut Vec<Value>) {
+    let before = starvla_core::gpu::fused_kernels();
+    let inputs = ModuleInputs::new();
+    let reference = module_results(DType::F32, false, &inputs);
+    let ours_f32 = module_results(DType::F32, true, &inputs);
+    let burn_bf16 = module_results(DType::BF16, false, &inputs);
+    let ours_bf16 = module_results(DType::BF16, true, &inputs);
+    starvla_core::gpu::set_fused_kernels(before);
+    for (i, (name, r)) in reference.iter().enumerate() {
+        let e32 = rel_err(ours_f32[i].1.clone(), r.clone());
+        let e_ours = rel_err(ours_bf16[i].1.clone(), r.clone());
+        let e_burn = rel_err(burn_bf16[i].1.clone(), r.clone());
+        // f32: within the products' own differences (where cuBLASLt declines a layout burn's f32
+        // matmul runs, and the products above show it ~3e-4 from cuBLASLt's strict f32: TF32-sized).
+        let ok = e32 <= 5e-4 && e_ours <= 1.5 * e_burn + 2e-3;
+        eprintln!("[check] kernels {name:<28} f32 rel. error {e32:.2e}; bf16 against f32: kernels {e_ours:.2e}, burn's ops {e_burn:.2e}");
+        out.push(json!({"bench": "check", "case": format!("kernel: {name}"), "dtype": "F32 and BF16", "rel_err": e32,
+                        "bf16_rel_err": e_ours, "burn_bf16_rel_err": e_burn, "ok": ok}));
+    }
 }

@@ -8,6 +8,8 @@ mod config;
 mod dit_parity;
 #[cfg(feature = "wgpu")]
 mod gpu_kernels;
+#[cfg(feature = "wgpu")]
+mod gpu_modules;
 mod lora;
 mod nn_parity;
 mod normalize_and_statistics;

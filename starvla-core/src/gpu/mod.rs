@@ -3,12 +3,26 @@
 //! [`sum_of_squares`] one per tensor (plus one) for a global norm, when the backend is a CubeCL
 //! one, and return `None` otherwise (the caller then uses tensor ops);
 //! [`cublas`] (feature `cublas`, built by `scripts/gpu-build.sh` with the patches in `patches/`)
-//! runs every CUDA matrix product through cuBLASLt.
+//! runs every CUDA matrix product through cuBLASLt. The forward kernels of the shared modules
+//! ([`rms_norm`], [`layer_norm`], [`attention_softmax`], [`rotary`], [`gelu_tanh`], [`silu_mul`] and their
+//! backward halves) work the same way: one kernel where burn's tensor ops launch several, `None`
+//! on other backends or layouts, and `nn`'s autodiff nodes call them on the backend under
+//! `Autodiff`.
 
+#[cfg(any(feature = "cuda", feature = "wgpu"))]
+pub mod activations;
 #[cfg(any(feature = "cuda", feature = "wgpu"))]
 pub mod adamw;
 #[cfg(feature = "cublas")]
 pub mod cublas;
+#[cfg(any(feature = "cuda", feature = "wgpu"))]
+pub mod norms;
+#[cfg(any(feature = "cuda", feature = "wgpu"))]
+pub mod rotary;
+#[cfg(any(feature = "cuda", feature = "wgpu"))]
+mod rows;
+#[cfg(any(feature = "cuda", feature = "wgpu"))]
+pub mod softmax;
 #[cfg(any(feature = "cuda", feature = "wgpu"))]
 pub mod sum_squares;
 
@@ -56,9 +70,9 @@ pub fn fused_adamw<B: Backend>(
         macro_rules! try_runtime {
             ($r:ty) => {
                 if let (Some(g), Some(c), Some(mm), Some(vv), Some(p)) =
-                    (cube::<B, $r>(grad), cube::<B, $r>(clip), cube::<B, $r>(m), cube::<B, $r>(v), cube::<B, $r>(param))
+                    (cube::<B, $r, 1>(grad), cube::<B, $r, 1>(clip), cube::<B, $r, 1>(m), cube::<B, $r, 1>(v), cube::<B, $r, 1>(param))
                 {
-                    let ma = master.map(|t| cube::<B, $r>(t));
+                    let ma = master.map(|t| cube::<B, $r, 1>(t));
                     if ma.as_ref().is_some_and(Option::is_none) {
                         return None;
                     }
@@ -69,7 +83,7 @@ pub fn fused_adamw<B: Backend>(
                     if !adamw::adamw_step::<$r>(&g, &c, &mm, &vv, ma.as_ref(), &p, &out, s) {
                         return None;
                     }
-                    return Some(from_cube::<B, $r>(out));
+                    return Some(from_cube::<B, $r, 1>(out));
                 }
             };
         }
@@ -91,11 +105,11 @@ pub fn sum_of_squares<B: Backend>(tensors: &[Tensor<B, 1>]) -> Option<Tensor<B, 
     {
         macro_rules! try_runtime {
             ($r:ty) => {
-                let cubes: Option<Vec<_>> = tensors.iter().map(|t| cube::<B, $r>(t)).collect();
+                let cubes: Option<Vec<_>> = tensors.iter().map(|t| cube::<B, $r, 1>(t)).collect();
                 if let Some(cubes) = cubes
                     && !cubes.is_empty()
                 {
-                    return sum_squares::sum_of_squares::<$r>(&cubes).map(from_cube::<B, $r>);
+                    return sum_squares::sum_of_squares::<$r>(&cubes).map(from_cube::<B, $r, 1>);
                 }
             };
         }
@@ -127,15 +141,255 @@ pub fn fused_adamw_available<B: Backend>() -> bool {
 /// The CubeCL primitive under a tensor of backend `B`, when `B`'s float primitive is runtime
 /// `R`'s (any `CubeBackend<R, ..>`). Shares the buffer (a clone of the handle).
 #[cfg(any(feature = "cuda", feature = "wgpu"))]
-fn cube<B: Backend, R: burn_cubecl::CubeRuntime>(t: &Tensor<B, 1>) -> Option<burn_cubecl::tensor::CubeTensor<R>> {
+fn cube<B: Backend, R: burn_cubecl::CubeRuntime, const D: usize>(t: &Tensor<B, D>) -> Option<burn_cubecl::tensor::CubeTensor<R>> {
     let prim: B::FloatTensorPrimitive = t.clone().into_primitive().tensor();
     let any: Box<dyn std::any::Any> = Box::new(prim);
     any.downcast::<burn_cubecl::tensor::CubeTensor<R>>().ok().map(|b| *b)
 }
 
 #[cfg(any(feature = "cuda", feature = "wgpu"))]
-fn from_cube<B: Backend, R: burn_cubecl::CubeRuntime>(t: burn_cubecl::tensor::CubeTensor<R>) -> Tensor<B, 1> {
+fn from_cube<B: Backend, R: burn_cubecl::CubeRuntime, const D: usize>(t: burn_cubecl::tensor::CubeTensor<R>) -> Tensor<B, D> {
     let any: Box<dyn std::any::Any> = Box::new(t);
     let prim = *any.downcast::<B::FloatTensorPrimitive>().expect("checked by `cube` first");
     Tensor::from_primitive(burn::tensor::TensorPrimitive::Float(prim))
+}
+
+static FUSED: std::sync::OnceLock<std::sync::atomic::AtomicBool> = std::sync::OnceLock::new();
+
+fn fused_switch() -> &'static std::sync::atomic::AtomicBool {
+    FUSED.get_or_init(|| std::sync::atomic::AtomicBool::new(std::env::var("STARVLA_FUSED_KERNELS").map_or(true, |v| v != "0")))
+}
+
+/// Whether the modules' kernels below run (on by default; `STARVLA_FUSED_KERNELS=0` in the
+/// environment, or [`set_fused_kernels`], turns them off, so burn's tensor ops run instead: the
+/// A/B of the bench and the reference of its `check`).
+pub fn fused_kernels() -> bool {
+    fused_switch().load(std::sync::atomic::Ordering::Relaxed)
+}
+
+/// Turns the modules' kernels on or off for the whole process (see [`fused_kernels`]).
+pub fn set_fused_kernels(on: bool) {
+    fused_switch().store(on, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// [`cube`], made contiguous (a copy only when it is not); `None` while [`fused_kernels`] is off.
+/// Every wrapper of the modules' kernels below reads its inputs through it.
+#[cfg(any(feature = "cuda", feature = "wgpu"))]
+fn dense<B: Backend, R: burn_cubecl::CubeRuntime, const D: usize>(t: &Tensor<B, D>) -> Option<burn_cubecl::tensor::CubeTensor<R>> {
+    if !fused_kernels() {
+        return None;
+    }
+    cube::<B, R, D>(t).map(burn_cubecl::kernel::into_contiguous)
+}
+
+thread_local! {
+    static LAUNCHES: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// How many results of the modules' kernels below this thread received (the tests check that the kernel,
+/// not the tensor-op fallback, produced what they compare).
+pub fn fused_launches_on_this_thread() -> u64 {
+    LAUNCHES.with(|c| c.get())
+}
+
+/// [`from_cube`] of a kernel's result, counted.
+#[cfg(any(feature = "cuda", feature = "wgpu"))]
+fn launched<B: Backend, R: burn_cubecl::CubeRuntime, const D: usize>(t: burn_cubecl::tensor::CubeTensor<R>) -> Tensor<B, D> {
+    LAUNCHES.with(|c| c.set(c.get() + 1));
+    from_cube(t)
+}
+
+/// Runs `$body` with `$r` naming each CubeCL runtime compiled in (CUDA, wgpu), in turn; the body
+/// returns when its tensors are of that runtime.
+macro_rules! each_runtime {
+    ($r:ident => $body:block) => {
+        #[cfg(feature = "cuda")]
+        {
+            type $r = burn_cubecl::cubecl::cuda::CudaRuntime;
+            $body
+        }
+        #[cfg(feature = "wgpu")]
+        {
+            type $r = burn_cubecl::cubecl::wgpu::WgpuRuntime;
+            $body
+        }
+    };
+}
+
+/// RMSNorm over the last axis of `x` scaled by `weight` (`[width]`, `x`'s dtype), in one kernel
+/// ([`norms`]): the output and `1 / rms` per row (f32, `[rows]`, rows = all leading axes).
+/// `None`: not a CubeCL backend, not contiguous, or another dtype.
+pub fn rms_norm<B: Backend, const D: usize>(x: &Tensor<B, D>, weight: &Tensor<B, 1>, eps: f64) -> Option<(Tensor<B, D>, Tensor<B, 1>)> {
+    each_runtime!(R => {
+        if let (Some(xc), Some(wc)) = (dense::<B, R, D>(x), dense::<B, R, 1>(weight)) {
+            let (y, rstd) = norms::rms_norm(&xc, &wc, eps as f32)?;
+            return Some((launched(y), launched(rstd)));
+        }
+    });
+    let _ = (x, weight, eps);
+    None
+}
+
+/// The gradient of [`rms_norm`] with respect to `x`, from the output's gradient `grad`.
+pub fn rms_norm_backward<B: Backend, const D: usize>(
+    x: &Tensor<B, D>,
+    weight: &Tensor<B, 1>,
+    rstd: &Tensor<B, 1>,
+    grad: &Tensor<B, D>,
+) -> Option<Tensor<B, D>> {
+    each_runtime!(R => {
+        if let (Some(xc), Some(wc), Some(rc), Some(gc)) = (dense::<B, R, D>(x), dense::<B, R, 1>(weight), dense::<B, R, 1>(rstd), dense::<B, R, D>(grad)) {
+            return norms::rms_norm_backward(&xc, &wc, &rc, &gc).map(launched);
+        }
+    });
+    let _ = (x, weight, rstd, grad);
+    None
+}
+
+/// LayerNorm over the last axis with optional `weight`, `bias` (`[width]`, `x`'s dtype), in one
+/// kernel: the output, and the mean and `1 / std` per row (f32 `[rows]`).
+#[allow(clippy::type_complexity)]
+pub fn layer_norm<B: Backend, const D: usize>(
+    x: &Tensor<B, D>,
+    weight: Option<&Tensor<B, 1>>,
+    bias: Option<&Tensor<B, 1>>,
+    eps: f64,
+) -> Option<(Tensor<B, D>, Tensor<B, 1>, Tensor<B, 1>)> {
+    each_runtime!(R => {
+        if let Some(xc) = dense::<B, R, D>(x) {
+            let w = weight.map(|w| dense::<B, R, 1>(w)).map_or(Some(None), |w| w.map(Some))?;
+            let b = bias.map(|b| dense::<B, R, 1>(b)).map_or(Some(None), |b| b.map(Some))?;
+            let (y, mean, rstd) = norms::layer_norm(&xc, w.as_ref(), b.as_ref(), eps as f32)?;
+            return Some((launched(y), launched(mean), launched(rstd)));
+        }
+    });
+    let _ = (x, weight, bias, eps);
+    None
+}
+
+/// The gradient of [`layer_norm`] with respect to `x`.
+pub fn layer_norm_backward<B: Backend, const D: usize>(
+    x: &Tensor<B, D>,
+    weight: Option<&Tensor<B, 1>>,
+    mean: &Tensor<B, 1>,
+    rstd: &Tensor<B, 1>,
+    grad: &Tensor<B, D>,
+) -> Option<Tensor<B, D>> {
+    each_runtime!(R => {
+        if let (Some(xc), Some(mc), Some(rc), Some(gc)) = (dense::<B, R, D>(x), dense::<B, R, 1>(mean), dense::<B, R, 1>(rstd), dense::<B, R, D>(grad)) {
+            let w = weight.map(|w| dense::<B, R, 1>(w)).map_or(Some(None), |w| w.map(Some))?;
+            return norms::layer_norm_backward(&xc, w.as_ref(), &mc, &rc, &gc).map(launched);
+        }
+    });
+    let _ = (x, weight, mean, rstd, grad);
+    None
+}
+
+/// Attention's `softmax(scale * scores + bias)` over the keys in one kernel ([`softmax`]):
+/// `scores` `[B, G, Lq, Lk]` (G query groups), `bias` f32 `[B, 1, Lq', Lk]` where the query index
+/// of score row `r` is `r % Lq'`; the probabilities in the scores' dtype.
+pub fn attention_softmax<B: Backend>(scores: &Tensor<B, 4>, bias: Option<&Tensor<B, 4>>, queries: usize, scale: f64) -> Option<Tensor<B, 4>> {
+    each_runtime!(R => {
+        if let Some(sc) = dense::<B, R, 4>(scores) {
+            let bc = bias.map(|b| dense::<B, R, 4>(b)).map_or(Some(None), |b| b.map(Some))?;
+            return softmax::attention_softmax(&sc, bc.as_ref(), queries, scale as f32).map(launched);
+        }
+    });
+    let _ = (scores, bias, queries, scale);
+    None
+}
+
+/// `scale * p * (dp - rowsum(dp * p))`: the gradient of scaled scores through a softmax.
+pub fn softmax_backward<B: Backend, const D: usize>(p: &Tensor<B, D>, dp: &Tensor<B, D>, scale: f64) -> Option<Tensor<B, D>> {
+    each_runtime!(R => {
+        if let (Some(pc), Some(dc)) = (dense::<B, R, D>(p), dense::<B, R, D>(dp)) {
+            return softmax::softmax_backward(&pc, &dc, scale as f32).map(launched);
+        }
+    });
+    let _ = (p, dp, scale);
+    None
+}
+
+/// `gelu(x, approximate="tanh")` in one kernel ([`activations`]).
+pub fn gelu_tanh<B: Backend, const D: usize>(x: &Tensor<B, D>) -> Option<Tensor<B, D>> {
+    each_runtime!(R => {
+        if let Some(xc) = dense::<B, R, D>(x) {
+            return activations::gelu_tanh(&xc).map(launched);
+        }
+    });
+    let _ = x;
+    None
+}
+
+/// The gradient of [`gelu_tanh`] at `x` times `grad`.
+pub fn gelu_tanh_backward<B: Backend, const D: usize>(x: &Tensor<B, D>, grad: &Tensor<B, D>) -> Option<Tensor<B, D>> {
+    each_runtime!(R => {
+        if let (Some(xc), Some(gc)) = (dense::<B, R, D>(x), dense::<B, R, D>(grad)) {
+            return activations::gelu_tanh_backward(&xc, &gc).map(launched);
+        }
+    });
+    let _ = (x, grad);
+    None
+}
+
+/// `silu(gate) * up` in one kernel.
+pub fn silu_mul<B: Backend, const D: usize>(gate: &Tensor<B, D>, up: &Tensor<B, D>) -> Option<Tensor<B, D>> {
+    each_runtime!(R => {
+        if let (Some(gc), Some(uc)) = (dense::<B, R, D>(gate), dense::<B, R, D>(up)) {
+            return activations::silu_mul(&gc, &uc).map(launched);
+        }
+    });
+    let _ = (gate, up);
+    None
+}
+
+/// The gradients of [`silu_mul`] with respect to `gate` and `up`.
+pub fn silu_mul_backward<B: Backend, const D: usize>(gate: &Tensor<B, D>, up: &Tensor<B, D>, grad: &Tensor<B, D>) -> Option<(Tensor<B, D>, Tensor<B, D>)> {
+    each_runtime!(R => {
+        if let (Some(gc), Some(uc), Some(dc)) = (dense::<B, R, D>(gate), dense::<B, R, D>(up), dense::<B, R, D>(grad)) {
+            let (dg, du) = activations::silu_mul_backward(&gc, &uc, &dc)?;
+            return Some((launched(dg), launched(du)));
+        }
+    });
+    let _ = (gate, up, grad);
+    None
+}
+
+/// HF's rotate-half rotation of `x` `[B, H, L, D]` (any strides) by f32 `cos`, `sin`
+/// (`[B or 1, L, D]`), computed in f32, as a new contiguous tensor of `x`'s dtype ([`rotary`]);
+/// with `backward` its transpose (the gradient of `x` from the output's).
+pub fn rotate<B: Backend>(x: &Tensor<B, 4>, cos: &Tensor<B, 3>, sin: &Tensor<B, 3>, backward: bool) -> Option<Tensor<B, 4>> {
+    each_runtime!(R => {
+        if let (Some(xc), Some(cc), Some(sc)) = (cube::<B, R, 4>(x), dense::<B, R, 3>(cos), dense::<B, R, 3>(sin)) {
+            return rotary::rotary(&xc, &cc, &sc, backward).map(launched);
+        }
+    });
+    let _ = (x, cos, sin, backward);
+    None
+}
+
+/// The gradients of a norm's scale and (LayerNorm, with `mean`) bias from the forward's saved
+/// statistics, in f32 `[width]`: RMSNorm's `sum_rows dy * round(x r)`, LayerNorm's
+/// `sum_rows dy * (x - mean) r` and `sum_rows dy` ([`norms`]: per-chunk column sums, then one
+/// small reduction over the chunks).
+pub fn norm_affine_grads<B: Backend>(
+    x: &Tensor<B, 2>,
+    mean: Option<&Tensor<B, 1>>,
+    rstd: &Tensor<B, 1>,
+    grad: &Tensor<B, 2>,
+) -> Option<(Tensor<B, 1>, Option<Tensor<B, 1>>)> {
+    each_runtime!(R => {
+        if let (Some(xc), Some(rc), Some(gc)) = (dense::<B, R, 2>(x), dense::<B, R, 1>(rstd), dense::<B, R, 2>(grad)) {
+            let mc = mean.map(|m| dense::<B, R, 1>(m)).map_or(Some(None), |m| m.map(Some))?;
+            let (pw, pb) = norms::norm_affine_grads(&xc, mc.as_ref(), &rc, &gc)?;
+            let total = |p: burn_cubecl::tensor::CubeTensor<R>| -> Tensor<B, 1> {
+                let p: Tensor<B, 2> = launched(p);
+                let width = p.dims()[1];
+                p.sum_dim(0).reshape([width])
+            };
+            return Some((total(pw), pb.map(total)));
+        }
+    });
+    let _ = (x, mean, rstd, grad);
+    None
 }

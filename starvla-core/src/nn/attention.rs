@@ -7,7 +7,9 @@
 //! probabilities, not burn's chain of intermediate score tensors. Elsewhere it is burn's fused
 //! `attention` op (flash attention on CubeCL backends where burn selects it).
 
-use std::any::{Any, TypeId};
+use std::any::TypeId;
+
+use super::fused::cast;
 
 use burn::tensor::{Bool, DType, Tensor, TensorData, backend::Backend, module, ops::AttentionModuleOptions};
 
@@ -71,14 +73,6 @@ fn composed<B: Backend>(q: Tensor<B, 4>, k: Tensor<B, 4>, v: Tensor<B, 4>, key_m
     let lk = k.dims()[2];
     let bias = mask_bias::<B>(key_mask, causal, b, lq, lk, &q.device());
     attention_grad::forward(q, k, v, bias.as_ref(), scale).0
-}
-
-fn cast<A: 'static, T: 'static>(x: A) -> Result<T, A> {
-    let boxed: Box<dyn Any> = Box::new(x);
-    match boxed.downcast::<T>() {
-        Ok(t) => Ok(*t),
-        Err(b) => Err(*b.downcast::<A>().expect("the value just boxed")),
-    }
 }
 
 type Qkv<B> = (Tensor<B, 4>, Tensor<B, 4>, Tensor<B, 4>);

@@ -29,7 +29,13 @@ pub fn forward<B: Backend>(q: Tensor<B, 4>, k: Tensor<B, 4>, v: Tensor<B, 4>, bi
     let rep = h / hkv;
     let dtype = q.dtype();
     let qg = q.reshape([b, hkv, rep * lq, d]);
-    let mut s = qg.matmul(k.swap_dims(2, 3)).cast(DType::F32).mul_scalar(scale);
+    let scores = qg.matmul(k.swap_dims(2, 3));
+    // One kernel on the GPU backends (scale, bias, softmax, rounding).
+    if let Some(p) = crate::gpu::attention_softmax(&scores, bias, lq, scale) {
+        let o = p.clone().matmul(v).reshape([b, h, lq, dv]);
+        return (o, p);
+    }
+    let mut s = scores.cast(DType::F32).mul_scalar(scale);
     if let Some(bias) = bias {
         s = (s.reshape([b, hkv, rep, lq, lk]) + bias.clone().reshape([b, 1, 1, lq, lk])).reshape([b, hkv, rep * lq, lk]);
     }
@@ -87,9 +93,11 @@ impl<B: Backend> Backward<B, 3> for AttentionBackward {
         if node_q.is_none() && node_k.is_none() {
             return;
         }
-        let dp = dog.matmul(v.swap_dims(2, 3)).cast(DType::F32);
-        let pf = p.cast(DType::F32);
-        let ds = (pf.clone() * (dp.clone() - (dp * pf.clone()).sum_dim(3))).mul_scalar(scale).cast(dtype);
+        let dp = dog.matmul(v.swap_dims(2, 3));
+        let ds = crate::gpu::softmax_backward(&p, &dp, scale).unwrap_or_else(|| {
+            let (dp, pf) = (dp.cast(DType::F32), p.cast(DType::F32));
+            (pf.clone() * (dp.clone() - (dp * pf).sum_dim(3))).mul_scalar(scale).cast(dtype)
+        });
         if let Some(node) = node_q {
             let dq = ds.clone().matmul(k).reshape([b, h, lq, qg.dims()[3]]);
             grads.register::<B>(node.id, unwrap(dq));

@@ -44,6 +44,10 @@ impl<B: Backend> LayerNorm<B> {
     /// `[..., hidden]` -> same shape and dtype. Statistics and the affine map run in f32 and the
     /// result is cast back, as PyTorch's LayerNorm does for bf16 inputs.
     pub fn forward<const D: usize>(&self, x: Tensor<B, D>) -> Tensor<B, D> {
+        let x = match self.fused(x) {
+            Ok(y) => return y,
+            Err(x) => x,
+        };
         let dtype = x.dtype();
         let f32_in = dtype == DType::F32;
         let xf = if f32_in { x } else { x.cast(DType::F32) };
@@ -64,6 +68,20 @@ impl<B: Backend> LayerNorm<B> {
             None => y,
         };
         if f32_in { y } else { y.cast(dtype) }
+    }
+
+    /// One kernel on the GPU backends (`fused`), for a norm with weight and bias or neither;
+    /// `x` back otherwise.
+    fn fused<const D: usize>(&self, x: Tensor<B, D>) -> Result<Tensor<B, D>, Tensor<B, D>> {
+        let affine = match (&self.weight, &self.bias) {
+            (Some(w), Some(b)) => Some((w.val(), b.val())),
+            (None, None) => None,
+            _ => return Err(x),
+        };
+        let dims = x.dims();
+        let width = dims[D - 1];
+        let rows = dims.iter().product::<usize>() / width.max(1);
+        super::fused::layer_norm(x.reshape([rows, width]), affine, self.eps).map(|y| y.reshape(dims)).map_err(|(x, _)| x.reshape(dims))
     }
 }
 

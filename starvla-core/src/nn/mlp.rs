@@ -5,7 +5,9 @@ use burn::module::Module;
 use burn::nn::LinearConfig;
 
 use super::lora::LoraLinear;
-use burn::tensor::{Tensor, activation::silu, backend::Backend};
+use burn::tensor::{Tensor, backend::Backend};
+
+use super::activation::silu_mul;
 
 /// Config of [`SwiGluMlp`].
 #[derive(Config, Debug)]
@@ -39,7 +41,7 @@ pub struct SwiGluMlp<B: Backend> {
 impl<B: Backend> SwiGluMlp<B> {
     /// `[..., hidden]` -> `[..., hidden]`.
     pub fn forward<const D: usize>(&self, x: Tensor<B, D>) -> Tensor<B, D> {
-        let gate = silu(self.gate_proj.forward(x.clone()));
-        self.down_proj.forward(gate * self.up_proj.forward(x))
+        let gate = self.gate_proj.forward(x.clone());
+        self.down_proj.forward(silu_mul(gate, self.up_proj.forward(x)))
     }
 }

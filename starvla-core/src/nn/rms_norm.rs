@@ -33,6 +33,14 @@ pub struct RmsNorm<B: Backend> {
 impl<B: Backend> RmsNorm<B> {
     /// `x`: `[..., hidden_size]` -> same shape and dtype.
     pub fn forward<const D: usize>(&self, x: Tensor<B, D>) -> Tensor<B, D> {
+        let dims = x.dims();
+        let width = dims[D - 1];
+        let rows = dims.iter().product::<usize>() / width.max(1);
+        // One kernel on the GPU backends (`fused`); these tensor ops elsewhere.
+        let x = match super::fused::rms_norm(x.reshape([rows, width]), self.weight.val(), self.eps) {
+            Ok(y) => return y.reshape(dims),
+            Err((x, _)) => x.reshape(dims),
+        };
         let dtype = x.dtype();
         let xf = if dtype == DType::F32 { x } else { x.cast(DType::F32) };
         let variance = xf.clone().powi_scalar(2).mean_dim(D - 1);

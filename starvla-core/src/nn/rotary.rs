@@ -124,10 +124,29 @@ pub fn rotate_half<B: Backend, const D: usize>(x: Tensor<B, D>) -> Tensor<B, D> 
 }
 
 /// Rotates `x`: `[B, heads, L, head_dim]` by `cos`/`sin`: `[B, L, head_dim]` (HF's
-/// `apply_rotary_pos_emb` for one of q or k). The tables are cast to `x`'s dtype first.
+/// `apply_rotary_pos_emb` for one of q or k). As tensor ops the tables are cast to `x`'s dtype
+/// first and every step rounds to it, as HF does; the GPU backends' one kernel (`fused`) computes
+/// in f32 and rounds once (the same values in f32).
 pub fn apply_rotary<B: Backend>(x: Tensor<B, 4>, cos: &Tensor<B, 3>, sin: &Tensor<B, 3>) -> Tensor<B, 4> {
+    // One kernel on the GPU backends (`fused`: f32 arithmetic, one rounding).
+    let x = match super::fused::rotary(x, cos, sin) {
+        Ok(y) => return y,
+        Err(x) => x,
+    };
     let dtype = x.dtype();
     let cos = cos.clone().cast(dtype).unsqueeze_dim::<4>(1);
     let sin = sin.clone().cast(dtype).unsqueeze_dim::<4>(1);
     x.clone() * cos + rotate_half(x) * sin
+}
+
+/// [`apply_rotary`] computed in f32 whatever `x`'s dtype, the result in `x`'s dtype (HF's vision
+/// towers rotate their q/k this way): one kernel on the GPU backends, casts around
+/// [`apply_rotary`] elsewhere.
+pub fn apply_rotary_f32<B: Backend>(x: Tensor<B, 4>, cos: &Tensor<B, 3>, sin: &Tensor<B, 3>) -> Tensor<B, 4> {
+    let x = match super::fused::rotary(x, cos, sin) {
+        Ok(y) => return y,
+        Err(x) => x,
+    };
+    let dtype = x.dtype();
+    if dtype == DType::F32 { apply_rotary(x, cos, sin) } else { apply_rotary(x.cast(DType::F32), cos, sin).cast(dtype) }
 }

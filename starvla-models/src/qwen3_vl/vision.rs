@@ -12,7 +12,7 @@ use burn::module::Module;
 use burn::nn::conv::{Conv3d, Conv3dConfig};
 use burn::nn::{Embedding, EmbeddingConfig, Linear, LinearConfig};
 use burn::tensor::{DType, Int, Tensor, TensorData, activation, backend::Backend};
-use starvla_core::nn::{LayerNorm, LayerNormConfig, LoraLinear, apply_rotary, attention, gelu_tanh};
+use starvla_core::nn::{LayerNorm, LayerNormConfig, LoraLinear, apply_rotary_f32, attention, gelu_tanh};
 
 use super::config::VisionConfig;
 
@@ -82,11 +82,8 @@ impl<B: Backend> VisionAttention<B> {
         let hd = e / self.num_heads;
         // [N, 3, heads, hd] -> [3, heads, N, hd]
         let qkv = self.qkv.forward(x).reshape([n, 3, self.num_heads, hd]).permute([1, 2, 0, 3]);
-        let dtype = qkv.dtype();
-        let rot = |x: Tensor<B, 4>, c: &Tensor<B, 3>, s: &Tensor<B, 3>| {
-            // HF rotates vision q/k in f32 whatever the model dtype.
-            apply_rotary(x.cast(DType::F32), c, s).cast(dtype)
-        };
+        // HF rotates vision q/k in f32 whatever the model dtype.
+        let rot = |x: Tensor<B, 4>, c: &Tensor<B, 3>, s: &Tensor<B, 3>| apply_rotary_f32(x, c, s);
         if let Some(&len) = lengths.first()
             && lengths.len() > 1
             && lengths.iter().all(|&l| l == len)
