@@ -393,3 +393,17 @@ pub fn norm_affine_grads<B: Backend>(
     let _ = (x, mean, rstd, grad);
     None
 }
+
+/// `t` laid out contiguously (a copy only when it is not), on a CubeCL backend while
+/// [`fused_kernels`] is on. Attention's products need it: the text model's values arrive as the
+/// `[B, L, H, D]` projection seen as `[B, H, L, D]`, whose batch cuBLASLt cannot stride in one
+/// step, so burn's own (slower) matmul took them.
+pub fn contiguous<B: Backend, const D: usize>(t: &Tensor<B, D>) -> Option<Tensor<B, D>> {
+    each_runtime!(R => {
+        if let Some(c) = dense::<B, R, D>(t) {
+            return Some(from_cube(c));
+        }
+    });
+    let _ = t;
+    None
+}

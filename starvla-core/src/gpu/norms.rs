@@ -1,5 +1,5 @@
 //! RMSNorm and LayerNorm over the last dimension, forward and the input's gradient, each one
-//! kernel (one cube per row, see [`super::rows`]). As burn tensor ops RMSNorm is 9 kernels
+//! kernel (rows spread over cubes as [`super::rows`] lays them out). As burn tensor ops RMSNorm is 9 kernels
 //! (casts, square, mean, add, sqrt, reciprocal, two products, a cast back) and LayerNorm about
 //! 10, each a pass over the activations; Qwen3-VL-4B runs ~190 of them per forward.
 //!
@@ -14,9 +14,10 @@ use burn_cubecl::cubecl;
 use burn_cubecl::cubecl::prelude::*;
 use burn_cubecl::tensor::CubeTensor;
 
-use super::rows::{cube_size_for, cube_sum, row_count, row_index};
+use super::rows::{row_index, row_layout, row_sum};
 
 #[cube(launch_unchecked)]
+#[allow(clippy::too_many_arguments)]
 fn rms_norm_kernel<G: Float>(
     input: &Array<G>,
     weight: &Array<G>,
@@ -25,35 +26,37 @@ fn rms_norm_kernel<G: Float>(
     rows: usize,
     width: usize,
     eps: f32,
-    #[comptime] cube_size: u32,
+    #[comptime] units: u32,
+    #[comptime] rows_per_cube: u32,
 ) {
-    let mut shared = SharedMemory::<f32>::new(cube_size as usize);
-    let row = row_index();
-    if row < rows {
-        let base = row * width;
-        let mut acc = 0.0f32.runtime();
-        let mut j = UNIT_POS as usize;
-        while j < width {
-            let x = f32::cast_from(input[base + j]);
-            acc += x * x;
-            j += cube_size as usize;
-        }
-        let total = cube_sum(&mut shared, acc, cube_size);
-        let r = 1.0 / f32::sqrt(total / f32::cast_from(width) + eps);
-        let mut j = UNIT_POS as usize;
-        while j < width {
-            let normed = G::cast_from(f32::cast_from(input[base + j]) * r);
-            output[base + j] = G::cast_from(f32::cast_from(normed) * f32::cast_from(weight[j]));
-            j += cube_size as usize;
-        }
-        if UNIT_POS == 0 {
-            rstd[row] = r;
-        }
+    let mut shared = SharedMemory::<f32>::new(256usize);
+    let row = row_index(rows_per_cube);
+    // Units past the last row read nothing but still take part in the reductions.
+    let n = select(row < rows, width, 0usize);
+    let base = row * width;
+    let mut acc = 0.0f32.runtime();
+    let mut j = UNIT_POS_X as usize;
+    while j < n {
+        let x = f32::cast_from(input[base + j]);
+        acc += x * x;
+        j += units as usize;
+    }
+    let total = row_sum(&mut shared, acc, units);
+    let r = 1.0 / f32::sqrt(total / f32::cast_from(width) + eps);
+    let mut j = UNIT_POS_X as usize;
+    while j < n {
+        let normed = G::cast_from(f32::cast_from(input[base + j]) * r);
+        output[base + j] = G::cast_from(f32::cast_from(normed) * f32::cast_from(weight[j]));
+        j += units as usize;
+    }
+    if UNIT_POS_X == 0 && row < rows {
+        rstd[row] = r;
     }
 }
 
 /// `dx = r (g - n mean(g n))` with `n = x r`, `g = dy w` (f32 throughout, rounded once).
 #[cube(launch_unchecked)]
+#[allow(clippy::too_many_arguments)]
 fn rms_norm_backward_kernel<G: Float>(
     input: &Array<G>,
     weight: &Array<G>,
@@ -62,29 +65,30 @@ fn rms_norm_backward_kernel<G: Float>(
     grad_in: &mut Array<G>,
     rows: usize,
     width: usize,
-    #[comptime] cube_size: u32,
+    #[comptime] units: u32,
+    #[comptime] rows_per_cube: u32,
 ) {
-    let mut shared = SharedMemory::<f32>::new(cube_size as usize);
-    let row = row_index();
-    if row < rows {
-        let base = row * width;
-        let r = rstd[row];
-        let mut acc = 0.0f32.runtime();
-        let mut j = UNIT_POS as usize;
-        while j < width {
-            let n = f32::cast_from(input[base + j]) * r;
-            let g = f32::cast_from(grad_out[base + j]) * f32::cast_from(weight[j]);
-            acc += g * n;
-            j += cube_size as usize;
-        }
-        let mean_gn = cube_sum(&mut shared, acc, cube_size) / f32::cast_from(width);
-        let mut j = UNIT_POS as usize;
-        while j < width {
-            let n = f32::cast_from(input[base + j]) * r;
-            let g = f32::cast_from(grad_out[base + j]) * f32::cast_from(weight[j]);
-            grad_in[base + j] = G::cast_from(r * (g - n * mean_gn));
-            j += cube_size as usize;
-        }
+    let mut shared = SharedMemory::<f32>::new(256usize);
+    let row = row_index(rows_per_cube);
+    let valid = row < rows;
+    let n = select(valid, width, 0usize);
+    let base = row * width;
+    let r = select(valid, rstd[select(valid, row, 0usize)], 0.0f32);
+    let mut acc = 0.0f32.runtime();
+    let mut j = UNIT_POS_X as usize;
+    while j < n {
+        let x = f32::cast_from(input[base + j]) * r;
+        let g = f32::cast_from(grad_out[base + j]) * f32::cast_from(weight[j]);
+        acc += g * x;
+        j += units as usize;
+    }
+    let mean_gn = row_sum(&mut shared, acc, units) / f32::cast_from(width);
+    let mut j = UNIT_POS_X as usize;
+    while j < n {
+        let x = f32::cast_from(input[base + j]) * r;
+        let g = f32::cast_from(grad_out[base + j]) * f32::cast_from(weight[j]);
+        grad_in[base + j] = G::cast_from(r * (g - x * mean_gn));
+        j += units as usize;
     }
 }
 
@@ -102,47 +106,47 @@ fn layer_norm_kernel<G: Float>(
     rows: usize,
     width: usize,
     eps: f32,
-    #[comptime] cube_size: u32,
+    #[comptime] units: u32,
+    #[comptime] rows_per_cube: u32,
     #[comptime] affine: bool,
     #[comptime] has_bias: bool,
 ) {
-    let mut shared = SharedMemory::<f32>::new(cube_size as usize);
-    let row = row_index();
-    if row < rows {
-        let base = row * width;
-        let inv_width = 1.0 / f32::cast_from(width);
-        let mut acc = 0.0f32.runtime();
-        let mut j = UNIT_POS as usize;
-        while j < width {
-            acc += f32::cast_from(input[base + j]);
-            j += cube_size as usize;
+    let mut shared = SharedMemory::<f32>::new(256usize);
+    let row = row_index(rows_per_cube);
+    let n = select(row < rows, width, 0usize);
+    let base = row * width;
+    let inv_width = 1.0 / f32::cast_from(width);
+    let mut acc = 0.0f32.runtime();
+    let mut j = UNIT_POS_X as usize;
+    while j < n {
+        acc += f32::cast_from(input[base + j]);
+        j += units as usize;
+    }
+    let mean = row_sum(&mut shared, acc, units) * inv_width;
+    let mut acc = 0.0f32.runtime();
+    let mut j = UNIT_POS_X as usize;
+    while j < n {
+        let d = f32::cast_from(input[base + j]) - mean;
+        acc += d * d;
+        j += units as usize;
+    }
+    let var = row_sum(&mut shared, acc, units) * inv_width;
+    let r = 1.0 / f32::sqrt(var + eps);
+    let mut j = UNIT_POS_X as usize;
+    while j < n {
+        let mut y = (f32::cast_from(input[base + j]) - mean) * r;
+        if affine {
+            y *= f32::cast_from(weight[j]);
         }
-        let mean = cube_sum(&mut shared, acc, cube_size) * inv_width;
-        let mut acc = 0.0f32.runtime();
-        let mut j = UNIT_POS as usize;
-        while j < width {
-            let d = f32::cast_from(input[base + j]) - mean;
-            acc += d * d;
-            j += cube_size as usize;
+        if has_bias {
+            y += f32::cast_from(bias[j]);
         }
-        let var = cube_sum(&mut shared, acc, cube_size) * inv_width;
-        let r = 1.0 / f32::sqrt(var + eps);
-        let mut j = UNIT_POS as usize;
-        while j < width {
-            let mut y = (f32::cast_from(input[base + j]) - mean) * r;
-            if affine {
-                y *= f32::cast_from(weight[j]);
-            }
-            if has_bias {
-                y += f32::cast_from(bias[j]);
-            }
-            output[base + j] = G::cast_from(y);
-            j += cube_size as usize;
-        }
-        if UNIT_POS == 0 {
-            mean_out[row] = mean;
-            rstd[row] = r;
-        }
+        output[base + j] = G::cast_from(y);
+        j += units as usize;
+    }
+    if UNIT_POS_X == 0 && row < rows {
+        mean_out[row] = mean;
+        rstd[row] = r;
     }
 }
 
@@ -158,41 +162,43 @@ fn layer_norm_backward_kernel<G: Float>(
     grad_in: &mut Array<G>,
     rows: usize,
     width: usize,
-    #[comptime] cube_size: u32,
+    #[comptime] units: u32,
+    #[comptime] rows_per_cube: u32,
     #[comptime] affine: bool,
 ) {
-    let mut shared = SharedMemory::<f32>::new(cube_size as usize);
-    let row = row_index();
-    if row < rows {
-        let base = row * width;
-        let inv_width = 1.0 / f32::cast_from(width);
-        let mean = mean_in[row];
-        let r = rstd[row];
-        let mut acc_g = 0.0f32.runtime();
-        let mut acc_gh = 0.0f32.runtime();
-        let mut j = UNIT_POS as usize;
-        while j < width {
-            let h = (f32::cast_from(input[base + j]) - mean) * r;
-            let mut g = f32::cast_from(grad_out[base + j]);
-            if affine {
-                g *= f32::cast_from(weight[j]);
-            }
-            acc_g += g;
-            acc_gh += g * h;
-            j += cube_size as usize;
+    let mut shared = SharedMemory::<f32>::new(256usize);
+    let row = row_index(rows_per_cube);
+    let valid = row < rows;
+    let n = select(valid, width, 0usize);
+    let base = row * width;
+    let inv_width = 1.0 / f32::cast_from(width);
+    let stat = select(valid, row, 0usize);
+    let mean = mean_in[stat];
+    let r = rstd[stat];
+    let mut acc_g = 0.0f32.runtime();
+    let mut acc_gh = 0.0f32.runtime();
+    let mut j = UNIT_POS_X as usize;
+    while j < n {
+        let h = (f32::cast_from(input[base + j]) - mean) * r;
+        let mut g = f32::cast_from(grad_out[base + j]);
+        if affine {
+            g *= f32::cast_from(weight[j]);
         }
-        let mean_g = cube_sum(&mut shared, acc_g, cube_size) * inv_width;
-        let mean_gh = cube_sum(&mut shared, acc_gh, cube_size) * inv_width;
-        let mut j = UNIT_POS as usize;
-        while j < width {
-            let h = (f32::cast_from(input[base + j]) - mean) * r;
-            let mut g = f32::cast_from(grad_out[base + j]);
-            if affine {
-                g *= f32::cast_from(weight[j]);
-            }
-            grad_in[base + j] = G::cast_from(r * (g - mean_g - h * mean_gh));
-            j += cube_size as usize;
+        acc_g += g;
+        acc_gh += g * h;
+        j += units as usize;
+    }
+    let mean_g = row_sum(&mut shared, acc_g, units) * inv_width;
+    let mean_gh = row_sum(&mut shared, acc_gh, units) * inv_width;
+    let mut j = UNIT_POS_X as usize;
+    while j < n {
+        let h = (f32::cast_from(input[base + j]) - mean) * r;
+        let mut g = f32::cast_from(grad_out[base + j]);
+        if affine {
+            g *= f32::cast_from(weight[j]);
         }
+        grad_in[base + j] = G::cast_from(r * (g - mean_g - h * mean_gh));
+        j += units as usize;
     }
 }
 
@@ -358,14 +364,14 @@ pub fn rms_norm<R: CubeRuntime>(x: &CubeTensor<R>, weight: &CubeTensor<R>, eps: 
     }
     let out = empty(x, &x.meta.shape().to_vec(), x.dtype);
     let rstd = empty(x, &[rows], DType::F32);
-    let cube = cube_size_for(width);
+    let layout = row_layout(width);
     macro_rules! go {
         ($g:ty) => {
             unsafe {
                 rms_norm_kernel::launch_unchecked::<$g, R>(
                     &x.client,
-                    row_count(rows),
-                    CubeDim::new_1d(cube),
+                    layout.count(rows),
+                    layout.dim(),
                     arr(x),
                     arr(weight),
                     arr(&out),
@@ -373,7 +379,8 @@ pub fn rms_norm<R: CubeRuntime>(x: &CubeTensor<R>, weight: &CubeTensor<R>, eps: 
                     rows,
                     width,
                     eps,
-                    cube,
+                    layout.units,
+                    layout.rows_per_cube,
                 )
             }
         };
@@ -390,14 +397,14 @@ pub fn rms_norm_backward<R: CubeRuntime>(x: &CubeTensor<R>, weight: &CubeTensor<
         return None;
     }
     let out = empty(x, &x.meta.shape().to_vec(), x.dtype);
-    let cube = cube_size_for(width);
+    let layout = row_layout(width);
     macro_rules! go {
         ($g:ty) => {
             unsafe {
                 rms_norm_backward_kernel::launch_unchecked::<$g, R>(
                     &x.client,
-                    row_count(rows),
-                    CubeDim::new_1d(cube),
+                    layout.count(rows),
+                    layout.dim(),
                     arr(x),
                     arr(weight),
                     arr(rstd),
@@ -405,7 +412,8 @@ pub fn rms_norm_backward<R: CubeRuntime>(x: &CubeTensor<R>, weight: &CubeTensor<
                     arr(&out),
                     rows,
                     width,
-                    cube,
+                    layout.units,
+                    layout.rows_per_cube,
                 )
             }
         };
@@ -429,7 +437,7 @@ pub fn layer_norm<R: CubeRuntime>(
     let out = empty(x, &x.meta.shape().to_vec(), x.dtype);
     let mean = empty(x, &[rows], DType::F32);
     let rstd = empty(x, &[rows], DType::F32);
-    let cube = cube_size_for(width);
+    let layout = row_layout(width);
     // An absent weight or bias: any buffer of the dtype (never read).
     let (w, b) = (weight.unwrap_or(x), bias.unwrap_or(x));
     macro_rules! go {
@@ -437,8 +445,8 @@ pub fn layer_norm<R: CubeRuntime>(
             unsafe {
                 layer_norm_kernel::launch_unchecked::<$g, R>(
                     &x.client,
-                    row_count(rows),
-                    CubeDim::new_1d(cube),
+                    layout.count(rows),
+                    layout.dim(),
                     arr(x),
                     arr(w),
                     arr(b),
@@ -448,7 +456,8 @@ pub fn layer_norm<R: CubeRuntime>(
                     rows,
                     width,
                     eps,
-                    cube,
+                    layout.units,
+                    layout.rows_per_cube,
                     weight.is_some(),
                     bias.is_some(),
                 )
@@ -473,15 +482,15 @@ pub fn layer_norm_backward<R: CubeRuntime>(
         return None;
     }
     let out = empty(x, &x.meta.shape().to_vec(), x.dtype);
-    let cube = cube_size_for(width);
+    let layout = row_layout(width);
     let w = weight.unwrap_or(x);
     macro_rules! go {
         ($g:ty) => {
             unsafe {
                 layer_norm_backward_kernel::launch_unchecked::<$g, R>(
                     &x.client,
-                    row_count(rows),
-                    CubeDim::new_1d(cube),
+                    layout.count(rows),
+                    layout.dim(),
                     arr(x),
                     arr(w),
                     arr(mean),
@@ -490,7 +499,8 @@ pub fn layer_norm_backward<R: CubeRuntime>(
                     arr(&out),
                     rows,
                     width,
-                    cube,
+                    layout.units,
+                    layout.rows_per_cube,
                     weight.is_some(),
                 )
             }

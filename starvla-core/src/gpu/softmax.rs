@@ -13,7 +13,7 @@ use burn_cubecl::cubecl::prelude::*;
 use burn_cubecl::tensor::CubeTensor;
 
 use super::norms::{arr, by_dtype, empty, rows_width};
-use super::rows::{cube_max, cube_size_for, cube_sum, row_count, row_index};
+use super::rows::{row_index, row_layout, row_max, row_sum};
 
 /// Below every finite score and bias sum: the running maximum starts here, as the tensor-op
 /// version clamps its maximum to `f32::MIN` (a literal infinity does not compile under NVRTC).
@@ -30,51 +30,53 @@ fn attention_softmax_kernel<G: Float>(
     rows_per_batch: usize,
     queries: usize,
     scale: f32,
-    #[comptime] cube_size: u32,
+    #[comptime] units: u32,
+    #[comptime] rows_per_cube: u32,
     #[comptime] has_bias: bool,
 ) {
-    let mut shared = SharedMemory::<f32>::new(cube_size as usize);
-    let row = row_index();
-    if row < rows {
-        let base = row * width;
-        let bias_base = ((row / rows_per_batch) * queries + row % queries) * width;
-        let mut m = LOWEST.runtime();
-        let mut j = UNIT_POS as usize;
-        while j < width {
-            let mut v = f32::cast_from(scores[base + j]) * scale;
-            if has_bias {
-                v += bias[bias_base + j];
-            }
-            m = f32::max(m, v);
-            j += cube_size as usize;
+    let mut shared = SharedMemory::<f32>::new(256usize);
+    let row = row_index(rows_per_cube);
+    // Units past the last row read nothing but still take part in the reductions.
+    let n = select(row < rows, width, 0usize);
+    let base = row * width;
+    let bias_base = ((row / rows_per_batch) * queries + row % queries) * width;
+    let mut m = LOWEST.runtime();
+    let mut j = UNIT_POS_X as usize;
+    while j < n {
+        let mut v = f32::cast_from(scores[base + j]) * scale;
+        if has_bias {
+            v += bias[bias_base + j];
         }
-        let m = cube_max(&mut shared, m, cube_size);
-        let mut acc = 0.0f32.runtime();
-        let mut j = UNIT_POS as usize;
-        while j < width {
-            let mut v = f32::cast_from(scores[base + j]) * scale;
-            if has_bias {
-                v += bias[bias_base + j];
-            }
-            acc += f32::exp(v - m);
-            j += cube_size as usize;
+        m = f32::max(m, v);
+        j += units as usize;
+    }
+    let m = row_max(&mut shared, m, units);
+    let mut acc = 0.0f32.runtime();
+    let mut j = UNIT_POS_X as usize;
+    while j < n {
+        let mut v = f32::cast_from(scores[base + j]) * scale;
+        if has_bias {
+            v += bias[bias_base + j];
         }
-        let z = cube_sum(&mut shared, acc, cube_size);
-        // z >= 1 once any key is visible (the maximum contributes exp(0)); 0 when none is.
-        let inv_z = select(z > 0.0, 1.0 / z, 0.0);
-        let mut j = UNIT_POS as usize;
-        while j < width {
-            let mut v = f32::cast_from(scores[base + j]) * scale;
-            if has_bias {
-                v += bias[bias_base + j];
-            }
-            probs[base + j] = G::cast_from(f32::exp(v - m) * inv_z);
-            j += cube_size as usize;
+        acc += f32::exp(v - m);
+        j += units as usize;
+    }
+    let z = row_sum(&mut shared, acc, units);
+    // z >= 1 once any key is visible (the maximum contributes exp(0)); 0 when none is.
+    let inv_z = select(z > 0.0, 1.0 / z, 0.0);
+    let mut j = UNIT_POS_X as usize;
+    while j < n {
+        let mut v = f32::cast_from(scores[base + j]) * scale;
+        if has_bias {
+            v += bias[bias_base + j];
         }
+        probs[base + j] = G::cast_from(f32::exp(v - m) * inv_z);
+        j += units as usize;
     }
 }
 
 #[cube(launch_unchecked)]
+#[allow(clippy::too_many_arguments)]
 fn softmax_backward_kernel<G: Float>(
     probs: &Array<G>,
     grad_probs: &Array<G>,
@@ -82,25 +84,25 @@ fn softmax_backward_kernel<G: Float>(
     rows: usize,
     width: usize,
     scale: f32,
-    #[comptime] cube_size: u32,
+    #[comptime] units: u32,
+    #[comptime] rows_per_cube: u32,
 ) {
-    let mut shared = SharedMemory::<f32>::new(cube_size as usize);
-    let row = row_index();
-    if row < rows {
-        let base = row * width;
-        let mut acc = 0.0f32.runtime();
-        let mut j = UNIT_POS as usize;
-        while j < width {
-            acc += f32::cast_from(grad_probs[base + j]) * f32::cast_from(probs[base + j]);
-            j += cube_size as usize;
-        }
-        let dot = cube_sum(&mut shared, acc, cube_size);
-        let mut j = UNIT_POS as usize;
-        while j < width {
-            let p = f32::cast_from(probs[base + j]);
-            grad_scores[base + j] = G::cast_from(scale * p * (f32::cast_from(grad_probs[base + j]) - dot));
-            j += cube_size as usize;
-        }
+    let mut shared = SharedMemory::<f32>::new(256usize);
+    let row = row_index(rows_per_cube);
+    let n = select(row < rows, width, 0usize);
+    let base = row * width;
+    let mut acc = 0.0f32.runtime();
+    let mut j = UNIT_POS_X as usize;
+    while j < n {
+        acc += f32::cast_from(grad_probs[base + j]) * f32::cast_from(probs[base + j]);
+        j += units as usize;
+    }
+    let dot = row_sum(&mut shared, acc, units);
+    let mut j = UNIT_POS_X as usize;
+    while j < n {
+        let p = f32::cast_from(probs[base + j]);
+        grad_scores[base + j] = G::cast_from(scale * p * (f32::cast_from(grad_probs[base + j]) - dot));
+        j += units as usize;
     }
 }
 
@@ -122,7 +124,7 @@ pub fn attention_softmax<R: CubeRuntime>(scores: &CubeTensor<R>, bias: Option<&C
         }
     }
     let out = empty(scores, &dims, scores.dtype);
-    let cube = cube_size_for(width);
+    let layout = row_layout(width);
     // Without a bias the kernel's f32 bias parameter gets a buffer it never reads.
     let dummy;
     let b = match bias {
@@ -137,8 +139,8 @@ pub fn attention_softmax<R: CubeRuntime>(scores: &CubeTensor<R>, bias: Option<&C
             unsafe {
                 attention_softmax_kernel::launch_unchecked::<$g, R>(
                     &scores.client,
-                    row_count(rows),
-                    CubeDim::new_1d(cube),
+                    layout.count(rows),
+                    layout.dim(),
                     arr(scores),
                     arr(b),
                     arr(&out),
@@ -147,7 +149,8 @@ pub fn attention_softmax<R: CubeRuntime>(scores: &CubeTensor<R>, bias: Option<&C
                     rows_per_batch,
                     queries,
                     scale,
-                    cube,
+                    layout.units,
+                    layout.rows_per_cube,
                     bias.is_some(),
                 )
             }
@@ -165,21 +168,22 @@ pub fn softmax_backward<R: CubeRuntime>(p: &CubeTensor<R>, dp: &CubeTensor<R>, s
         return None;
     }
     let out = empty(p, &p.meta.shape().to_vec(), p.dtype);
-    let cube = cube_size_for(width);
+    let layout = row_layout(width);
     macro_rules! go {
         ($g:ty) => {
             unsafe {
                 softmax_backward_kernel::launch_unchecked::<$g, R>(
                     &p.client,
-                    row_count(rows),
-                    CubeDim::new_1d(cube),
+                    layout.count(rows),
+                    layout.dim(),
                     arr(p),
                     arr(dp),
                     arr(&out),
                     rows,
                     width,
                     scale,
-                    cube,
+                    layout.units,
+                    layout.rows_per_cube,
                 )
             }
         };

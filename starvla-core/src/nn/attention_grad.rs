@@ -122,6 +122,9 @@ pub fn attention_autodiff<B: Backend, C: CheckpointStrategy>(
     let (qa, ka, va) = (unwrap(q), unwrap(k), unwrap(v));
     let qi: Tensor<B, 4> = wrap(qa.primitive.clone());
     let (ki, vi): (Tensor<B, 4>, Tensor<B, 4>) = (wrap(ka.primitive.clone()), wrap(va.primitive.clone()));
+    // Contiguous keys and values: the products with them then all go to cuBLASLt.
+    let ki = crate::gpu::contiguous(&ki).unwrap_or(ki);
+    let vi = crate::gpu::contiguous(&vi).unwrap_or(vi);
     let (o, p) = forward(qi.clone(), ki.clone(), vi.clone(), bias, scale);
     let out = match AttentionBackward.prepare::<C>([qa.node.clone(), ka.node.clone(), va.node.clone()]).compute_bound().stateful() {
         OpsKind::Tracked(prep) => {
