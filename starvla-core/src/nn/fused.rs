@@ -6,6 +6,10 @@
 //! tensor-op chains. Anywhere else (the CPU backend, burn's fusion, layouts the kernels do not
 //! take) the caller gets its inputs back and runs the tensor ops, so the arithmetic is the
 //! modules' own either way.
+// Built without a GPU backend (feature `cuda` or `wgpu`), no node is ever made.
+#![cfg_attr(not(any(feature = "cuda", feature = "wgpu")), allow(dead_code))]
+// The nodes' signatures spell out `Autodiff<X, C>` tensor types in full.
+#![allow(clippy::type_complexity)]
 
 use std::any::Any;
 
