@@ -48,10 +48,10 @@ pub fn row_index(#[comptime] rows_per_cube: u32) -> usize {
     ((CUBE_POS_Y * CUBE_COUNT_X + CUBE_POS_X) * rows_per_cube + UNIT_POS_Y) as usize
 }
 
-/// The sum of `value` over the `units` units of this unit's row; every unit of the row gets it.
-/// Every unit of the cube must call it (it synchronises the cube).
+/// The sum (or with `max` the maximum) of `value` over the `units` units of this unit's row;
+/// every unit of the row gets it. Every unit of the cube must call it (it synchronises the cube).
 #[cube]
-pub fn row_sum(shared: &mut SharedMemory<f32>, value: f32, #[comptime] units: u32) -> f32 {
+fn row_reduce(shared: &mut SharedMemory<f32>, value: f32, #[comptime] units: u32, #[comptime] max: bool) -> f32 {
     let base = (UNIT_POS_Y * units) as usize;
     let slot = base + UNIT_POS_X as usize;
     shared[slot] = value;
@@ -60,7 +60,11 @@ pub fn row_sum(shared: &mut SharedMemory<f32>, value: f32, #[comptime] units: u3
     while active > 0 {
         if UNIT_POS_X < active {
             let other = shared[slot + active as usize];
-            shared[slot] += other;
+            if max {
+                shared[slot] = f32::max(shared[slot], other);
+            } else {
+                shared[slot] += other;
+            }
         }
         sync_cube();
         active /= 2;
@@ -71,23 +75,14 @@ pub fn row_sum(shared: &mut SharedMemory<f32>, value: f32, #[comptime] units: u3
     total
 }
 
-/// The maximum of `value` over the units of this unit's row (see [`row_sum`]).
+/// The sum of `value` over the units of this unit's row (see [`row_reduce`]).
+#[cube]
+pub fn row_sum(shared: &mut SharedMemory<f32>, value: f32, #[comptime] units: u32) -> f32 {
+    row_reduce(shared, value, units, false)
+}
+
+/// The maximum of `value` over the units of this unit's row (see [`row_reduce`]).
 #[cube]
 pub fn row_max(shared: &mut SharedMemory<f32>, value: f32, #[comptime] units: u32) -> f32 {
-    let base = (UNIT_POS_Y * units) as usize;
-    let slot = base + UNIT_POS_X as usize;
-    shared[slot] = value;
-    sync_cube();
-    let mut active = (units / 2).runtime();
-    while active > 0 {
-        if UNIT_POS_X < active {
-            let other = shared[slot + active as usize];
-            shared[slot] = f32::max(shared[slot], other);
-        }
-        sync_cube();
-        active /= 2;
-    }
-    let total = shared[base];
-    sync_cube();
-    total
+    row_reduce(shared, value, units, true)
 }
