@@ -8,7 +8,7 @@ use burn_cubecl::cubecl;
 use burn_cubecl::cubecl::prelude::*;
 use burn_cubecl::tensor::CubeTensor;
 
-use super::norms::{arr, by_dtype, empty};
+use super::launch::{arr, by_dtype, empty};
 
 /// `sqrt(2 / pi)` and the cubic coefficient of the tanh approximation.
 const BETA: f32 = 0.797_884_6;

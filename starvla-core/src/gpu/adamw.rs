@@ -10,6 +10,8 @@ use burn_cubecl::cubecl;
 use burn_cubecl::cubecl::prelude::*;
 use burn_cubecl::tensor::CubeTensor;
 
+use super::launch::arr;
+
 /// Host-side numbers of one AdamW step.
 #[derive(Debug, Clone, Copy)]
 pub struct AdamWScalars {
@@ -131,7 +133,6 @@ pub fn adamw_step<R: CubeRuntime>(
     let client = &grad.client;
     let dim = CubeDim::new_1d(256);
     let count = cubecl::calculate_cube_count_elemwise(client, n, dim);
-    let arr = |t: &CubeTensor<R>| unsafe { ArrayArg::from_raw_parts(t.handle.clone(), t.meta.num_elements()) };
     macro_rules! with_master {
         ($g:ty, $master:expr) => {
             unsafe {

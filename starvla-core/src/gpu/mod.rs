@@ -16,6 +16,8 @@ pub mod adamw;
 #[cfg(feature = "cublas")]
 pub mod cublas;
 #[cfg(any(feature = "cuda", feature = "wgpu"))]
+mod launch;
+#[cfg(any(feature = "cuda", feature = "wgpu"))]
 pub mod norms;
 #[cfg(any(feature = "cuda", feature = "wgpu"))]
 pub mod rotary;
@@ -199,6 +201,15 @@ fn launched<B: Backend, R: burn_cubecl::CubeRuntime, const D: usize>(t: burn_cub
     from_cube(t)
 }
 
+/// [`dense`] of an optional input: `Some(None)` without one, `None` when it is not of runtime `R`.
+#[cfg(any(feature = "cuda", feature = "wgpu"))]
+fn dense_opt<B: Backend, R: burn_cubecl::CubeRuntime, const D: usize>(t: Option<&Tensor<B, D>>) -> Option<Option<burn_cubecl::tensor::CubeTensor<R>>> {
+    match t {
+        Some(t) => dense::<B, R, D>(t).map(Some),
+        None => Some(None),
+    }
+}
+
 /// Runs `$body` with `$r` naming each CubeCL runtime compiled in (CUDA, wgpu), in turn; the body
 /// returns when its tensors are of that runtime.
 macro_rules! each_runtime {
@@ -257,8 +268,8 @@ pub fn layer_norm<B: Backend, const D: usize>(
 ) -> Option<(Tensor<B, D>, Tensor<B, 1>, Tensor<B, 1>)> {
     each_runtime!(R => {
         if let Some(xc) = dense::<B, R, D>(x) {
-            let w = weight.map(|w| dense::<B, R, 1>(w)).map_or(Some(None), |w| w.map(Some))?;
-            let b = bias.map(|b| dense::<B, R, 1>(b)).map_or(Some(None), |b| b.map(Some))?;
+            let w = dense_opt::<B, R, 1>(weight)?;
+            let b = dense_opt::<B, R, 1>(bias)?;
             let (y, mean, rstd) = norms::layer_norm(&xc, w.as_ref(), b.as_ref(), eps as f32)?;
             return Some((launched(y), launched(mean), launched(rstd)));
         }
@@ -277,7 +288,7 @@ pub fn layer_norm_backward<B: Backend, const D: usize>(
 ) -> Option<Tensor<B, D>> {
     each_runtime!(R => {
         if let (Some(xc), Some(mc), Some(rc), Some(gc)) = (dense::<B, R, D>(x), dense::<B, R, 1>(mean), dense::<B, R, 1>(rstd), dense::<B, R, D>(grad)) {
-            let w = weight.map(|w| dense::<B, R, 1>(w)).map_or(Some(None), |w| w.map(Some))?;
+            let w = dense_opt::<B, R, 1>(weight)?;
             return norms::layer_norm_backward(&xc, w.as_ref(), &mc, &rc, &gc).map(launched);
         }
     });
@@ -291,7 +302,7 @@ pub fn layer_norm_backward<B: Backend, const D: usize>(
 pub fn attention_softmax<B: Backend>(scores: &Tensor<B, 4>, bias: Option<&Tensor<B, 4>>, queries: usize, scale: f64) -> Option<Tensor<B, 4>> {
     each_runtime!(R => {
         if let Some(sc) = dense::<B, R, 4>(scores) {
-            let bc = bias.map(|b| dense::<B, R, 4>(b)).map_or(Some(None), |b| b.map(Some))?;
+            let bc = dense_opt::<B, R, 4>(bias)?;
             return softmax::attention_softmax(&sc, bc.as_ref(), queries, scale as f32).map(launched);
         }
     });
@@ -380,7 +391,7 @@ pub fn norm_affine_grads<B: Backend>(
 ) -> Option<(Tensor<B, 1>, Option<Tensor<B, 1>>)> {
     each_runtime!(R => {
         if let (Some(xc), Some(rc), Some(gc)) = (dense::<B, R, 2>(x), dense::<B, R, 1>(rstd), dense::<B, R, 2>(grad)) {
-            let mc = mean.map(|m| dense::<B, R, 1>(m)).map_or(Some(None), |m| m.map(Some))?;
+            let mc = dense_opt::<B, R, 1>(mean)?;
             let (pw, pb) = norms::norm_affine_grads(&xc, mc.as_ref(), &rc, &gc)?;
             let total = |p: burn_cubecl::tensor::CubeTensor<R>| -> Tensor<B, 1> {
                 let p: Tensor<B, 2> = launched(p);

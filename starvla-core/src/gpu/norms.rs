@@ -14,6 +14,7 @@ use burn_cubecl::cubecl;
 use burn_cubecl::cubecl::prelude::*;
 use burn_cubecl::tensor::CubeTensor;
 
+use super::launch::{arr, by_dtype, empty, rows_width, vector_of};
 use super::rows::{row_index, row_layout, row_sum};
 
 #[cube(launch_unchecked)]
@@ -319,40 +320,6 @@ pub fn norm_affine_grads<R: CubeRuntime>(
     by_dtype!(x.dtype, go);
     Some((partial_w, partial_b))
 }
-
-/// A new contiguous tensor on `like`'s device.
-pub(crate) fn empty<R: CubeRuntime>(like: &CubeTensor<R>, shape: &[usize], dtype: DType) -> CubeTensor<R> {
-    burn_cubecl::ops::numeric::empty_device_contiguous_dtype::<R>(like.client.clone(), like.device.clone(), shape.to_vec().into(), dtype)
-}
-
-pub(crate) fn arr<R: CubeRuntime>(t: &CubeTensor<R>) -> ArrayArg<R> {
-    unsafe { ArrayArg::from_raw_parts(t.handle.clone(), t.meta.num_elements()) }
-}
-
-/// `[rows, width]` of a contiguous tensor of rank >= 1 in f32/f16/bf16, or `None`.
-pub(crate) fn rows_width<R: CubeRuntime>(t: &CubeTensor<R>) -> Option<(usize, usize)> {
-    let dims = t.meta.shape().to_vec();
-    let width = *dims.last()?;
-    let float = matches!(t.dtype, DType::F32 | DType::BF16 | DType::F16);
-    (float && t.is_contiguous() && width > 0).then(|| (t.meta.num_elements() / width, width))
-}
-
-/// Whether `t` is a contiguous vector of `n` values of `dtype`.
-pub(crate) fn vector_of<R: CubeRuntime>(t: &CubeTensor<R>, n: usize, dtype: DType) -> bool {
-    t.is_contiguous() && t.meta.num_elements() == n && t.dtype == dtype
-}
-
-macro_rules! by_dtype {
-    ($dtype:expr, $go:ident) => {
-        match $dtype {
-            DType::F32 => $go!(f32),
-            DType::BF16 => $go!(half::bf16),
-            DType::F16 => $go!(half::f16),
-            _ => return None,
-        }
-    };
-}
-pub(crate) use by_dtype;
 
 /// RMSNorm of `x` (contiguous, any rank) scaled by `weight` (`[width]`, `x`'s dtype): the output
 /// (`x`'s shape and dtype) and `1 / rms` per row (f32 `[rows]`). `None`: a layout or dtype it

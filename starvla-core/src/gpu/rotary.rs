@@ -14,7 +14,7 @@ use burn_cubecl::cubecl;
 use burn_cubecl::cubecl::prelude::*;
 use burn_cubecl::tensor::CubeTensor;
 
-use super::norms::{arr, by_dtype, empty};
+use super::launch::{arr, by_dtype, empty};
 
 /// `out[b,h,l,d] = x[d] cos[d] + sign(d) x[d'] sin[d]` with `d' = d ± D/2`, `sign = -1` in the
 /// first half. The backward (the transpose) is `dx[d] = dy[d] cos[d] - sign(d) dy[d'] sin[d']`.

@@ -12,7 +12,7 @@ use burn_cubecl::cubecl;
 use burn_cubecl::cubecl::prelude::*;
 use burn_cubecl::tensor::CubeTensor;
 
-use super::norms::{arr, by_dtype, empty, rows_width};
+use super::launch::{arr, by_dtype, empty, rows_width};
 use super::rows::{row_index, row_layout, row_max, row_sum};
 
 /// Below every finite score and bias sum: the running maximum starts here, as the tensor-op

@@ -11,6 +11,8 @@ use burn_cubecl::cubecl;
 use burn_cubecl::cubecl::prelude::*;
 use burn_cubecl::tensor::CubeTensor;
 
+use super::launch::{arr, empty};
+
 /// Units per cube (a power of two: the tree reduction halves it).
 const CUBE_SIZE: u32 = 256;
 /// Elements each unit covers at least before another cube is added.
@@ -66,7 +68,6 @@ fn launch<R: CubeRuntime>(input: &CubeTensor<R>, partials: &CubeTensor<R>, offse
     let client = &input.client;
     let count = CubeCount::new_1d(cubes as u32);
     let dim = CubeDim::new_1d(CUBE_SIZE);
-    let arr = |t: &CubeTensor<R>| unsafe { ArrayArg::from_raw_parts(t.handle.clone(), t.meta.num_elements()) };
     macro_rules! go {
         ($g:ty) => {
             unsafe { sum_squares_kernel::launch_unchecked::<$g, R>(client, count, dim, arr(input), arr(partials), offset as u32, CUBE_SIZE, square) }
@@ -96,7 +97,7 @@ pub fn sum_of_squares<R: CubeRuntime>(tensors: &[CubeTensor<R>]) -> Option<CubeT
     if slots > u32::MAX as usize {
         return None;
     }
-    let new = |n: usize| burn_cubecl::ops::numeric::empty_device_contiguous_dtype::<R>(first.client.clone(), first.device.clone(), [n].into(), DType::F32);
+    let new = |n: usize| empty(first, &[n], DType::F32);
     let partials = new(slots);
     let mut offset = 0;
     for (t, &c) in tensors.iter().zip(&cubes) {

@@ -170,7 +170,6 @@ impl<B: Backend> Backward<B, 2> for RmsNormBackward {
 
 /// LayerNorm over the last axis of `x` `[rows, width]`, with both `weight` and `bias` or neither
 /// (the layouts of the models here), in one kernel; the inputs back where there is none.
-#[allow(clippy::type_complexity)]
 pub fn layer_norm<B: Backend>(
     x: Tensor<B, 2>,
     affine: Option<(Tensor<B, 1>, Tensor<B, 1>)>,
@@ -225,7 +224,6 @@ type LayerNormState<B> = (Prim<B>, Option<Prim<B>>, Prim<B>, Prim<B>);
 
 impl LayerNormBackward {
     /// The gradients of `x` and, when affine, of the weight and bias.
-    #[allow(clippy::type_complexity)]
     fn grads<B: Backend>(
         state: LayerNormState<B>,
         dy: Tensor<B, 2>,
