@@ -82,8 +82,6 @@ impl<B: Backend> VisionAttention<B> {
         let hd = e / self.num_heads;
         // [N, 3, heads, hd] -> [3, heads, N, hd]
         let qkv = self.qkv.forward(x).reshape([n, 3, self.num_heads, hd]).permute([1, 2, 0, 3]);
-        // HF rotates vision q/k in f32 whatever the model dtype.
-        let rot = |x: Tensor<B, 4>, c: &Tensor<B, 3>, s: &Tensor<B, 3>| apply_rotary_f32(x, c, s);
         if let Some(&len) = lengths.first()
             && lengths.len() > 1
             && lengths.iter().all(|&l| l == len)
@@ -95,7 +93,7 @@ impl<B: Backend> VisionAttention<B> {
             let pick = |i: usize| qkv.clone().narrow(0, i, 1).reshape([m, self.num_heads, len, hd]);
             let c = cos.clone().reshape([m, len, hd]);
             let s = sin.clone().reshape([m, len, hd]);
-            let (q, k) = (rot(pick(0), &c, &s), rot(pick(1), &c, &s));
+            let (q, k) = (apply_rotary_f32(pick(0), &c, &s), apply_rotary_f32(pick(1), &c, &s));
             let o = attention(q, k, pick(2), None, false, None); // [m, heads, len, hd]
             return self.proj.forward(o.swap_dims(1, 2).reshape([n, e]));
         }
@@ -106,7 +104,7 @@ impl<B: Backend> VisionAttention<B> {
             let pick = |i: usize| part.clone().narrow(0, i, 1); // [1, heads, len, hd]
             let c = cos.clone().narrow(0, start, len).unsqueeze_dim::<3>(0);
             let s = sin.clone().narrow(0, start, len).unsqueeze_dim::<3>(0);
-            let (q, k) = (rot(pick(0), &c, &s), rot(pick(1), &c, &s));
+            let (q, k) = (apply_rotary_f32(pick(0), &c, &s), apply_rotary_f32(pick(1), &c, &s));
             let o = attention(q, k, pick(2), None, false, None); // [1, heads, len, hd]
             outs.push(o.squeeze_dim::<3>(0).swap_dims(0, 1).reshape([len, e]));
             start += len;
