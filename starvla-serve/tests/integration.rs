@@ -5,5 +5,6 @@
 
 mod common;
 mod fuzz_replay;
+mod libero_episode;
 mod python_clients;
 mod server;
