@@ -6,6 +6,7 @@
 mod common;
 mod corrupt;
 mod lerobot_parity;
+mod libero_expert;
 mod pipeline;
 mod stats_sketch;
 mod video_codecs;
