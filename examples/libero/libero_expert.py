@@ -165,6 +165,31 @@ class Scene:
     def site_pos(self, name: str) -> np.ndarray:
         return self.d.site_xpos[self.m.site(name).id].copy()
 
+    def clearance(self, grip: np.ndarray, yaw: float, exclude: str) -> float:
+        """The smallest distance from the open hand at a top-down grasp (grip site at `grip`,
+        fingers closing along yaw's axis) to any collision geom except the robot's, `exclude`'s
+        and those below the fingertips (the table)."""
+        boxes = []
+        for g in range(self.m.ngeom):
+            if g in self.robot_geoms or (self.m.geom_contype[g] == 0 and self.m.geom_conaffinity[g] == 0):
+                continue
+            c = self.geom_corners(g)
+            boxes.append((g, c.min(0), c.max(0)))
+        own = set(self.subtree_geoms(self.body_of(exclude)))
+        close = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
+        other = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        # Fingers (8 cm apart, open) up to 6 cm above the grip site, then the hand (~22 x 7 cm).
+        fingers = [grip + close * u + other * v + [0, 0, h] for u in (-0.045, 0.0, 0.045) for v in (-0.01, 0.01) for h in (0.0, 0.03, 0.06)]
+        hand = [grip + close * u + other * v + [0, 0, h] for u in np.linspace(-0.11, 0.11, 9) for v in (-0.035, 0.0, 0.035) for h in (0.08, 0.11, 0.14, 0.17)]
+        pts = np.array(fingers + hand)
+        best = 1.0
+        for g, lo, hi in boxes:
+            if g in own or hi[2] < grip[2] - 0.005:
+                continue
+            d = np.linalg.norm(np.maximum(np.maximum(lo - pts, pts - hi), 0.0), axis=1).min()
+            best = min(best, float(d))
+        return best
+
     def articulation(self, name: str):
         """(joint id, parent object) of an articulated region (a drawer's site) or fixture (a
         stove's knob, a microwave's door)."""
@@ -264,8 +289,9 @@ class Expert:
         return math.atan2(-x[0], x[1])
 
     # -- skills
-    def grasp_plan(self, obj: str):
-        """(grip-site position, yaw) of a top-down grasp of `obj`."""
+    def grasp_plan(self, obj: str, attempt: int = 0):
+        """(grip-site position, yaw) of a top-down grasp of `obj`; a regrasp (`attempt` > 0) of a
+        rim takes it from another side."""
         s = self.scene
         lo, hi = s.aabb(obj)
         centre, half, short_angle = s.footprint(obj)
@@ -273,15 +299,24 @@ class Expert:
         if half[0] > 0.045 and half[1] > 0.045:
             # A wide round object (bowl, plate, pot): pinch its rim on the side nearest the robot,
             # closing radially.
-            d = s.body_pos("robot0_base")[:2] - centre
-            d = d / (np.linalg.norm(d) + 1e-9)
+            # From the side with the most room for the hand (other objects, an open drawer),
+            # the robot's side first; a regrasp takes the next best side.
+            toward = s.body_pos("robot0_base")[:2] - centre
+            base_angle = math.atan2(toward[1], toward[0])
             radius = min(half) - 0.012
-            xy = centre + d * radius
-            yaw = wrap_half_pi(math.atan2(d[1], d[0]) - math.pi / 2)
-            # The rim's height where the fingers go (a bowl resting on something tilts).
-            near = [g for g in s.subtree_geoms(s.body_of(obj)) if np.linalg.norm(s.d.geom_xpos[g][:2] - xy) < 0.03]
-            rim = max(s.geom_corners(g)[:, 2].max() for g in near) if near else hi[2]
-            z = rim - 0.015
+            cands = []
+            for k in (0, 1, -1, 2, -2):
+                ang = base_angle + k * math.pi / 4
+                d = np.array([math.cos(ang), math.sin(ang)])
+                xy = centre + d * radius
+                # The rim's height where the fingers go (a bowl resting on something tilts).
+                near = [g for g in s.subtree_geoms(s.body_of(obj)) if np.linalg.norm(s.d.geom_xpos[g][:2] - xy) < 0.03]
+                z = (max(s.geom_corners(g)[:, 2].max() for g in near) if near else hi[2]) - 0.015
+                yaw = wrap_half_pi(ang - math.pi / 2)
+                room = s.clearance(np.array([xy[0], xy[1], z]), yaw, exclude=obj)
+                cands.append((min(room, 0.03) - 0.004 * abs(k), xy, yaw, z))
+            cands.sort(key=lambda c: -c[0])
+            _, xy, yaw, z = cands[attempt % len(cands)]
         else:
             xy = centre
             yaw = wrap_half_pi(short_angle - math.pi / 2)
@@ -290,9 +325,9 @@ class Expert:
 
     def pick(self, obj: str, tries: int = 3) -> bool:
         """Grasps `obj` and lifts it a little; regrasps when it did not come up."""
-        for _ in range(tries):
+        for attempt in range(tries):
             z0 = self.scene.aabb(obj)[0][2]
-            if self.grasp(obj):
+            if self.grasp(obj, attempt):
                 return True
             p, _ = self.scene.eef()
             if self.move(p + [0, 0, 0.05], self.current_yaw(), CLOSE, tol=0.01, max_steps=25):
@@ -304,8 +339,8 @@ class Expert:
                 return True
         raise ExpertFailure(f"could not lift {obj!r} in {tries} grasps")
 
-    def grasp(self, obj: str) -> bool:
-        grasp, yaw = self.grasp_plan(obj)
+    def grasp(self, obj: str, attempt: int = 0) -> bool:
+        grasp, yaw = self.grasp_plan(obj, attempt)
         p, _ = self.scene.eef()
         lo, hi = self.scene.aabb(obj)
         above = grasp + [0, 0, max(0.08, hi[2] - grasp[2] + 0.05)]
@@ -367,7 +402,52 @@ class Expert:
         lo, hi = s.aabb(target)
         return s.body_pos(target)[:2], hi[2]
 
+    def is_flat_wide(self, obj: str) -> bool:
+        lo, hi = self.scene.aabb(obj)
+        _, half, _ = self.scene.footprint(obj)
+        return hi[2] - lo[2] < 0.035 and min(half) > 0.06
+
+    def push(self, obj: str, target: str) -> bool:
+        """Slides a flat, wide object (a plate) over the table onto a table region, pushing its rim
+        with the closed fingertips."""
+        s = self.scene
+        goal = s.site_pos(target)[:2]
+        lo, hi = s.aabb(obj)
+        z = lo[2] + 0.015  # fingertips a few mm above the table, below the rim
+        p, _ = s.eef()
+        for _ in range(4):
+            c = s.body_pos(obj)[:2]
+            d = goal - c
+            dist = float(np.linalg.norm(d))
+            if dist < 0.01 or self.success:
+                break
+            u = d / dist
+            _, half, _ = s.footprint(obj)
+            behind = c - u * (max(half) + 0.025)
+            yaw = wrap_half_pi(math.atan2(u[1], u[0]))  # fingers side by side across the push
+            if self.move([p[0], p[1], max(p[2], hi[2] + 0.08)], yaw, CLOSE, tol=0.03, max_steps=40):
+                return True
+            if self.move([behind[0], behind[1], hi[2] + 0.08], yaw, CLOSE, tol=0.015, max_steps=80):
+                return True
+            if self.move([behind[0], behind[1], z], yaw, CLOSE, tol=0.01, max_steps=40, speed=0.6):
+                return True
+            end = behind + u * (dist + 0.005)
+            for _ in range(60):
+                c = s.body_pos(obj)[:2]
+                if float(np.linalg.norm(goal - c)) < 0.01 or (goal - c) @ u < 0:
+                    break
+                if self.step(self.action_to([end[0], end[1], z], yaw, CLOSE, speed=0.5)):
+                    return True
+            p, _ = s.eef()
+            if self.move([p[0], p[1], hi[2] + 0.08], yaw, CLOSE, tol=0.02, max_steps=30):
+                return True
+            p, _ = s.eef()
+        return False
+
     def pick_place(self, obj: str, target: str) -> bool:
+        s = self.scene
+        if self.is_flat_wide(obj) and target in s.e.object_sites_dict and not getattr(s.e.object_sites_dict[target], "parent_name", None):
+            return self.push(obj, target)
         if self.pick(obj):
             return True
         xy, top = self.place_target(target)
@@ -437,7 +517,11 @@ class Expert:
         p, _ = s.eef()
         if self.hold_r(8, p, rot, OPEN):
             return True
-        return self.move_r(p + open_dir * 0.08 + [0, 0, 0.03], rot, OPEN, tol=0.02, max_steps=30)
+        # Back off and up before turning the gripper down again, so that it does not push the drawer shut.
+        if self.move_r(p + open_dir * 0.06, rot, OPEN, tol=0.02, max_steps=25):
+            return True
+        p, _ = s.eef()
+        return self.move_r(p + [0, 0, 0.12], rot, OPEN, tol=0.02, max_steps=30)
 
     def push_closed(self, j, body, open_dir, parent) -> bool:
         s = self.scene
@@ -467,56 +551,64 @@ class Expert:
         p, _ = s.eef()
         return self.move(p + open_dir * 0.05 + [0, 0, 0.05], yaw, CLOSE, tol=0.02, max_steps=30)
 
-    def turn_knob(self, fixture: str, on: bool) -> bool:
-        """Turns a stove's knob (a hinge about z) by pushing the end of its lever sideways."""
+    def turn_knob(self, fixture: str, on: bool, tries: int = 3) -> bool:
+        """Turns a stove's knob (a hinge about z) by pushing the end of its lever sideways; when
+        the fingers slip off the lever, it starts again behind the lever where it now is."""
         s = self.scene
         j, parent = s.articulation(fixture)
         if s.m.jnt_type[j] != 3:
             raise ExpertFailure(f"{fixture!r}: joint {s.m.joint(j).name} is not a hinge")
         props = parent.object_properties["articulation"]
-        target = float(np.mean(props["default_turnon_ranges"] if on else props["default_turnoff_ranges"]))
+        rng = props["default_turnon_ranges"] if on else props["default_turnoff_ranges"]
+        target = float(np.mean(rng))
+        done = (lambda q: q >= min(rng)) if on else (lambda q: q < max(rng))
         body = s.m.jnt_bodyid[j]
-        pivot = s.d.xanchor[j].copy()
         axis = s.d.xaxis[j].copy()
-        pts = np.concatenate([s.geom_corners(g) for g in s.body_geoms(body)])
-        rel = pts - pivot
-        rel -= np.outer(rel @ axis, axis)
-        # The lever's far end on the robot's side.
+        pivot = s.d.xanchor[j].copy()
         base = s.body_pos("robot0_base")
-        cand = np.argsort(-np.linalg.norm(rel, axis=1))[:8]
-        far = pts[min(cand, key=lambda i: np.linalg.norm(pts[i][:2] - base[:2]))]
-        arm = far - pivot
-        arm -= axis * (arm @ axis)
-        radius = np.linalg.norm(arm) * 0.8
-        sign = 1.0 if target > s.joint_qpos(j) else -1.0
-        top = pts[:, 2].max()
-        p, _ = s.eef()
-        q0 = s.joint_qpos(j)
+        for _ in range(tries):
+            if done(s.joint_qpos(j)) or self.success:
+                return False
+            pts = np.concatenate([s.geom_corners(g) for g in s.body_geoms(body)])
+            rel = pts - pivot
+            rel -= np.outer(rel @ axis, axis)
+            # The lever's far end on the robot's side, where it points now.
+            cand = np.argsort(-np.linalg.norm(rel, axis=1))[:8]
+            arm = rel[min(cand, key=lambda i: np.linalg.norm(pts[i][:2] - base[:2]))]
+            arm_hat = arm / np.linalg.norm(arm)
+            radius = np.linalg.norm(arm) * 0.7
+            sign = 1.0 if target > s.joint_qpos(j) else -1.0
+            top = pts[:, 2].max()
+            # Low on the lever: pushed near its top, the fingers ride over it.
+            z = max(top - 0.03, pts[:, 2].min() + 0.015)
+            q0 = s.joint_qpos(j)
 
-        def point(angle_from_now, off):
-            r = rot_axis(axis, angle_from_now) @ (arm / np.linalg.norm(arm)) * radius
-            tangent = np.cross(axis, r) / (np.linalg.norm(r) + 1e-9) * sign
-            return pivot + r - tangent * off
+            def point(angle, off):
+                r = rot_axis(axis, angle) @ arm_hat * radius
+                tangent = np.cross(axis, r) / (np.linalg.norm(r) + 1e-9) * sign
+                return pivot + r - tangent * off
 
-        start = point(0.0, 0.03)
-        # Low on the lever: pushed near its top, the fingers ride over it.
-        z = max(top - 0.03, pts[:, 2].min() + 0.015)
-        yaw = 0.0
-        if self.move([p[0], p[1], max(p[2], top + 0.08)], yaw, CLOSE, tol=0.03, max_steps=50):
-            return True
-        if self.move([start[0], start[1], top + 0.06], yaw, CLOSE, tol=0.01, max_steps=80):
-            return True
-        if self.move([start[0], start[1], z], yaw, CLOSE, tol=0.008, max_steps=40, speed=0.6):
-            return True
-        for _ in range(60):
-            q = s.joint_qpos(j)
-            if (q - target) * sign > 0:
-                break
-            nxt = point(q - q0 + sign * 0.6, 0.0)
-            if self.step(self.action_to([nxt[0], nxt[1], z], yaw, CLOSE, speed=1.0)):
+            start = point(0.0, 0.03)
+            p, _ = s.eef()
+            if self.move([p[0], p[1], max(p[2], top + 0.06)], 0.0, CLOSE, tol=0.03, max_steps=50):
                 return True
-        p, _ = s.eef()
-        return self.move([p[0], p[1], top + 0.08], yaw, CLOSE, tol=0.02, max_steps=30)
+            if self.move([start[0], start[1], top + 0.06], 0.0, CLOSE, tol=0.01, max_steps=80):
+                return True
+            if self.move([start[0], start[1], z], 0.0, CLOSE, tol=0.008, max_steps=40, speed=0.6):
+                return True
+            best = q0
+            for _ in range(60):
+                q = s.joint_qpos(j)
+                best = max(best, q) if sign > 0 else min(best, q)
+                if done(q) or (best - q) * sign > 0.05:  # done, or slipped off and springing back
+                    break
+                nxt = point(q - q0 + sign * 0.4, 0.0)
+                if self.step(self.action_to([nxt[0], nxt[1], z], 0.0, CLOSE, speed=1.0)):
+                    return True
+            p, _ = s.eef()
+            if self.move([p[0], p[1], top + 0.06], 0.0, CLOSE, tol=0.02, max_steps=30):
+                return True
+        return False
 
     def move_r(self, pos, rot, grip, tol=0.008, max_steps=80, speed=1.0) -> bool:
         """`move` with a full target orientation."""
