@@ -2,7 +2,8 @@
 datasets use: `observation.images.image` (agent view) and `observation.images.wrist_image`
 (upright HxWx3 uint8, PNG `image` features, what `LeRobotDataset.create(use_videos=False)`
 records), `observation.state` (8: eef xyz, eef axis-angle, two gripper joints), `action` (7: delta
-xyz, delta axis-angle, gripper -1 open / +1 close), one task string per episode.
+xyz, delta axis-angle, gripper; its convention named in `info.json`'s action names), one task
+string per episode.
 
 Files (as starvla-data's Rust writer and lerobot 0.6.1 write them, one data file):
 `meta/info.json`, `meta/tasks.parquet` (pandas index `task`), `meta/episodes/chunk-000/file-000.parquet`,
@@ -19,7 +20,8 @@ from typing import List, Sequence, Tuple
 import numpy as np
 
 STATE_NAMES = ["eef_x", "eef_y", "eef_z", "eef_axis_angle_x", "eef_axis_angle_y", "eef_axis_angle_z", "gripper_qpos_left", "gripper_qpos_right"]
-ACTION_NAMES = ["dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper"]
+ACTION_NAMES = ["dx", "dy", "dz", "droll", "dpitch", "dyaw"]
+GRIPPER_NAMES = {"open1": "gripper_1_open_0_closed", "env": "gripper_-1_open_+1_closed"}
 CAMERAS = ("observation.images.image", "observation.images.wrist_image")
 
 
@@ -73,8 +75,12 @@ def _image_stats(hist: np.ndarray) -> dict:
 
 
 class LeRobotWriter:
-    def __init__(self, root: str, fps: int, image_size: int, robot_type: str = "panda"):
+    def __init__(self, root: str, fps: int, image_size: int, robot_type: str = "panda", gripper: str = "open1"):
         import pyarrow as pa
+
+        if gripper not in GRIPPER_NAMES:
+            raise ValueError(f"gripper convention {gripper!r}: expected one of {', '.join(GRIPPER_NAMES)}")
+        self.gripper = gripper
 
         if os.path.exists(os.path.join(root, "meta", "info.json")):
             raise FileExistsError(f"{root} already holds a dataset (meta/info.json): choose a new folder")
@@ -205,7 +211,7 @@ class LeRobotWriter:
             "features": {
                 CAMERAS[0]: img_feature, CAMERAS[1]: dict(img_feature),
                 "observation.state": {"dtype": "float32", "shape": [8], "names": STATE_NAMES},
-                "action": {"dtype": "float32", "shape": [7], "names": ACTION_NAMES},
+                "action": {"dtype": "float32", "shape": [7], "names": ACTION_NAMES + [GRIPPER_NAMES[self.gripper]]},
                 "timestamp": scalar("float32"), "frame_index": scalar("int64"), "episode_index": scalar("int64"),
                 "index": scalar("int64"), "task_index": scalar("int64"),
             },

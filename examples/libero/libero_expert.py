@@ -19,8 +19,10 @@ episode starts where an evaluation episode starts. `--from-official-init` runs t
 official states instead (to measure it; never for recording).
 
 Only successful episodes are recorded (`--record`): upright agent-view + wrist images, the 8-D
-state, the 7-D action (gripper stored as LeRobot's LIBERO datasets do: -1 open, +1 close), the
-task string; `lerobot_writer.py` writes the dataset."""
+state, the 7-D action, the task string; `lerobot_writer.py` writes the dataset. The action's gripper
+is stored, by `--gripper`, as `open1` (default: 1 = open, 0 = closed, what this folder's client
+decodes with `open > 0.5 -> -1`, so a policy trained on it drives the evaluation unchanged) or
+`env` (the env's own -1 = open, +1 = closed)."""
 
 from __future__ import annotations
 
@@ -258,7 +260,7 @@ class Expert:
         a[6] = grip
         return a
 
-    def move(self, pos, yaw, grip=None, tol=0.008, max_steps=80, speed=1.0) -> bool:
+    def move(self, pos, yaw, grip=None, tol=0.008, max_steps=80, speed=1.0, stall=False) -> bool:
         """Servo the grip site to `pos` (and yaw); True when the episode ended meanwhile."""
         grip = self.grip if grip is None else grip
         self.grip = grip
@@ -268,9 +270,9 @@ class Expert:
             err = float(np.linalg.norm(np.asarray(pos) - p))
             if err < tol:
                 return False
-            # Blocked (the fingers rest on something): go on from here.
+            # Blocked (`stall`: the fingers rest on something): go on from here.
             errs.append(err)
-            if len(errs) > 12 and errs[-12] - err < 0.002:
+            if stall and len(errs) > 12 and errs[-12] - err < 0.002:
                 return False
             if self.step(self.action_to(pos, yaw, grip, speed)):
                 return True
@@ -311,10 +313,19 @@ class Expert:
                 xy = centre + d * radius
                 # The rim's height where the fingers go (a bowl resting on something tilts).
                 near = [g for g in s.subtree_geoms(s.body_of(obj)) if np.linalg.norm(s.d.geom_xpos[g][:2] - xy) < 0.03]
-                z = (max(s.geom_corners(g)[:, 2].max() for g in near) if near else hi[2]) - 0.015
+                z = (max(s.geom_corners(g)[:, 2].max() for g in near) if near else hi[2]) - 0.012
+                # Centre the fingers on the wall itself at that height (a wall made of boxes).
+                wall = []
+                for g in near:
+                    c = s.geom_corners(g)
+                    if c[:, 2].min() <= z <= c[:, 2].max():
+                        wall.extend(((c[:, :2] - centre) @ d).tolist())
+                if wall:
+                    xy = centre + d * (min(wall) + max(wall)) / 2
                 yaw = wrap_half_pi(ang - math.pi / 2)
                 room = s.clearance(np.array([xy[0], xy[1], z]), yaw, exclude=obj)
-                cands.append((min(room, 0.03) - 0.004 * abs(k), xy, yaw, z))
+                # The robot's side whenever the hand has 1.5 cm of room there.
+                cands.append(((1.0 - 0.01 * abs(k)) if room >= 0.015 else room, xy, yaw, z))
             cands.sort(key=lambda c: -c[0])
             _, xy, yaw, z = cands[attempt % len(cands)]
         else:
@@ -351,7 +362,7 @@ class Expert:
             return True
         if self.move(above, yaw, OPEN, tol=0.01):
             return True
-        if self.move(grasp, yaw, OPEN, tol=0.006, speed=0.6):
+        if self.move(grasp, yaw, OPEN, tol=0.006, speed=0.6, stall=True):
             return True
         if self.hold(12, grasp, yaw, CLOSE):
             return True
@@ -722,6 +733,8 @@ def main():
     p.add_argument("--camera-size", type=int, default=None, help="render both cameras (needed with --record); default: no rendering")
     p.add_argument("--record", help="LeRobot v3.0 dataset folder to write the successful episodes to")
     p.add_argument("--fps", type=int, default=10, help="fps the dataset declares (default 10, as LeRobot's LIBERO datasets; one frame per 20 Hz control step, as there)")
+    p.add_argument("--gripper", choices=("open1", "env"), default="open1",
+                   help="recorded gripper action: open1 = 1 open / 0 closed (what the evaluation client decodes), env = -1 open / +1 closed")
     p.add_argument("--out", help="JSON file of every attempt")
     args = p.parse_args()
     try:
@@ -740,7 +753,7 @@ def main():
     if args.record:
         from lerobot_writer import LeRobotWriter
 
-        writer = LeRobotWriter(args.record, fps=args.fps, image_size=args.camera_size, robot_type="panda")
+        writer = LeRobotWriter(args.record, fps=args.fps, image_size=args.camera_size, robot_type="panda", gripper=args.gripper)
     attempts = []
     t_all = time.time()
     for t in task_ids:
@@ -773,7 +786,10 @@ def main():
 
             def on_step(o, a):
                 if writer is not None:
-                    frames.append((le.upright(o["agentview_image"]), le.upright(o["robot0_eye_in_hand_image"]), le.state8(o), a.astype(np.float32)))
+                    act = a.astype(np.float32)
+                    if args.gripper == "open1":
+                        act[6] = 1.0 if a[6] < 0 else 0.0
+                    frames.append((le.upright(o["agentview_image"]), le.upright(o["robot0_eye_in_hand_image"]), le.state8(o), act))
 
             ex = Expert(env, max_steps, on_step)
             try:

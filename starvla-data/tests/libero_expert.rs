@@ -84,13 +84,14 @@ fn libero_expert_episode_is_a_verified_lerobot_dataset() {
         assert_eq!(state.as_slice().len(), 8);
         let action = ex.action.unwrap();
         assert_eq!(action.as_slice().len(), 4 * 7);
-        // Deltas within the controller's [-1, 1]; the gripper is -1 (open) or +1 (closed).
+        // Deltas within the controller's [-1, 1]; the gripper (default convention) 1 open, 0 closed.
         assert!(action.as_slice().iter().all(|v| (-1.0..=1.0).contains(v)), "{:?}", action.as_slice());
-        assert!(action.as_slice().chunks(7).all(|a| a[6] == -1.0 || a[6] == 1.0));
+        assert!(action.as_slice().chunks(7).all(|a| a[6] == 0.0 || a[6] == 1.0));
     }
-    // The expert closes the gripper on the object and opens it over the basket.
+    assert_eq!(info["features"]["action"]["names"][6], "gripper_1_open_0_closed");
+    // The expert starts open and closes the gripper on the object (the goal may hold before it lets go).
     let grips: Vec<f32> =
         (0..n).map(|i| sample(&ds, i, &SampleOptions { action_horizon: 1, ..Default::default() }).unwrap().action.unwrap().as_slice()[6]).collect();
-    assert_eq!(grips[0], -1.0);
-    assert!(grips.contains(&1.0));
+    assert_eq!(grips[0], 1.0);
+    assert!(grips.contains(&0.0), "the gripper never closes");
 }
