@@ -17,10 +17,13 @@ if [ -x "$venv/bin/python" ] && "$venv/bin/python" -c "$check" >/dev/null 2>&1 \
   exit 0
 fi
 
+is312='import sys, venv; assert sys.version_info[:2] == (3, 12)'
 py="${PYTHON:-}"
-if [ -z "$py" ]; then
+if [ -n "$py" ]; then
+  "$py" -c "$is312" >/dev/null 2>&1 || { echo "examples/libero/setup.sh: PYTHON=$py is not a Python 3.12 with venv (the pins are for 3.12)" >&2; exit 1; }
+else
   for c in "$HOME"/.pyenv/versions/3.12*/bin/python3 python3.12 python3; do
-    if "$c" -c 'import sys, venv; assert sys.version_info[:2] == (3, 12)' >/dev/null 2>&1; then py="$c"; break; fi
+    if "$c" -c "$is312" >/dev/null 2>&1; then py="$c"; break; fi
   done
 fi
 [ -n "$py" ] || { echo "examples/libero/setup.sh: no Python 3.12 with venv found (set PYTHON=...)" >&2; exit 1; }
