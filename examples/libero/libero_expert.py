@@ -393,8 +393,9 @@ class Expert:
             return True
         return self.move([p[0], p[1], p[2] + 0.08], yaw, OPEN, tol=0.02, max_steps=40)
 
-    def place_target(self, target: str):
-        """(xy, surface z) where `target` (object, fixture or region site) receives an object."""
+    def place_target(self, target: str, carried: Optional[str] = None):
+        """(xy, surface z) where `target` (object, fixture or region site) receives `carried`: on a
+        region, the spot farthest from the objects already in it (two moka pots on one burner)."""
         s = self.scene
         if target in s.e.object_sites_dict:
             site = s.e.object_sites_dict[target]
@@ -409,7 +410,14 @@ class Expert:
                 j, _ = s.articulation(target)
                 geoms = s.body_geoms(s.m.jnt_bodyid[j])
                 top = max(s.geom_corners(g)[:, 2].max() for g in geoms)
-            return pos[:2], top
+            xy = pos[:2]
+            size = np.asarray(getattr(site, "size", [0, 0, 0]), dtype=np.float64)
+            others = [s.body_pos(n)[:2] for n in s.e.objects_dict if n != carried and n != parent
+                      and np.all(np.abs(s.body_pos(n)[:2] - pos[:2]) < size[:2] + 0.03)]
+            if others and size[0] > 0.03 and size[1] > 0.03:
+                spots = [pos[:2] + np.array([dx, dy]) * (size[:2] - 0.02) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
+                xy = max(spots, key=lambda q: min(np.linalg.norm(q - o) for o in others))
+            return xy, top
         lo, hi = s.aabb(target)
         return s.body_pos(target)[:2], hi[2]
 
@@ -461,7 +469,7 @@ class Expert:
             return self.push(obj, target)
         if self.pick(obj):
             return True
-        xy, top = self.place_target(target)
+        xy, top = self.place_target(target, obj)
         _, ohi = self.scene.aabb(obj)
         clear = max(top, self.tallest_between()) + 0.06
         return self.carry_and_release(obj, xy, top + 0.015, clear)
