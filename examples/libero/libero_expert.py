@@ -448,7 +448,7 @@ class Expert:
                 return True
             if self.move([behind[0], behind[1], hi[2] + 0.08], yaw, CLOSE, tol=0.015, max_steps=80):
                 return True
-            if self.move([behind[0], behind[1], z], yaw, CLOSE, tol=0.01, max_steps=40, speed=0.6):
+            if self.move([behind[0], behind[1], z], yaw, CLOSE, tol=0.01, max_steps=40, speed=0.6, stall=True):
                 return True
             end = behind + u * (dist + 0.005)
             for _ in range(60):
@@ -613,7 +613,7 @@ class Expert:
                 return True
             if self.move([start[0], start[1], top + 0.06], 0.0, CLOSE, tol=0.01, max_steps=80):
                 return True
-            if self.move([start[0], start[1], z], 0.0, CLOSE, tol=0.008, max_steps=40, speed=0.6):
+            if self.move([start[0], start[1], z], 0.0, CLOSE, tol=0.008, max_steps=40, speed=0.6, stall=True):
                 return True
             best = q0
             for _ in range(60):
