@@ -8,7 +8,7 @@ use burn::backend::{Autodiff, NdArray, Wgpu};
 use burn::module::Param;
 use burn::tensor::backend::AutodiffBackend;
 use burn::tensor::{Bool, Tensor, TensorData};
-use starvla_core::nn::{LayerNormConfig, RmsNormConfig, attention, gelu_tanh, silu_mul};
+use starvla_core::nn::{AttentionMask, LayerNormConfig, RmsNormConfig, attention, attention_masked, gelu_tanh, silu_mul};
 
 type Cpu = Autodiff<NdArray<f32>>;
 type Gpu = Autodiff<Wgpu>;
@@ -136,7 +136,26 @@ fn attention_matches_the_cpu() {
         for (i, what) in ["output", "grad q", "grad k", "grad v"].iter().enumerate() {
             assert_close(&format!("attention {shapes:?} {what}"), &gpu[i], &cpu[i], 1e-4);
         }
+        // Without autodiff (inference) the GPU backend runs the same forward through the softmax
+        // kernel, with one mask shared by two calls (a model's layers).
+        let plain = on_gpu(2, || attention_inference(shapes, causal, &pad));
+        assert_close(&format!("attention {shapes:?} without autodiff"), &plain, &cpu[0], 1e-4);
     }
+}
+
+/// [`attention_run`]'s output on the plain wgpu backend, through one [`AttentionMask`] used twice.
+fn attention_inference(shapes: ([usize; 4], [usize; 4]), causal: bool, pad: &[usize]) -> Vec<f32> {
+    let device = Default::default();
+    let (qs, ks) = shapes;
+    let t = |seed, scale, s: [usize; 4]| Tensor::<Wgpu, 4>::from_data(TensorData::new(values(s.iter().product(), seed, scale, 0.0), s), &device);
+    let (q, k, v) = (t(1, 2.0, qs), t(2, 2.0, ks), t(3, 1.0, ks));
+    let (b, lk) = (ks[0], ks[2]);
+    let mask: Vec<bool> = (0..b).flat_map(|i| (0..lk).map(move |j| j >= pad[i])).collect();
+    let mask = AttentionMask::new(Some(Tensor::<Wgpu, 2, Bool>::from_data(TensorData::new(mask, [b, lk]), &device)), causal);
+    let first = attention_masked(q.clone(), k.clone(), v.clone(), &mask, None);
+    let second = attention_masked(q, k, v, &mask, None);
+    assert_eq!(host(first), host(second.clone()), "the shared mask gives the same output twice");
+    host(second)
 }
 
 fn activations_run<B: AutodiffBackend>(n: [usize; 2], device: &B::Device) -> [Vec<f32>; 5] {

@@ -124,6 +124,12 @@ pub fn sum_of_squares<B: Backend>(tensors: &[Tensor<B, 1>]) -> Option<Tensor<B, 
     None
 }
 
+/// Whether the modules' kernels run on backend `B`: they are on ([`fused_kernels`]) and `B` is a
+/// CubeCL backend compiled in (not `Autodiff` over one: the nodes in `nn` reach those).
+pub fn module_kernels_run_on<B: Backend>() -> bool {
+    fused_kernels() && fused_adamw_available::<B>()
+}
+
 /// Whether [`fused_adamw`] runs on backend `B` (a CubeCL backend compiled in).
 pub fn fused_adamw_available<B: Backend>() -> bool {
     use std::any::TypeId;

@@ -15,7 +15,7 @@ pub mod rotary;
 pub mod timestep;
 
 pub use activation::{gelu_tanh, silu_mul};
-pub use attention::{attention, repeat_kv};
+pub use attention::{AttentionMask, attention, attention_masked, repeat_kv};
 pub use layer_norm::{LayerNorm, LayerNormConfig};
 pub use lora::{LoraAdapter, LoraLinear, attach_lora, is_lora_param, lora_target_matches, merge_lora, unmerge_lora};
 pub use mlp::{SwiGluMlp, SwiGluMlpConfig};

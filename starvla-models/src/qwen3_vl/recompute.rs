@@ -14,7 +14,7 @@ use burn::tensor::{Tensor, backend::AutodiffBackend};
 use starvla_core::recompute::{GradientSink, add_grads, backward_segment, leaf, trains_any};
 use starvla_core::{BackboneOutput, BackboneRequest, Error, Result};
 
-use super::text::add_deepstack;
+use super::text::{add_deepstack, causal_mask};
 use super::vision::patch_lengths;
 use super::{ForwardInputs, QwenBackbone, named_positions};
 
@@ -73,10 +73,11 @@ impl<AB: AutodiffBackend> QwenBackbone<AB> {
         let (cos, sin) = ilm.rotary_emb.cos_sin(inputs.positions::<Inner<AB>>(&device));
         let gather = inputs.deepstack_gather::<Inner<AB>>(&device);
         let x0 = inner.embeddings(&inputs, image_features.clone());
+        let attn_mask = causal_mask(&mask);
         let mut xs = vec![x0.clone()];
         let mut hidden = vec![x0];
         for (i, layer) in ilm.layers.iter().enumerate() {
-            let y = layer.forward(xs[i].clone(), &cos, &sin, &mask, None);
+            let y = layer.forward(xs[i].clone(), &cos, &sin, &attn_mask, None);
             if i + 1 < n_layers {
                 hidden.push(y.clone());
             }
@@ -114,7 +115,7 @@ impl<AB: AutodiffBackend> QwenBackbone<AB> {
         // Decoder layers, top down, on `[B * L, H]` rows.
         let flat = |t: Tensor<AB, 3>| t.reshape([b * l, h]);
         let rows = |t: &Tensor<AB, 2>| t.clone().reshape([b, l, h]);
-        let mask = inputs.mask::<AB>(&device);
+        let mask = causal_mask(&inputs.mask::<AB>(&device));
         let (cos, sin) = lm.rotary_emb.cos_sin(inputs.positions::<AB>(&device));
         let gather = inputs.deepstack_gather::<AB>(&device);
         let mut feature_grads: Vec<Option<Tensor<Inner<AB>, 2>>> = vec![None; features.len()];

@@ -9,7 +9,8 @@ use burn::module::Module;
 use burn::nn::{Embedding, EmbeddingConfig, LinearConfig};
 use burn::tensor::{Bool, Int, Tensor, backend::Backend};
 use starvla_core::nn::{
-    LoraLinear, MropeLayout, RmsNorm, RmsNormConfig, RotaryEmbedding, RotaryEmbeddingConfig, SwiGluMlp, SwiGluMlpConfig, apply_rotary, attention,
+    AttentionMask, LoraLinear, MropeLayout, RmsNorm, RmsNormConfig, RotaryEmbedding, RotaryEmbeddingConfig, SwiGluMlp, SwiGluMlpConfig, apply_rotary,
+    attention_masked,
 };
 
 use super::config::TextConfig;
@@ -87,14 +88,14 @@ impl<B: Backend> KvCache<B> {
 }
 
 impl<B: Backend> TextAttention<B> {
-    /// `x`: `[B, L, H]`; `cos`/`sin`: `[B, L, head_dim]`; `key_mask`: `[B, T]` over cached +
-    /// new tokens (`true` = real). Returns `[B, L, H]`.
+    /// `x`: `[B, L, H]`; `cos`/`sin`: `[B, L, head_dim]`; `mask`: [`causal_mask`] of the key mask
+    /// `[B, T]` over cached + new tokens (`true` = real). Returns `[B, L, H]`.
     pub fn forward(
         &self,
         x: Tensor<B, 3>,
         cos: &Tensor<B, 3>,
         sin: &Tensor<B, 3>,
-        key_mask: &Tensor<B, 2, Bool>,
+        mask: &AttentionMask<B>,
         cache: Option<&mut Option<LayerCache<B>>>,
     ) -> Tensor<B, 3> {
         let [b, l, _] = x.dims();
@@ -114,7 +115,7 @@ impl<B: Backend> TextAttention<B> {
             *slot = Some(LayerCache { key: k.clone(), value: v.clone() });
         }
         // Grouped-query heads as they are: `attention` reads each key/value head for its group.
-        let o = attention(q, k, v, Some(key_mask), true, None);
+        let o = attention_masked(q, k, v, mask, None);
         self.o_proj.forward(o.swap_dims(1, 2).reshape([b, l, self.num_heads * hd]))
     }
 }
@@ -155,10 +156,10 @@ impl<B: Backend> DecoderLayer<B> {
         x: Tensor<B, 3>,
         cos: &Tensor<B, 3>,
         sin: &Tensor<B, 3>,
-        key_mask: &Tensor<B, 2, Bool>,
+        mask: &AttentionMask<B>,
         cache: Option<&mut Option<LayerCache<B>>>,
     ) -> Tensor<B, 3> {
-        let h = x.clone() + self.self_attn.forward(self.input_layernorm.forward(x), cos, sin, key_mask, cache);
+        let h = x.clone() + self.self_attn.forward(self.input_layernorm.forward(x), cos, sin, mask, cache);
         h.clone() + self.mlp.forward(self.post_attention_layernorm.forward(h))
     }
 }
@@ -244,6 +245,7 @@ impl<B: Backend> TextModel<B> {
         all_hidden: bool,
     ) -> Vec<Tensor<B, 3>> {
         let (cos, sin) = self.rotary_emb.cos_sin(positions);
+        let mask = causal_mask(key_mask);
         let mut hidden = Vec::new();
         if all_hidden {
             hidden.push(inputs_embeds.clone());
@@ -251,7 +253,7 @@ impl<B: Backend> TextModel<B> {
         let mut x = inputs_embeds;
         for (i, layer) in self.layers.iter().enumerate() {
             let slot = cache.as_deref_mut().map(|c| &mut c.layers[i]);
-            x = layer.forward(x, &cos, &sin, key_mask, slot);
+            x = layer.forward(x, &cos, &sin, &mask, slot);
             if all_hidden && i + 1 < self.layers.len() {
                 hidden.push(x.clone());
             }
@@ -264,6 +266,12 @@ impl<B: Backend> TextModel<B> {
         hidden.push(self.norm.forward(x));
         hidden
     }
+}
+
+/// The decoder's mask: causal over `key_mask` `[B, T]` (`true` = real token), built once per
+/// forward for all layers.
+pub fn causal_mask<B: Backend>(key_mask: &Tensor<B, 2, Bool>) -> AttentionMask<B> {
+    AttentionMask::new(Some(key_mask.clone()), true)
 }
 
 /// `x` `[B, L, H]` plus one deepstack level `feature` `[tokens, H]` at the image tokens

@@ -40,8 +40,14 @@ pub struct AdaLayerNorm<B: Backend> {
 impl<B: Backend> AdaLayerNorm<B> {
     /// `x`: `[B, T, D]`, `temb`: `[B, D]` -> `[B, T, D]`.
     pub fn forward(&self, x: Tensor<B, 3>, temb: Tensor<B, 2>) -> Tensor<B, 3> {
+        self.forward_activated(x, silu(temb))
+    }
+
+    /// [`Self::forward`] given `silu(temb)` (the same for every block of a DiT forward, so the DiT
+    /// computes it once).
+    pub fn forward_activated(&self, x: Tensor<B, 3>, temb_act: Tensor<B, 2>) -> Tensor<B, 3> {
         let d = x.dims()[2];
-        let emb = self.linear.forward(silu(temb));
+        let emb = self.linear.forward(temb_act);
         // GR00T chunks scale first, then shift.
         let scale = emb.clone().narrow(1, 0, d).unsqueeze_dim::<3>(1);
         let shift = emb.narrow(1, d, d).unsqueeze_dim::<3>(1);

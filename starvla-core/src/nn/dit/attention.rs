@@ -7,7 +7,7 @@ use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, Linear, LinearConfig};
 use burn::tensor::{Bool, Tensor, backend::Backend};
 
-use crate::nn::attention;
+use crate::nn::{AttentionMask, attention_masked};
 
 /// Config of [`DitAttention`].
 #[derive(Config, Debug)]
@@ -61,7 +61,7 @@ impl<B: Backend> DitAttention<B> {
     /// `encoder_mask`: `[B, S]`, `true` at real tokens -> `[B, T, Dq]`.
     pub fn forward(&self, x: Tensor<B, 3>, encoder: Option<&Tensor<B, 3>>, encoder_mask: Option<&Tensor<B, 2, Bool>>) -> Tensor<B, 3> {
         let kv = self.project_kv(encoder.unwrap_or(&x));
-        self.forward_kv(x, &kv, encoder_mask)
+        self.forward_kv(x, &kv, &AttentionMask::new(encoder_mask.cloned(), false))
     }
 
     /// The keys and values of `kv_in` `[B, S, Dc]`, each `[B, H, S, dh]`: for cross-attention they
@@ -75,13 +75,14 @@ impl<B: Backend> DitAttention<B> {
         (split(self.to_k.forward(kv_in.clone())), split(self.to_v.forward(kv_in.clone())))
     }
 
-    /// Attention of `x` `[B, T, Dq]` over given keys and values ([`Self::project_kv`]).
-    pub fn forward_kv(&self, x: Tensor<B, 3>, kv: &(Tensor<B, 4>, Tensor<B, 4>), encoder_mask: Option<&Tensor<B, 2, Bool>>) -> Tensor<B, 3> {
+    /// Attention of `x` `[B, T, Dq]` over given keys and values ([`Self::project_kv`]) under
+    /// `mask` (the encoder's padding mask, shared by the blocks of one DiT forward).
+    pub fn forward_kv(&self, x: Tensor<B, 3>, kv: &(Tensor<B, 4>, Tensor<B, 4>), mask: &AttentionMask<B>) -> Tensor<B, 3> {
         let [b, t, _] = x.dims();
         let q = self.to_q.forward(x);
         let inner = q.dims()[2];
         let q = q.reshape([b, t, self.heads, inner / self.heads]).swap_dims(1, 2);
-        let ctx = attention(q, kv.0.clone(), kv.1.clone(), encoder_mask, false, None).swap_dims(1, 2).reshape([b, t, inner]);
+        let ctx = attention_masked(q, kv.0.clone(), kv.1.clone(), mask, None).swap_dims(1, 2).reshape([b, t, inner]);
         self.dropout.forward(self.to_out[0].forward(ctx))
     }
 }

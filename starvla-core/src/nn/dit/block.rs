@@ -5,12 +5,12 @@
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig};
-use burn::tensor::{Bool, Tensor, backend::Backend};
+use burn::tensor::{Bool, Tensor, activation::silu, backend::Backend};
 
 use super::ada_norm::{AdaLayerNorm, AdaLayerNormConfig};
 use super::attention::{DitAttention, DitAttentionConfig};
 use super::feed_forward::{FeedForward, FeedForwardConfig};
-use crate::nn::{LayerNorm, LayerNormConfig};
+use crate::nn::{AttentionMask, LayerNorm, LayerNormConfig};
 
 /// Config of [`DitBlock`].
 #[derive(Config, Debug)]
@@ -76,22 +76,27 @@ impl<B: Backend> DitBlock<B> {
     /// `x`: `[B, T, D]`, `temb`: `[B, D]`; `encoder` `[B, S, Dc]` and its mask `[B, S]` (true = real)
     /// for a cross-attention block, `None` for a self-attention block -> `[B, T, D]`.
     pub fn forward(&self, x: Tensor<B, 3>, temb: Tensor<B, 2>, encoder: Option<&Tensor<B, 3>>, encoder_mask: Option<&Tensor<B, 2, Bool>>) -> Tensor<B, 3> {
-        let h = self.norm1.forward(x.clone(), temb);
+        self.forward_activated(x, silu(temb), encoder, encoder_mask)
+    }
+
+    /// [`Self::forward`] given `silu(temb)` (see [`AdaLayerNorm::forward_activated`]).
+    pub fn forward_activated(
+        &self,
+        x: Tensor<B, 3>,
+        temb_act: Tensor<B, 2>,
+        encoder: Option<&Tensor<B, 3>>,
+        encoder_mask: Option<&Tensor<B, 2, Bool>>,
+    ) -> Tensor<B, 3> {
+        let h = self.norm1.forward_activated(x.clone(), temb_act);
         let attn = self.attn1.forward(h, encoder, encoder_mask);
         self.finish(attn, x)
     }
 
-    /// [`Self::forward`] of a cross-attention block with the encoder's keys and values already
-    /// projected ([`DitAttention::project_kv`]).
-    pub fn forward_kv(
-        &self,
-        x: Tensor<B, 3>,
-        temb: Tensor<B, 2>,
-        kv: &(Tensor<B, 4>, Tensor<B, 4>),
-        encoder_mask: Option<&Tensor<B, 2, Bool>>,
-    ) -> Tensor<B, 3> {
-        let h = self.norm1.forward(x.clone(), temb);
-        let attn = self.attn1.forward_kv(h, kv, encoder_mask);
+    /// [`Self::forward_activated`] of a cross-attention block with the encoder's keys and values
+    /// already projected ([`DitAttention::project_kv`]).
+    pub fn forward_kv(&self, x: Tensor<B, 3>, temb_act: Tensor<B, 2>, kv: &(Tensor<B, 4>, Tensor<B, 4>), mask: &AttentionMask<B>) -> Tensor<B, 3> {
+        let h = self.norm1.forward_activated(x.clone(), temb_act);
+        let attn = self.attn1.forward_kv(h, kv, mask);
         self.finish(attn, x)
     }
 

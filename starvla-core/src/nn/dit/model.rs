@@ -10,7 +10,7 @@ use burn::tensor::{Bool, Tensor, activation::silu, backend::Backend};
 use super::block::{DitBlock, DitBlockConfig};
 use crate::config::AttentionMode;
 use crate::error::{Error, Result};
-use crate::nn::{LayerNorm, LayerNormConfig, TimestepEmbedding, TimestepEmbeddingConfig, Timesteps};
+use crate::nn::{AttentionMask, LayerNorm, LayerNormConfig, TimestepEmbedding, TimestepEmbeddingConfig, Timesteps};
 
 /// Config of [`Dit`] (the constructor arguments of GR00T's `DiT`).
 #[derive(Config, Debug)]
@@ -111,6 +111,16 @@ pub struct EncoderKv<B: Backend> {
 }
 
 impl<B: Backend> EncoderKv<B> {
+    /// Every block's keys and values tiled `r` times along the batch (torch's `.repeat(r, 1, 1, 1)`):
+    /// those of the encoder states tiled the same way.
+    pub fn repeat(self, r: usize) -> Self {
+        if r == 1 {
+            return self;
+        }
+        let blocks = self.blocks.into_iter().map(|kv| kv.map(|(k, v)| (k.repeat_dim(0, r), v.repeat_dim(0, r))));
+        Self { blocks: blocks.collect() }
+    }
+
     /// Cut from the autodiff graph (a guided sampler's per-step backward must not reach them).
     pub fn detach(self) -> Self {
         let blocks = self.blocks.into_iter().map(|kv| kv.map(|(k, v)| (k.detach(), v.detach())));
@@ -184,19 +194,22 @@ impl<B: Backend> Dit<B> {
         if kv.blocks.len() != self.transformer_blocks.len() {
             return Err(Error::Input(format!("encoder keys and values for {} blocks, the DiT has {}", kv.blocks.len(), self.transformer_blocks.len())));
         }
-        let temb = self.timestep_encoder.forward(timestep);
+        // `silu(temb)` is what every block's AdaLN and the output's modulation read: once here.
+        let temb_act = silu(self.timestep_encoder.forward(timestep));
+        // One mask (and one bias) for every cross-attention block.
+        let encoder_mask = AttentionMask::new(encoder_mask.cloned(), false);
         let mut h = hidden;
         for (block, block_kv) in self.transformer_blocks.iter().zip(&kv.blocks) {
             h = match block_kv {
-                Some(kv) => block.forward_kv(h, temb.clone(), kv, encoder_mask),
-                None => block.forward(h, temb.clone(), None, None),
+                Some(kv) => block.forward_kv(h, temb_act.clone(), kv, &encoder_mask),
+                None => block.forward_activated(h, temb_act.clone(), None, None),
             };
         }
         if pre_output {
             return Ok(h);
         }
         let d = h.dims()[2];
-        let emb = self.proj_out_1.forward(silu(temb));
+        let emb = self.proj_out_1.forward(temb_act);
         // Here the chunk order is shift, then scale (unlike AdaLayerNorm).
         let shift = emb.clone().narrow(1, 0, d).unsqueeze_dim::<3>(1);
         let scale = emb.narrow(1, d, d).unsqueeze_dim::<3>(1);
