@@ -30,6 +30,14 @@ fn sum_of_squares_matches_the_host() {
         let got = f64::from(gpu::sum_of_squares(std::slice::from_ref(t)).unwrap().into_data().to_vec::<f32>().unwrap()[0]);
         assert!((got - want).abs() <= 1e-5 * want.max(1e-30), "length {}: {got} vs {want}", h.len());
     }
+    // More tensors than one launch takes (groups of 16 of similar lengths, and a shorter last
+    // group), in an order the grouping sorts, with empty ones among them.
+    let lens: Vec<usize> = (0..41).map(|i| [0usize, 3, 129, 5000, 70_001][i % 5] + i * 31).collect();
+    let hosts: Vec<Vec<f32>> = lens.iter().enumerate().map(|(k, &n)| values(n, k + 10)).collect();
+    let tensors: Vec<Tensor<W, 1>> = hosts.iter().map(|h| Tensor::from_data(TensorData::new(h.clone(), [h.len()]), &device)).collect();
+    let want: f64 = hosts.iter().flatten().map(|x| f64::from(*x) * f64::from(*x)).sum();
+    let got = f64::from(gpu::sum_of_squares(&tensors).unwrap().into_data().to_vec::<f32>().unwrap()[0]);
+    assert!((got - want).abs() / want < 1e-5, "41 tensors: {got}, host {want}");
 }
 
 /// `torch.optim.AdamW` on the host in f64, for one step from the given moments.
