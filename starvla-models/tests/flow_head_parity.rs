@@ -52,6 +52,17 @@ fn check(src: &TensorSource, prefix: &str, h: &FlowMatchingHead<B>, layers: Vec<
     // (see starvla-core's timestep.rs), which moves the sinusoid by < 3e-5; after the timestep
     // MLP, AdaLN and the DiT the outputs agree to ~1e-7.
     assert_close(loss, get(src, &p("loss")), 1e-5, &p("loss"));
+    // Training tiles the batch `r` times: the keys and values of the untiled VLM states, tiled,
+    // give the loss of the tiled states (what `flow_loss` relies on).
+    let r = 3;
+    let (ar, nr) = (actions.clone().repeat_dim(0, r), noise.clone().repeat_dim(0, r));
+    let tr = Tensor::<B, 1>::from_data(TensorData::new(t.repeat(r), [b * r]), &Default::default());
+    let want = h.loss_at_times(ar.clone(), nr.clone(), tr.clone(), &cond.repeat(r)).unwrap();
+    let kv = h.encoder_kv(&cond).unwrap().repeat(r);
+    let tiled = cond.repeat_without_states(r);
+    assert!(h.encoder_kv(&tiled).is_err(), "a condition without VLM states has no keys and values");
+    let got = h.loss_at_times_kv(ar, nr, tr, &tiled, &kv).unwrap();
+    assert_close(got, want, 1e-6, &p("loss of the tiled batch from tiled keys and values"));
     let tt = Tensor::<B, 1>::from_data(TensorData::new(t.clone(), [b]), &Default::default()).reshape([b, 1, 1]);
     let x_t = noise * (tt.clone().neg() + 1.0) + actions * tt;
     let buckets: Vec<f32> = t.iter().map(|v| (v * 1000.0).floor()).collect();

@@ -213,8 +213,14 @@ impl<B: Backend> Condition<B> {
         if r == 1 {
             return self.clone();
         }
+        Self { layers: self.layers.iter().map(|l| l.clone().repeat_dim(0, r)).collect(), ..self.repeat_without_states(r) }
+    }
+
+    /// [`Self::repeat`] without the VLM states (`layers` empty): for a DiT given keys and values
+    /// computed from the unrepeated states ([`EncoderKv::repeat`]), which is all it reads them for.
+    pub fn repeat_without_states(&self, r: usize) -> Self {
         Self {
-            layers: self.layers.iter().map(|l| l.clone().repeat_dim(0, r)).collect(),
+            layers: Vec::new(),
             mask: self.mask.clone().repeat_dim(0, r),
             state: self.state.as_ref().map(|s| s.clone().repeat_dim(0, r)),
             action_mask: self.action_mask.clone().repeat_dim(0, r),
@@ -279,6 +285,9 @@ impl<B: Backend> FlowMatchingHead<B> {
     /// The DiT's cross-attention keys and values of `cond`'s VLM states: the same at every flow
     /// step, so the samplers compute them once per chunk and call [`Self::velocity_kv`].
     pub fn encoder_kv(&self, cond: &Condition<B>) -> Result<EncoderKv<B>> {
+        if cond.layers.is_empty() {
+            return Err(Error::Input("the flow head's condition carries no VLM states to compute the DiT's keys and values from".into()));
+        }
         self.model.encoder_kv(match self.settings.conditioning {
             Conditioning::LastLayer => DitEncoder::Shared(&cond.layers[0]),
             Conditioning::Layerwise => DitEncoder::Layerwise(&cond.layers),
@@ -326,6 +335,20 @@ impl<B: Backend> FlowMatchingHead<B> {
 
     /// [`Self::loss_at`] with the times as a device tensor `[B]`: nothing is read back to the host.
     pub fn loss_at_times(&self, actions: Tensor<B, 3>, noise: Tensor<B, 3>, t: Tensor<B, 1>, cond: &Condition<B>) -> Result<Tensor<B, 1>> {
+        let kv = self.encoder_kv(cond)?;
+        self.loss_at_times_kv(actions, noise, t, cond, &kv)
+    }
+
+    /// [`Self::loss_at_times`] with the DiT's keys and values of the VLM states given
+    /// ([`Self::encoder_kv`]).
+    pub fn loss_at_times_kv(
+        &self,
+        actions: Tensor<B, 3>,
+        noise: Tensor<B, 3>,
+        t: Tensor<B, 1>,
+        cond: &Condition<B>,
+        kv: &EncoderKv<B>,
+    ) -> Result<Tensor<B, 1>> {
         let [b, horizon, _] = actions.dims();
         if t.dims()[0] != b {
             return Err(Error::Input(format!("{} flow times for a batch of {b}", t.dims()[0])));
@@ -337,7 +360,7 @@ impl<B: Backend> FlowMatchingHead<B> {
         let target = actions - noise;
         let dit_t = t.mul_scalar(self.settings.num_timestep_buckets as f64).floor();
         let token_t = dit_t.clone().reshape([b, 1]).expand([b, horizon]);
-        let pred = self.velocity(x_t, token_t, dit_t, cond)?;
+        let pred = self.velocity_kv(x_t, token_t, dit_t, cond, kv)?;
         Ok(masked_mean_error(pred, target, mask, true))
     }
 
@@ -345,13 +368,19 @@ impl<B: Backend> FlowMatchingHead<B> {
     /// `Beta`-distributed times for every copy, both from the backend's seeded RNG.
     pub fn flow_loss(&self, cond: &Condition<B>, actions: &Tensor<B, 3>) -> Result<Tensor<B, 1>> {
         let s = &self.settings;
-        let cond = cond.repeat(s.repeated_diffusion_steps);
-        let actions = actions.clone().repeat_dim(0, s.repeated_diffusion_steps);
+        let r = s.repeated_diffusion_steps;
+        // The keys and values are row-wise projections of the VLM states: projecting the `B`
+        // states once and tiling the result is what projecting the tiled states gives, at `1/r`
+        // of the cost (GR00T's 8 repeats: 8 cross blocks x 2 products over `8 B x S` rows,
+        // forward and backward, were ~45 ms of a 4B step in f32).
+        let kv = self.encoder_kv(cond)?.repeat(r);
+        let cond = cond.repeat_without_states(r);
+        let actions = actions.clone().repeat_dim(0, r);
         let n = actions.dims()[0];
         let device = actions.device();
         let noise = Tensor::random(actions.shape(), Distribution::Normal(0.0, 1.0), &device);
         let t = device_flow_times::<B>(n, s.noise_beta_alpha, s.noise_beta_beta, s.noise_s, &device);
-        self.loss_at_times(actions, noise, t, &cond)
+        self.loss_at_times_kv(actions, noise, t, &cond, &kv)
     }
 
     /// Euler integration from `x0` (noise, `[B, T, D]`) over `num_inference_timesteps` steps at
