@@ -337,15 +337,20 @@ def phases(vla, opt, inp, runs, dev):
     """Where a step's time goes, as starvla-bench splits it (medians of `runs` after one untimed
     run): the forward pass without a graph, forward + backward without clipping and the
     optimizer, the gradient norm alone, and the optimizer step (norm, clipping, AdamW)."""
-    def timed(f):
-        ts = []
+    def timed(f, queued=None):
+        ts, qs = [], []
         for i in range(runs + 1):
             t = time.perf_counter()
             f()
+            q = time.perf_counter() - t
             sync(dev)
             if i > 0:
                 ts.append(time.perf_counter() - t)
+                qs.append(q)
         ts.sort()
+        qs.sort()
+        if queued is not None:
+            queued.append(qs[len(qs) // 2])
         return ts[len(ts) // 2]
 
     def forward():
@@ -379,7 +384,9 @@ def phases(vla, opt, inp, runs, dev):
             opt_ts.append(time.perf_counter() - t_opt)
     norm_ts.sort()
     opt_ts.sort()
-    return {"forward_s_median": timed(forward), "forward_backward_s_median": timed(forward_backward),
+    # The host's time to queue the forward (before the synchronisation), as starvla-bench reports.
+    queued = []
+    return {"forward_s_median": timed(forward, queued), "forward_queued_s_median": queued[0], "forward_backward_s_median": timed(forward_backward),
             "grad_norm_s_median": norm_ts[len(norm_ts) // 2], "optimizer_s_median": opt_ts[len(opt_ts) // 2]}
 
 

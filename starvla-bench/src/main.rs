@@ -14,6 +14,7 @@ mod check_dispatch {
 #[cfg(feature = "cublas")]
 mod check;
 mod gemm;
+mod host;
 mod memory;
 mod table;
 mod vla;
@@ -32,6 +33,7 @@ const USAGE: &str = "usage: starvla-bench [all|vla|gemm|check|table] [options]
   vla                 training samples/s, peak GPU memory and predict_action latency per framework
   gemm                the model's GEMMs (forward, grad input, grad weight) at batch 1 and --batch
   check               cuBLASLt against burn's kernels (CUDA, `cublas` feature)
+  host                the host's time per operation by kind (queued and total), on small tensors
   table --ours F --torch F   our JSON lines beside the PyTorch reference's, with the ratios
 options:
   --backend cpu|cuda|wgpu   (default: cuda when compiled in, else cpu)
@@ -185,6 +187,12 @@ where
             emit(cli, &v)?;
         }
     }
+    if cli.command == "host" {
+        let dtype = if bf16 { DType::BF16 } else { DType::F32 };
+        for v in host::run::<AB::InnerBackend>(&device, dtype, 2000)? {
+            emit(cli, &v)?;
+        }
+    }
     if all || cli.command == "vla" {
         let snapshot = workload::Snapshot::new(size)?;
         let sampler = memory::MemorySampler::start();
@@ -240,7 +248,7 @@ fn run(args: &[String]) -> Result<()> {
         print!("{}", table::render(std::path::Path::new(o), std::path::Path::new(t))?);
         return Ok(());
     }
-    if !["all", "vla", "gemm", "check"].contains(&cli.command.as_str()) {
+    if !["all", "vla", "gemm", "check", "host"].contains(&cli.command.as_str()) {
         return Err(Error::config("command line", cli.command.clone(), format!("unknown command\n{USAGE}")));
     }
     if cli.checkpointing && cli.backend != BackendChoice::Cuda {

@@ -82,7 +82,7 @@ pub fn render(ours: &Path, torch: &Path) -> Result<String> {
             cell(ratio(f(&o["predict_ms_bs1"]), tv("predict_ms_bs1")), 2),
         );
         // Where a step's time went, when both sides measured it.
-        let keys = ["forward_s_median", "forward_backward_s_median", "optimizer_s_median", "grad_norm_s_median"];
+        let keys = ["forward_s_median", "forward_queued_s_median", "forward_backward_s_median", "optimizer_s_median", "grad_norm_s_median"];
         if keys.iter().any(|k| f(&o[*k]).is_some()) {
             let cells: Vec<String> = keys.iter().map(|k| format!("{} / {}", cell(f(&o[*k]), 3), cell(tv(k), 3))).collect();
             let _ = writeln!(split, "| {name} | {} |", cells.join(" | "));
@@ -91,10 +91,10 @@ pub fn render(ours: &Path, torch: &Path) -> Result<String> {
     if !split.is_empty() {
         let _ = writeln!(
             s,
-            "\nOf a training step, ours / torch (s, medians): the forward pass without a graph, forward + backward, the optimizer step, and of it the gradient norm\n"
+            "\nOf a training step, ours / torch (s, medians): the forward pass without a graph (and the host's time to queue it), forward + backward, the optimizer step, and of it the gradient norm\n"
         );
-        let _ = writeln!(s, "| framework | forward | forward + backward | optimizer | gradient norm |");
-        let _ = writeln!(s, "|---|---|---|---|---|");
+        let _ = writeln!(s, "| framework | forward | forward queued | forward + backward | optimizer | gradient norm |");
+        let _ = writeln!(s, "|---|---|---|---|---|---|");
         s.push_str(&split);
     }
     let gemms: Vec<&Value> = ours.iter().filter(|r| r["bench"] == "gemm").collect();

@@ -23,6 +23,9 @@ use crate::workload::{self, Size};
 struct Phases {
     /// The forward pass without a graph (the losses).
     forward: f64,
+    /// Of it, the time until `forward` returned, before the synchronisation: the host's time to
+    /// queue the work. Close to `forward`, the pass is bound by the host, not the GPU.
+    forward_queued: f64,
     /// The forward and backward passes as [`train_step`] runs them (recomputed per layer when the
     /// framework does), without clipping and the optimizer.
     forward_backward: f64,
@@ -48,13 +51,15 @@ where
     let weight = |n: &str| cfg.trainer.loss_scale.weight(n);
     let valid = model.valid();
     // One run more than timed, first: kernels the training step did not use compile there.
-    let mut forward = Vec::new();
+    let (mut forward, mut forward_queued) = (Vec::new(), Vec::new());
     for i in 0..=runs {
         let t = Instant::now();
         let losses = valid.forward(examples)?;
+        let queued = t.elapsed().as_secs_f64();
         sync::<AB>(device)?;
         if i > 0 {
             forward.push(t.elapsed().as_secs_f64());
+            forward_queued.push(queued);
         }
         drop(losses);
     }
@@ -83,7 +88,13 @@ where
             optimizer.push(t_opt.elapsed().as_secs_f64());
         }
     }
-    let p = Phases { forward: median(forward), forward_backward: median(forward_backward), grad_norm: median(grad_norm), optimizer: median(optimizer) };
+    let p = Phases {
+        forward: median(forward),
+        forward_queued: median(forward_queued),
+        forward_backward: median(forward_backward),
+        grad_norm: median(grad_norm),
+        optimizer: median(optimizer),
+    };
     Ok((p, model))
 }
 
@@ -293,8 +304,8 @@ where
         pipelined
     );
     eprintln!(
-        "[{framework}] of a step: forward without a graph {:.3} s, forward + backward (as the trainer runs them, no optimizer) {:.3} s, optimizer {:.3} s of which the gradient norm {:.3} s (medians)",
-        p.forward, p.forward_backward, p.optimizer, p.grad_norm
+        "[{framework}] of a step: forward without a graph {:.3} s (queued by the host in {:.3} s), forward + backward (as the trainer runs them, no optimizer) {:.3} s, optimizer {:.3} s of which the gradient norm {:.3} s (medians)",
+        p.forward, p.forward_queued, p.forward_backward, p.optimizer, p.grad_norm
     );
     drop(opt);
 
@@ -328,7 +339,7 @@ where
         "params": count_params::<AB::InnerBackend, _>(&valid),
         "init_s": init_s, "first_step_s": first_step_s, "step_s_median": step_s, "samples_per_s": args.batch as f64 / step_s,
         "step_s_pipelined": pipelined, "samples_per_s_pipelined": args.batch as f64 / pipelined,
-        "forward_s_median": p.forward, "forward_backward_s_median": p.forward_backward,
+        "forward_s_median": p.forward, "forward_queued_s_median": p.forward_queued, "forward_backward_s_median": p.forward_backward,
         "optimizer_s_median": p.optimizer, "grad_norm_s_median": p.grad_norm,
         "steps": args.steps, "warmup": args.warmup, "loss_first_last": losses, "peak_gpu_mib": train_peak,
         "head": head_json(&cfg, hidden, layers)?,

@@ -38,11 +38,11 @@ fn failed_runs_keep_their_pytorch_row() {
 fn step_split_pairs_both_sides() {
     let dir = tempfile::tempdir().unwrap();
     let (ours, torch) = (dir.path().join("ours.jsonl"), dir.path().join("torch.jsonl"));
-    let o = r#"{"bench":"vla_train","framework":"QwenOFT","variant":"recompute","batch":8,"samples_per_s":8.0,"backend":"x","forward_s_median":0.25,"forward_backward_s_median":0.79,"optimizer_s_median":0.2,"grad_norm_s_median":0.1}"#;
+    let o = r#"{"bench":"vla_train","framework":"QwenOFT","variant":"recompute","batch":8,"samples_per_s":8.0,"backend":"x","forward_s_median":0.25,"forward_queued_s_median":0.2,"forward_backward_s_median":0.79,"optimizer_s_median":0.2,"grad_norm_s_median":0.1}"#;
     let t = r#"{"bench":"vla_train","framework":"QwenOFT","variant":"recompute","batch":8,"samples_per_s":14.0,"forward_s_median":0.125,"forward_backward_s_median":0.574,"optimizer_s_median":0.054}"#;
     std::fs::write(&ours, o).unwrap();
     std::fs::write(&torch, t).unwrap();
     let table = table(&ours, &torch);
     let line = table.lines().filter(|l| l.starts_with("| QwenOFT (recompute)")).nth(1).unwrap_or_default().to_string();
-    assert_eq!(line, "| QwenOFT (recompute) | 0.250 / 0.125 | 0.790 / 0.574 | 0.200 / 0.054 | 0.100 / - |", "{table}");
+    assert_eq!(line, "| QwenOFT (recompute) | 0.250 / 0.125 | 0.200 / - | 0.790 / 0.574 | 0.200 / 0.054 | 0.100 / - |", "{table}");
 }

@@ -32,6 +32,9 @@ fn every_framework_trains_and_answers_on_the_tiny_model() {
         // The step split: its forward pass, its forward + backward passes,
         let (fwd, fwd_bwd) = (r["forward_s_median"].as_f64().unwrap(), r["forward_backward_s_median"].as_f64().unwrap());
         assert!(fwd > 0.0 && fwd_bwd > 0.0 && fwd.is_finite() && fwd_bwd.is_finite(), "{name}: forward {fwd} s, forward + backward {fwd_bwd} s");
+        // Of the forward, the host's time to queue it (all of it on the CPU backend, at most).
+        let queued = r["forward_queued_s_median"].as_f64().unwrap();
+        assert!(queued > 0.0 && queued <= fwd, "{name}: forward queued in {queued} s of {fwd} s");
         // And the optimizer step timed alone, the gradient norm within it.
         let (opt, norm) = (r["optimizer_s_median"].as_f64().unwrap(), r["grad_norm_s_median"].as_f64().unwrap());
         assert!(opt > 0.0 && norm > 0.0 && opt.is_finite() && norm.is_finite(), "{name}: optimizer {opt} s, gradient norm {norm} s");
