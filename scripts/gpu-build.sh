@@ -40,7 +40,9 @@ done
 mv "$config.new" "$config"
 # The sources: the committed tree (HEAD) by default, or the working tree with
 # GPU_BUILD_FROM=worktree (tracked and untracked files git does not ignore). Files whose content
-# did not change keep their old modification time, so cargo rebuilds only what changed.
+# did not change keep their old modification time, so cargo rebuilds only what changed; the others
+# get the present time (an archive's or an older edit's time could predate the last build, and cargo
+# would then keep the stale build).
 ws=$CARGO_TARGET_DIR/ws
 rm -rf "$ws.new" && mkdir -p "$ws.new"
 if [ "${GPU_BUILD_FROM:-head}" = worktree ]; then
@@ -52,7 +54,7 @@ else
 fi
 if [ -d "$ws" ]; then
   (cd "$ws.new" && find . -type f -print0) | while IFS= read -r -d '' f; do
-    if [ -f "$ws/$f" ] && cmp -s "$ws/$f" "$ws.new/$f"; then touch -r "$ws/$f" "$ws.new/$f"; fi
+    if [ -f "$ws/$f" ] && cmp -s "$ws/$f" "$ws.new/$f"; then touch -r "$ws/$f" "$ws.new/$f"; else touch "$ws.new/$f"; fi
   done
 fi
 [ -d .mujoco ] && ln -s "$root/.mujoco" "$ws.new/.mujoco"
