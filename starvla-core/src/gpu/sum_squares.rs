@@ -25,12 +25,14 @@ const MAX_CUBES: usize = 512;
 /// Tensors per launch (the kernel is compiled once per dtype and group length).
 const GROUP: usize = 16;
 
-/// The sums of squares of a group of tensors: cube `(x, y)` covers its grid-stride share of
-/// tensor `y` and writes slot `offset + y * CUBE_COUNT_X + x` of `partials`.
+/// The sums of squares of a group of tensors (of the values themselves without `square`: the last
+/// pass adds the partial sums as they are): cube `(x, y)` covers its grid-stride share of tensor
+/// `y` and writes slot `offset + y * CUBE_COUNT_X + x` of `partials`.
 #[cube(launch_unchecked)]
-fn sum_squares_group_kernel<G: Float>(inputs: &Sequence<Array<G>>, partials: &mut Array<f32>, offset: u32, #[comptime] cube_size: u32) {
+fn sum_squares_kernel<G: Float>(inputs: &Sequence<Array<G>>, partials: &mut Array<f32>, offset: u32, #[comptime] cube_size: u32, #[comptime] square: bool) {
     let mut shared = SharedMemory::<f32>::new(cube_size as usize);
     let stride = (CUBE_COUNT_X as usize) * (CUBE_DIM as usize);
+    // `.runtime()`: a literal or comptime value is a constant the kernel cannot update.
     let mut acc = 0.0f32.runtime();
     #[unroll]
     for j in 0..inputs.len() {
@@ -40,7 +42,11 @@ fn sum_squares_group_kernel<G: Float>(inputs: &Sequence<Array<G>>, partials: &mu
             let mut i = (CUBE_POS_X as usize) * (CUBE_DIM as usize) + UNIT_POS as usize;
             while i < n {
                 let x = f32::cast_from(input[i]);
-                acc += x * x;
+                if square {
+                    acc += x * x;
+                } else {
+                    acc += x;
+                }
                 i += stride;
             }
         }
@@ -61,48 +67,15 @@ fn sum_squares_group_kernel<G: Float>(inputs: &Sequence<Array<G>>, partials: &mu
     }
 }
 
-#[cube(launch_unchecked)]
-fn sum_squares_kernel<G: Float>(input: &Array<G>, partials: &mut Array<f32>, offset: u32, #[comptime] cube_size: u32, #[comptime] square: bool) {
-    let mut shared = SharedMemory::<f32>::new(cube_size as usize);
-    let n = input.len();
-    let stride = CUBE_COUNT * (CUBE_DIM as usize);
-    // `.runtime()`: a literal or comptime value is a constant the kernel cannot update.
-    let mut acc = 0.0f32.runtime();
-    let mut i = ABSOLUTE_POS;
-    while i < n {
-        let x = f32::cast_from(input[i]);
-        // The last pass adds the partial sums as they are.
-        if square {
-            acc += x * x;
-        } else {
-            acc += x;
-        }
-        i += stride;
-    }
-    shared[UNIT_POS as usize] = acc;
-    sync_cube();
-    let mut active = (cube_size / 2).runtime();
-    while active > 0 {
-        if UNIT_POS < active {
-            let other = shared[(UNIT_POS + active) as usize];
-            shared[UNIT_POS as usize] += other;
-        }
-        sync_cube();
-        active /= 2;
-    }
-    if UNIT_POS == 0 {
-        partials[offset as usize + CUBE_POS] = shared[0];
-    }
-}
-
 /// Cubes for a tensor of `n` elements.
 fn cubes_for(n: usize) -> usize {
     n.div_ceil(CUBE_SIZE as usize * PER_UNIT).clamp(1, MAX_CUBES)
 }
 
-/// Launches the group kernel over `group` (contiguous, one dtype of f32/f16/bf16) with `cubes`
-/// cubes per tensor, writing `group.len() * cubes` slots of `partials` from `offset`.
-fn launch_group<R: CubeRuntime>(group: &[&CubeTensor<R>], partials: &CubeTensor<R>, offset: usize, cubes: usize) {
+/// Launches the kernel over `group` (contiguous, one dtype of f32/f16/bf16) with `cubes` cubes
+/// per tensor, writing `group.len() * cubes` slots of `partials` from `offset`: sums of squares,
+/// or of the values themselves without `square`.
+fn launch_group<R: CubeRuntime>(group: &[&CubeTensor<R>], partials: &CubeTensor<R>, offset: usize, cubes: usize, square: bool) {
     use burn::tensor::DType;
     let client = &partials.client;
     let count = CubeCount::new_2d(cubes as u32, group.len() as u32);
@@ -110,7 +83,7 @@ fn launch_group<R: CubeRuntime>(group: &[&CubeTensor<R>], partials: &CubeTensor<
     macro_rules! go {
         ($g:ty) => {{
             let inputs: SequenceArg<R, Array<$g>> = group.iter().map(|t| arr(t)).collect();
-            unsafe { sum_squares_group_kernel::launch_unchecked::<$g, R>(client, count, dim, inputs, arr(partials), offset as u32, CUBE_SIZE) }
+            unsafe { sum_squares_kernel::launch_unchecked::<$g, R>(client, count, dim, inputs, arr(partials), offset as u32, CUBE_SIZE, square) }
         }};
     }
     match group[0].dtype {
@@ -119,28 +92,6 @@ fn launch_group<R: CubeRuntime>(group: &[&CubeTensor<R>], partials: &CubeTensor<
         DType::F16 => go!(half::f16),
         _ => unreachable!("checked by sum_of_squares"),
     }
-}
-
-/// Launches the kernel over `input` (contiguous, f32/f16/bf16), writing `cubes` slots of
-/// `partials` from `offset`: sums of squares, or of the values themselves without `square`.
-/// `false`: a dtype the kernel does not take (nothing launched).
-fn launch<R: CubeRuntime>(input: &CubeTensor<R>, partials: &CubeTensor<R>, offset: usize, cubes: usize, square: bool) -> bool {
-    use burn::tensor::DType;
-    let client = &input.client;
-    let count = CubeCount::new_1d(cubes as u32);
-    let dim = CubeDim::new_1d(CUBE_SIZE);
-    macro_rules! go {
-        ($g:ty) => {
-            unsafe { sum_squares_kernel::launch_unchecked::<$g, R>(client, count, dim, arr(input), arr(partials), offset as u32, CUBE_SIZE, square) }
-        };
-    }
-    match input.dtype {
-        DType::F32 => go!(f32),
-        DType::BF16 => go!(half::bf16),
-        DType::F16 => go!(half::f16),
-        _ => return false,
-    }
-    true
 }
 
 /// `sum_i sum_j t_i[j]^2` over `tensors`, accumulated in f32, into a new f32 `[1]` tensor.
@@ -177,10 +128,10 @@ pub fn sum_of_squares<R: CubeRuntime>(tensors: &[CubeTensor<R>]) -> Option<CubeT
     let mut offset = 0;
     for (g, cubes) in &groups {
         // An empty tensor's cubes write 0 to their slots.
-        launch_group(g, &partials, offset, *cubes);
+        launch_group(g, &partials, offset, *cubes, true);
         offset += g.len() * cubes;
     }
     let total = new(1);
-    launch(&partials, &total, 0, 1, false);
+    launch_group(&[&partials], &total, 0, 1, false);
     Some(total)
 }
