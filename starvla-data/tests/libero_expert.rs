@@ -17,20 +17,9 @@ fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
 }
 
-fn libero_python() -> Option<PathBuf> {
-    let explicit = std::env::var_os("STARVLA_LIBERO_PYTHON").map(PathBuf::from);
-    let py = explicit.clone().unwrap_or_else(|| root().join("examples/libero/.venv/bin/python"));
-    if !py.exists() {
-        if explicit.is_some() {
-            panic!("STARVLA_LIBERO_PYTHON={} does not exist", py.display());
-        }
-        eprintln!("SKIPPED: no LIBERO venv at {} (create it with `bash examples/libero/setup.sh`)", py.display());
-        return None;
-    }
-    let out = Command::new(&py).args(["-c", "import libero.libero.benchmark, libero.libero.envs, robosuite, pyarrow, cv2"]).output().unwrap();
-    assert!(out.status.success(), "{} cannot import LIBERO: rerun `bash examples/libero/setup.sh`\n{}", py.display(), String::from_utf8_lossy(&out.stderr));
-    Some(py)
-}
+#[path = "../../tests/support/libero_python.rs"]
+mod libero_python_support;
+use libero_python_support::libero_python;
 
 #[test]
 fn libero_expert_episode_is_a_verified_lerobot_dataset() {
