@@ -26,10 +26,12 @@ use super::attention_grad;
 pub struct AttentionMask<B: Backend> {
     key_mask: Option<Tensor<B, 2, Bool>>,
     causal: bool,
-    /// The biases built so far: the backend they were built on (the one under `Autodiff` for the
-    /// attention node), `[B, Lq, Lk]`, and the `Option<Tensor<X, 4>>` itself.
-    biases: RefCell<Vec<(TypeId, [usize; 3], Box<dyn Any>)>>,
+    biases: RefCell<Vec<BuiltBias>>,
 }
+
+/// A bias built by an [`AttentionMask`]: the backend it was built on (the one under `Autodiff` for
+/// the attention node), `[B, Lq, Lk]`, and the `Option<Tensor<X, 4>>` itself.
+type BuiltBias = (TypeId, [usize; 3], Box<dyn Any>);
 
 impl<B: Backend> AttentionMask<B> {
     /// `key_mask`: `[B, Lk]`, `true` where the key is a real token; `causal`: query `i` sees keys up
