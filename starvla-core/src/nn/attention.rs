@@ -29,28 +29,15 @@ pub struct AttentionMask<B: Backend> {
     biases: RefCell<Vec<BuiltBias>>,
 }
 
-/// A bias built by an [`AttentionMask`]: the backend it was built on (the one under `Autodiff` for
-/// the attention node), `[B, Lq, Lk]`, and the `Option<Tensor<X, 4>>` itself.
-type BuiltBias = (TypeId, [usize; 3], Box<dyn Any>);
+/// A bias an [`AttentionMask`] built: `[B, Lq, Lk]` and the `Option<Tensor<X, 4>>` of the backend
+/// `X` it was built on (the one under `Autodiff` for the attention node).
+type BuiltBias = ([usize; 3], Box<dyn Any>);
 
 impl<B: Backend> AttentionMask<B> {
     /// `key_mask`: `[B, Lk]`, `true` where the key is a real token; `causal`: query `i` sees keys up
     /// to `i + (Lk - Lq)` (aligned bottom-right, as with a KV cache).
     pub fn new(key_mask: Option<Tensor<B, 2, Bool>>, causal: bool) -> Self {
         Self { key_mask, causal, biases: RefCell::new(Vec::new()) }
-    }
-
-    /// No mask: every query sees every key.
-    pub fn none() -> Self {
-        Self::new(None, false)
-    }
-
-    pub fn key_mask(&self) -> Option<&Tensor<B, 2, Bool>> {
-        self.key_mask.as_ref()
-    }
-
-    pub fn is_causal(&self) -> bool {
-        self.causal
     }
 
     /// The additive bias `[B, 1, Lq, Lk]` on backend `X` (see [`mask_bias`]), built at the first
@@ -63,16 +50,16 @@ impl<B: Backend> AttentionMask<B> {
         device: &X::Device,
         to_x: impl FnOnce(&Tensor<B, 2, Bool>) -> Tensor<X, 2, Bool>,
     ) -> Option<Tensor<X, 4>> {
-        let key = (TypeId::of::<X>(), [b, lq, lk]);
-        if let Some((_, _, built)) = self.biases.borrow().iter().find(|(t, d, _)| (*t, *d) == key)
-            && let Some(bias) = built.downcast_ref::<Option<Tensor<X, 4>>>()
+        let dims = [b, lq, lk];
+        let built = self.biases.borrow().iter().filter(|(d, _)| *d == dims).find_map(|(_, t)| t.downcast_ref::<Option<Tensor<X, 4>>>().cloned());
+        if let Some(bias) = built
             && bias.as_ref().is_none_or(|t| t.device() == *device)
         {
-            return bias.clone();
+            return bias;
         }
         let mask = self.key_mask.as_ref().map(to_x);
         let bias = mask_bias::<X>(mask.as_ref(), self.causal, b, lq, lk, device);
-        self.biases.borrow_mut().push((key.0, key.1, Box::new(bias.clone())));
+        self.biases.borrow_mut().push((dims, Box::new(bias.clone())));
         bias
     }
 }
@@ -126,8 +113,8 @@ pub fn attention_masked<B: Backend>(q: Tensor<B, 4>, k: Tensor<B, 4>, v: Tensor<
     let rep = h / hkv;
     let (k, v) = (repeat_kv(k, rep), repeat_kv(v, rep));
     // burn masks where `true`; HF keeps where `true`.
-    let key_mask = mask.key_mask().map(|m| m.clone().bool_not().reshape([b, 1, 1, lk]).expand([b, h, lq, lk]));
-    module::attention(q, k, v, key_mask, None, AttentionModuleOptions { scale, softcap: None, is_causal: mask.is_causal() })
+    let key_mask = mask.key_mask.as_ref().map(|m| m.clone().bool_not().reshape([b, 1, 1, lk]).expand([b, h, lq, lk]));
+    module::attention(q, k, v, key_mask, None, AttentionModuleOptions { scale, softcap: None, is_causal: mask.causal })
 }
 
 /// The additive mask `[B, 1, Lq, Lk]` in f32 (0 where a query sees a key, -inf where not), or
