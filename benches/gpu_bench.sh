@@ -4,13 +4,17 @@
 #   (device) run(carry=["dist/bench"]): bash dist/bench/gpu_bench.sh $OUT [what...]
 # `what` (default: check gemm QwenOFT QwenGR00T): any of
 #   check      cuBLASLt against burn's kernels
+#   host       the host's cost per tensor operation (ours only)
 #   gemm       the GEMM table (ours, then torch.matmul at the same shapes)
 #   FRAMEWORK  a framework's training and predict_action (QwenGR00T, QwenOFT, QwenPI, QwenFast,
 #              NAME:frozen, NAME:recompute = activations recomputed per layer on both sides),
 #              ours then PyTorch's, each in its own process (an OOM ends only that run)
 # Knobs: STEPS (10), WARMUP (3), INFER_RUNS (10), BATCH (8), SIZE (4b), TORCH=0 skips PyTorch,
 # LIMIT (seconds per process, 300), CKPT=balanced (our training with burn's activation
-# checkpointing; a FRAMEWORK+ckpt entry does it for that entry alone, ours only). Every result goes to $OUT as it comes: ours.jsonl,
+# checkpointing; a FRAMEWORK+ckpt entry does it for that entry alone, ours only), PROFILE=1
+# (samples our stacks: host and vla runs write *.prof, symbolised here with
+# benches/symbolize_profile.py; PROFILE_SCOPE=predict|forward|all for vla runs, default predict),
+# STARVLA_CUDA_MAX_PAGE_MB (cubecl's largest memory page; scripts/gpu-build.sh). Every result goes to $OUT as it comes: ours.jsonl,
 # torch.jsonl, *.log, and table.md at the end.
 set -u
 out=${1:?usage: gpu_bench.sh OUT [what...]}
@@ -38,6 +42,10 @@ for w in "$@"; do
   echo "== $w $(date +%T)" | tee -a "$out/progress.txt"
   case $w in
     check) timeout "$limit" $bench check "${common[@]}" > /dev/null 2> "$out/check.log" ;;
+    host)
+      timeout "$limit" $bench host --out "$out/host.jsonl" ${PROFILE:+--profile "$out/host.prof"} > /dev/null 2> "$out/host.log"
+      echo "rc $?" >> "$out/host.log"
+      ;;
     gemm)
       timeout "$limit" $bench gemm "${common[@]}" > /dev/null 2> "$out/gemm.log"
       [ "${TORCH:-1}" = 1 ] && timeout "$limit" python torch_vla_bench.py "${torch_args[@]}" --frameworks none > /dev/null 2> "$out/torch_gemm.log"
@@ -48,7 +56,9 @@ for w in "$@"; do
       echo "rc $?" >> "$out/vla_${w//:/_}_ckpt.log"
       ;;
     *)
-      timeout "$limit" $bench vla --frameworks "$w" ${CKPT:+--checkpointing "$CKPT"} "${common[@]}" > /dev/null 2> "$out/vla_${w//:/_}.log"
+      prof=()
+      [ -n "${PROFILE:-}" ] && prof=(--profile "$out/vla_${w//:/_}.prof" --profile-scope "${PROFILE_SCOPE:-predict}")
+      timeout "$limit" $bench vla --frameworks "$w" ${CKPT:+--checkpointing "$CKPT"} "${prof[@]}" "${common[@]}" > /dev/null 2> "$out/vla_${w//:/_}.log"
       echo "rc $?" >> "$out/vla_${w//:/_}.log"
       if [ "${TORCH:-1}" = 1 ]; then
         fw=${w%%:*}

@@ -2,7 +2,8 @@
 # Builds CUDA binaries with the three small dependency patches in patches/ applied to the crates as
 # fetched from crates.io (never vendored):
 #   cubecl-cuda 0.10.0: a cubecl memory resource tells its CUDA stream, so cuBLASLt runs on
-#                       burn's own stream with no host synchronisation;
+#                       burn's own stream with no host synchronisation; `STARVLA_CUDA_MAX_PAGE_MB`
+#                       caps cubecl's largest memory page (default: a quarter of the card);
 #   cubecl-runtime 0.10.0: `ComputeClient::submit_to_server` queues a task on cubecl's server
 #                       thread (the cuBLASLt call runs there, in order with cubecl's kernels);
 #   burn-cubecl 0.21.0: `float_matmul` asks a registered hook first (starvla's cuBLASLt GEMMs),

@@ -16,6 +16,7 @@ mod check;
 mod gemm;
 mod host;
 mod memory;
+mod profile;
 mod table;
 mod vla;
 mod workload;
@@ -42,6 +43,10 @@ options:
                             NAME:recompute recomputes its activations per layer (enable_gradient_checkpointing)
   --batch N (8)  --views N (2)  --side PX (224)  --steps N (10)  --warmup N (3)
   --infer-batches 1,8  --infer-runs N (10)  --gemm-reps N (20)  --out FILE (append JSON lines)
+  --profile FILE     sample the process's stacks (SIGPROF, 1 per ms of CPU time) into FILE; symbolise
+                     with benches/symbolize_profile.py against the unstripped build
+  --profile-scope predict|forward|all   what is sampled: predict_action at batch 1 (default for
+                     vla), the step split's forwards without a graph, or the whole run (default otherwise)
   --checkpointing none|balanced   burn's BalancedCheckpointing strategy (recomputes the ops it
                       marks memory-bound; not what enable_gradient_checkpointing does)";
 
@@ -69,6 +74,8 @@ struct Cli {
     ours: Option<String>,
     torch: Option<String>,
     checkpointing: bool,
+    profile: Option<std::path::PathBuf>,
+    profile_scope: Option<profile::Scope>,
 }
 
 fn parse_num(flag: &str, v: &str) -> Result<usize> {
@@ -93,6 +100,8 @@ fn parse(args: &[String]) -> Result<Cli> {
         ours: None,
         torch: None,
         checkpointing: false,
+        profile: None,
+        profile_scope: None,
     };
     let mut i = 0;
     if let Some(first) = args.first()
@@ -130,6 +139,8 @@ fn parse(args: &[String]) -> Result<Cli> {
             "--out" => cli.out = Some(v.into()),
             "--ours" => cli.ours = Some(v),
             "--torch" => cli.torch = Some(v),
+            "--profile" => cli.profile = Some(v.into()),
+            "--profile-scope" => cli.profile_scope = Some(profile::Scope::parse(&v)?),
             "--checkpointing" => {
                 cli.checkpointing = match v.as_str() {
                     "none" => false,
@@ -195,7 +206,7 @@ where
     }
     if all || cli.command == "vla" {
         let snapshot = workload::Snapshot::new(size)?;
-        let sampler = memory::MemorySampler::start();
+        let sampler = memory::MemorySampler::start(memory::pool_probe::<AB>(&device));
         for spec in &cli.frameworks {
             let (name, variant) = match spec.split_once(':') {
                 Some((n, v)) => (n, Some(v.to_string())),
@@ -254,22 +265,36 @@ fn run(args: &[String]) -> Result<()> {
     if cli.checkpointing && cli.backend != BackendChoice::Cuda {
         return Err(Error::Unsupported("--checkpointing balanced is built for the CUDA backend only".into()));
     }
+    if let Some(path) = &cli.profile {
+        let scope = cli.profile_scope.unwrap_or(if cli.command == "vla" { profile::Scope::Predict } else { profile::Scope::All });
+        // 2^18 stacks: ~260 s of one busy thread at one sample per millisecond.
+        profile::start(scope, 1 << 18, 1000)?;
+        eprintln!("profiling {scope:?} into {}", path.display());
+    }
+    let result = run_backend(&cli);
+    if let Some(path) = &cli.profile {
+        profile::finish(path)?;
+    }
+    result
+}
+
+fn run_backend(cli: &Cli) -> Result<()> {
     match cli.backend {
         #[cfg(feature = "ndarray")]
-        BackendChoice::Cpu => run_on::<burn::backend::Autodiff<burn::backend::NdArray<f32>>>(&cli, false),
+        BackendChoice::Cpu => run_on::<burn::backend::Autodiff<burn::backend::NdArray<f32>>>(cli, false),
         #[cfg(feature = "cuda")]
         BackendChoice::Cuda => {
             #[cfg(feature = "cublas")]
             eprintln!("cuBLASLt GEMMs: {}", if starvla_core::gpu::cublas::install() { "on" } else { "off (STARVLA_CUBLAS=0)" });
             if cli.checkpointing {
-                run_on::<burn::backend::Autodiff<burn::backend::Cuda, burn::backend::autodiff::checkpoint::strategy::BalancedCheckpointing>>(&cli, true)
+                run_on::<burn::backend::Autodiff<burn::backend::Cuda, burn::backend::autodiff::checkpoint::strategy::BalancedCheckpointing>>(cli, true)
             } else {
-                run_on::<burn::backend::Autodiff<burn::backend::Cuda>>(&cli, true)
+                run_on::<burn::backend::Autodiff<burn::backend::Cuda>>(cli, true)
             }
         }
         // burn's wgpu backend has no bf16: f32 there.
         #[cfg(feature = "wgpu")]
-        BackendChoice::Wgpu => run_on::<burn::backend::Autodiff<burn::backend::Wgpu>>(&cli, false),
+        BackendChoice::Wgpu => run_on::<burn::backend::Autodiff<burn::backend::Wgpu>>(cli, false),
         #[allow(unreachable_patterns)]
         other => Err(Error::Unsupported(format!("backend {other:?} was not compiled into this binary"))),
     }

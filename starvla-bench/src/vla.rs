@@ -53,10 +53,12 @@ where
     // One run more than timed, first: kernels the training step did not use compile there.
     let (mut forward, mut forward_queued) = (Vec::new(), Vec::new());
     for i in 0..=runs {
+        crate::profile::region(crate::profile::Scope::Forward, i > 0);
         let t = Instant::now();
         let losses = valid.forward(examples)?;
         let queued = t.elapsed().as_secs_f64();
         sync::<AB>(device)?;
+        crate::profile::region(crate::profile::Scope::Forward, false);
         if i > 0 {
             forward.push(t.elapsed().as_secs_f64());
             forward_queued.push(queued);
@@ -295,10 +297,11 @@ where
         t.elapsed().as_secs_f64() / args.steps.max(1) as f64
     };
     let train_peak = sampler.map(MemorySampler::peak_mib);
+    let pools = sampler.and_then(MemorySampler::pool_peaks_mib);
     let (p, model) = phases::<AB>(&cfg, model, &mut opt, &examples, args.steps.max(1), device)?;
     let step_s = median(times.clone());
     eprintln!(
-        "[{framework}] step {:.3} s median ({:.1} samples/s), pipelined {:.3} s, peak {train_peak:?} MiB, loss {losses:?}",
+        "[{framework}] step {:.3} s median ({:.1} samples/s), pipelined {:.3} s, peak {train_peak:?} MiB (cubecl's pools at most: in use, reserved {pools:?} MiB), loss {losses:?}",
         step_s,
         args.batch as f64 / step_s,
         pipelined
@@ -319,10 +322,12 @@ where
         let ex = workload::examples(b, args.views, args.side, state_dim, horizon, action_dim, 11)?;
         let mut ts = Vec::new();
         for i in 0..args.infer_runs + 2 {
+            crate::profile::region(crate::profile::Scope::Predict, i >= 2 && b == 1);
             let t = Instant::now();
             let y = valid.predict_action(&ex)?;
             AB::InnerBackend::sync(&inner_device).map_err(|e| Error::Input(format!("{e:?}")))?;
             let dt = t.elapsed().as_secs_f64();
+            crate::profile::region(crate::profile::Scope::Predict, false);
             if i >= 2 {
                 ts.push(dt * 1e3);
             }
@@ -342,6 +347,7 @@ where
         "forward_s_median": p.forward, "forward_queued_s_median": p.forward_queued, "forward_backward_s_median": p.forward_backward,
         "optimizer_s_median": p.optimizer, "grad_norm_s_median": p.grad_norm,
         "steps": args.steps, "warmup": args.warmup, "loss_first_last": losses, "peak_gpu_mib": train_peak,
+        "pool_in_use_mib": pools.map(|p| p.0), "pool_reserved_mib": pools.map(|p| p.1),
         "head": head_json(&cfg, hidden, layers)?,
         "overrides": args.overrides,
     });
