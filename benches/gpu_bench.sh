@@ -14,7 +14,7 @@
 # checkpointing; a FRAMEWORK+ckpt entry does it for that entry alone, ours only), PROFILE=1
 # (samples our stacks: host and vla runs write *.prof, symbolised here with
 # benches/symbolize_profile.py; PROFILE_SCOPE=predict|forward|all for vla runs, default predict),
-# STARVLA_CUDA_MAX_PAGE_MB (cubecl's largest memory page; scripts/gpu-build.sh). Every result goes to $OUT as it comes: ours.jsonl,
+# STARVLA_POOL_PAGE_MB, STARVLA_POOL_REBUILD (cubecl's memory pools; scripts/gpu-build.sh). Every result goes to $OUT as it comes: ours.jsonl,
 # torch.jsonl, *.log, and table.md at the end.
 set -u
 out=${1:?usage: gpu_bench.sh OUT [what...]}

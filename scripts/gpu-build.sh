@@ -2,10 +2,12 @@
 # Builds CUDA binaries with the three small dependency patches in patches/ applied to the crates as
 # fetched from crates.io (never vendored):
 #   cubecl-cuda 0.10.0: a cubecl memory resource tells its CUDA stream, so cuBLASLt runs on
-#                       burn's own stream with no host synchronisation; `STARVLA_CUDA_MAX_PAGE_MB`
-#                       caps cubecl's largest memory page (default: a quarter of the card);
+#                       burn's own stream with no host synchronisation;
 #   cubecl-runtime 0.10.0: `ComputeClient::submit_to_server` queues a task on cubecl's server
 #                       thread (the cuBLASLt call runs there, in order with cubecl's kernels);
+#                       the memory pools' pages sized from at most 4 GiB (`STARVLA_POOL_PAGE_MB`,
+#                       0: cubecl's sizes), and pages that split and merge their slices in place
+#                       (`STARVLA_POOL_REBUILD=1`: cubecl's rebuild of every slice);
 #   burn-cubecl 0.21.0: `float_matmul` asks a registered hook first (starvla's cuBLASLt GEMMs),
 #                       and the Linear weight gradient folds the batch into the contraction.
 # Usage: scripts/gpu-build.sh [cargo args...]
