@@ -69,42 +69,56 @@ fn clip8(v: i32) -> u8 {
 }
 
 /// Resizes to `width x height` like Pillow's `Image.resize((width, height), filter)`.
+///
+/// The same integer sums as Pillow's, arranged for the CPU: the horizontal pass sums a pixel's
+/// three channels together over its taps, the vertical pass adds whole input rows into one row of
+/// accumulators (contiguous, so it vectorises). Integer addition does not depend on the order, so
+/// the result is Pillow's bit for bit.
 pub fn resize(img: &RgbImage, width: usize, height: usize, filter: Filter) -> RgbImage {
     let (w0, h0) = (img.width(), img.height());
-    let mut data = img.as_bytes().to_vec();
-    let mut w = w0;
-    if width != w0 {
+    let horizontal = (width != w0).then(|| {
         let cx = coefficients(w0, width, filter);
+        let src = img.as_bytes();
         let mut out = vec![0u8; width * h0 * 3];
-        for y in 0..h0 {
-            for (x, (xmin, kk)) in cx.iter().enumerate() {
-                for c in 0..3 {
-                    let mut ss: i32 = 1 << (PRECISION_BITS - 1);
-                    for (i, &k) in kk.iter().enumerate() {
-                        ss += data[(y * w0 + xmin + i) * 3 + c] as i32 * k;
-                    }
-                    out[(y * width + x) * 3 + c] = clip8(ss);
+        for (row_in, row_out) in src.chunks_exact(w0 * 3).zip(out.chunks_exact_mut(width * 3)) {
+            for ((xmin, kk), px) in cx.iter().zip(row_out.chunks_exact_mut(3)) {
+                let taps = &row_in[xmin * 3..(xmin + kk.len()) * 3];
+                let mut acc = [1i32 << (PRECISION_BITS - 1); 3];
+                for (p, &k) in taps.chunks_exact(3).zip(kk) {
+                    acc[0] += p[0] as i32 * k;
+                    acc[1] += p[1] as i32 * k;
+                    acc[2] += p[2] as i32 * k;
                 }
+                px[0] = clip8(acc[0]);
+                px[1] = clip8(acc[1]);
+                px[2] = clip8(acc[2]);
             }
         }
-        data = out;
-        w = width;
+        out
+    });
+    if height == h0 {
+        let data = horizontal.unwrap_or_else(|| img.as_bytes().to_vec());
+        return RgbImage::new(width, height, data).expect("sizes match by construction");
     }
-    if height != h0 {
-        let cy = coefficients(h0, height, filter);
-        let mut out = vec![0u8; w * height * 3];
-        for (y, (ymin, kk)) in cy.iter().enumerate() {
-            for x in 0..w {
-                for c in 0..3 {
-                    let mut ss: i32 = 1 << (PRECISION_BITS - 1);
-                    for (i, &k) in kk.iter().enumerate() {
-                        ss += data[((ymin + i) * w + x) * 3 + c] as i32 * k;
-                    }
-                    out[(y * w + x) * 3 + c] = clip8(ss);
-                }
+    let (data, w): (&[u8], usize) = match &horizontal {
+        Some(d) => (d, width),
+        None => (img.as_bytes(), w0),
+    };
+    let cy = coefficients(h0, height, filter);
+    let row = w * 3;
+    let mut out = vec![0u8; row * height];
+    let mut acc = vec![0i32; row];
+    for ((ymin, kk), row_out) in cy.iter().zip(out.chunks_exact_mut(row)) {
+        acc.fill(1 << (PRECISION_BITS - 1));
+        for (i, &k) in kk.iter().enumerate() {
+            let src = &data[(ymin + i) * row..(ymin + i + 1) * row];
+            for (a, &v) in acc.iter_mut().zip(src) {
+                *a += v as i32 * k;
             }
         }
-        data = out;
+        for (o, &a) in row_out.iter_mut().zip(&acc) {
+            *o = clip8(a);
+        }
     }
-    RgbImage::new(width, height, data).expect("sizes match by construction")
+    RgbImage::new(width, height, out).expect("sizes match by construction")
 }

@@ -200,9 +200,9 @@ impl<B: Backend> Qwen3VlForConditionalGeneration<B> {
     /// The prompt forward pass: embeddings with the images' features at their tokens, then the
     /// decoder with deepstack. Fills `cache` when given.
     pub fn forward(&self, config: &Qwen3VlConfig, batch: &MultimodalBatch, all_hidden: bool, cache: Option<&mut KvCache<B>>) -> Result<ForwardOutput<B>> {
-        let inputs = ForwardInputs::new(config, batch)?;
+        let mut inputs = ForwardInputs::new(config, batch)?;
         let device = self.model.language_model.embed_tokens.weight.device();
-        let vis = inputs.pixels::<B>(&device).map(|pv| self.model.visual.forward(pv, &inputs.grids));
+        let vis = inputs.take_pixels::<B>(&device).map(|pv| self.model.visual.forward(pv, &inputs.grids));
         if let Some(v) = &vis {
             inputs.check_features(v.embeds.dims()[0])?;
         }
@@ -293,6 +293,16 @@ impl ForwardInputs {
         (!self.pixels.is_empty()).then(|| Tensor::from_data(TensorData::new(self.pixels.clone(), [self.pixels.len() / self.row_len, self.row_len]), device))
     }
 
+    /// [`Self::pixels`] for a single use: the patches move into the tensor's data instead of
+    /// being copied (megabytes per view, on the host's critical path at inference).
+    pub fn take_pixels<B: Backend>(&mut self, device: &B::Device) -> Option<Tensor<B, 2>> {
+        let pixels = std::mem::take(&mut self.pixels);
+        (!pixels.is_empty()).then(|| {
+            let rows = pixels.len() / self.row_len;
+            Tensor::from_data(TensorData::new(pixels, [rows, self.row_len]), device)
+        })
+    }
+
     /// HF's check that the vision tower gave one feature per image token.
     pub fn check_features(&self, features: usize) -> Result<()> {
         if features != self.image_tokens {
@@ -381,14 +391,16 @@ pub fn prepare_user_turns(
 /// `<|image_pad|>` per image (expanded here to the image's visual tokens).
 pub fn prepare_rendered(processor: &ImageProcessor, tokenizer: &QwenTokenizer, prompts: &[(Vec<RgbImage>, String)]) -> Result<MultimodalBatch> {
     let merge = processor.config.merge_size;
-    let mut images = Vec::new();
+    // Every image of the batch at once (they are processed in parallel), then split per prompt.
+    let all: Vec<&RgbImage> = prompts.iter().flat_map(|(imgs, _)| imgs.iter()).collect();
+    let images = processor.process_all(&all)?;
     let mut rows = Vec::new();
+    let mut next = 0;
     for (imgs, text) in prompts {
-        let processed: Vec<ProcessedImage> = imgs.iter().map(|i| processor.process(i)).collect::<Result<_>>()?;
-        let tokens: Vec<usize> = processed.iter().map(|p| p.num_tokens(merge)).collect();
+        let tokens: Vec<usize> = images[next..next + imgs.len()].iter().map(|p| p.num_tokens(merge)).collect();
+        next += imgs.len();
         let prompt = chat::expand_image_pads(text, &tokens)?;
         rows.push(tokenizer.encode(&prompt)?);
-        images.extend(processed);
     }
     Ok(left_pad(rows, tokenizer.pad_id, images))
 }

@@ -188,13 +188,17 @@ impl ImageProcessor {
         let (h, w) = smart_resize(img.height(), img.width(), c.factor(), c.min_pixels, c.max_pixels)?;
         let resized = resize(img, w, h, Filter::Bicubic);
         let bytes = resized.as_bytes();
-        // Channel-first f32 planes.
+        // Channel-first f32 planes. A byte has 256 values: each channel's normalised value of each
+        // is computed once (the same operations per value as HF's rescale then normalise).
+        let table: [[f32; 256]; 3] =
+            std::array::from_fn(|ch| std::array::from_fn(|v| ((v as f64 * c.rescale_factor) as f32 - c.image_mean[ch]) / c.image_std[ch]));
         let mut planes = vec![0f32; 3 * h * w];
-        for (i, px) in bytes.chunks_exact(3).enumerate() {
-            for ch in 0..3 {
-                let x = (px[ch] as f64 * c.rescale_factor) as f32;
-                planes[ch * h * w + i] = (x - c.image_mean[ch]) / c.image_std[ch];
-            }
+        let (r, rest) = planes.split_at_mut(h * w);
+        let (g, b) = rest.split_at_mut(h * w);
+        for (((px, r), g), b) in bytes.chunks_exact(3).zip(r).zip(g).zip(b) {
+            *r = table[0][px[0] as usize];
+            *g = table[1][px[1] as usize];
+            *b = table[2][px[2] as usize];
         }
         let (p, m, tp) = (c.patch_size, c.merge_size, c.temporal_patch_size);
         let (gh, gw) = (h / p, w / p);
@@ -221,6 +225,25 @@ impl ImageProcessor {
             }
         }
         Ok(ProcessedImage { patches, grid_thw: [1, gh, gw] })
+    }
+
+    /// [`Self::process`] for every image, in order, on up to one thread per core: a robot's
+    /// request carries several camera views, and each is independent work.
+    pub fn process_all(&self, images: &[&RgbImage]) -> Result<Vec<ProcessedImage>> {
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(images.len());
+        if threads <= 1 {
+            return images.iter().map(|i| self.process(i)).collect();
+        }
+        let per = images.len().div_ceil(threads);
+        std::thread::scope(|scope| {
+            let parts: Vec<_> =
+                images.chunks(per).map(|chunk| scope.spawn(move || chunk.iter().map(|i| self.process(i)).collect::<Result<Vec<_>>>())).collect();
+            let mut out = Vec::with_capacity(images.len());
+            for part in parts {
+                out.extend(part.join().map_err(|_| Error::Input("an image-processing thread panicked".into()))??);
+            }
+            Ok(out)
+        })
     }
 }
 
