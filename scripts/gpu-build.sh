@@ -5,7 +5,7 @@
 #                       burn's own stream with no host synchronisation;
 #   cubecl-runtime 0.10.0: `ComputeClient::submit_to_server` queues a task on cubecl's server
 #                       thread (the cuBLASLt call runs there, in order with cubecl's kernels);
-#                       the memory pools' pages sized from at most 4 GiB (`STARVLA_POOL_PAGE_MB`,
+#                       the memory pools' pages sized from at most 1 GiB (`STARVLA_POOL_PAGE_MB`,
 #                       0: cubecl's sizes), and pages that split and merge their slices in place
 #                       (`STARVLA_POOL_REBUILD=1`: cubecl's rebuild of every slice);
 #   burn-cubecl 0.21.0: `float_matmul` asks a registered hook first (starvla's cuBLASLt GEMMs),
