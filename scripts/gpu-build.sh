@@ -9,7 +9,8 @@
 #                       0: cubecl's sizes), and pages that split and merge their slices in place
 #                       (`STARVLA_POOL_REBUILD=1`: cubecl's rebuild of every slice);
 #   burn-cubecl 0.21.0: `float_matmul` asks a registered hook first (starvla's cuBLASLt GEMMs),
-#                       and the Linear weight gradient folds the batch into the contraction.
+#                       `linear` with a bias a second one (the bias in cuBLASLt's epilogue), and
+#                       the Linear weight gradient folds the batch into the contraction.
 # Usage: scripts/gpu-build.sh [cargo args...]
 #   default: build --release -p starvla-bench --features cuda   (binaries in target-gpu/release/)
 #   CI:      scripts/gpu-build.sh check -p starvla-bench --features cuda

@@ -46,7 +46,10 @@ fn rand<const D: usize>(shape: [usize; D], dtype: DType) -> Tensor<C, D> {
 pub fn run() -> Result<Vec<Value>> {
     let mut out = Vec::new();
     for dtype in [DType::BF16, DType::F32] {
-        let tol = if dtype == DType::BF16 { 2e-2 } else { 1e-4 };
+        // f32: burn's own f32 matmul (the reference) rounds like TF32 on Hopper, ~2.5e-4 from
+        // cuBLASLt's strict f32 at these sizes in every call so far; bf16: within its rounding
+        // (a Linear's bias added in cuBLASLt's epilogue is rounded once, burn's add twice).
+        let tol = if dtype == DType::BF16 { 2e-2 } else { 5e-4 };
         let mut case = |name: &str, (a, b, taken): (Tensor<C, 4>, Tensor<C, 4>, u64)| {
             let e = rel_err(a, b);
             eprintln!("[check] {dtype:?} {name:<34} rel. error {e:.2e} ({taken} cuBLASLt calls)");

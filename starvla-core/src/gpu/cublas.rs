@@ -14,7 +14,9 @@
 //! runs it. The plan of each distinct problem (descriptors, layouts, the heuristic's algorithm) is
 //! made once per thread and reused. The call itself runs on CubeCL's server thread
 //! (`patches/cubecl-runtime-0.10.0.patch`: `ComputeClient::submit_to_server`), queued like a
-//! kernel, so the caller never waits.
+//! kernel, so the caller never waits. A `Linear` with a bias ([`linear_bias`], burn-cubecl's
+//! `linear` hook) adds the bias in the product's epilogue: one call where burn launches a product
+//! and an add (`STARVLA_CUBLAS_BIAS=0` keeps the add).
 
 use std::cell::RefCell;
 use std::collections::HashMap;
@@ -40,13 +42,16 @@ static FAILED: AtomicU64 = AtomicU64::new(0);
 /// kernels in place (for comparisons). Returns whether the hook is active.
 pub fn install() -> bool {
     let on = std::env::var("STARVLA_CUBLAS").map_or(true, |v| v != "0");
+    let bias = on && std::env::var("STARVLA_CUBLAS_BIAS").map_or(true, |v| v != "0");
     burn_cubecl::ops::extern_matmul::set_matmul_hook::<CudaRuntime>(on.then_some(matmul as _));
+    burn_cubecl::ops::extern_matmul::set_linear_bias_hook::<CudaRuntime>(bias.then_some(linear_bias as _));
     on
 }
 
-/// Removes the hook again (burn's kernels run every product).
+/// Removes the hooks again (burn's kernels run every product, and a Linear's bias is an add).
 pub fn uninstall() {
     burn_cubecl::ops::extern_matmul::set_matmul_hook::<CudaRuntime>(None);
+    burn_cubecl::ops::extern_matmul::set_linear_bias_hook::<CudaRuntime>(None);
 }
 
 /// How many products cuBLASLt ran and how many it declined, since the start.
@@ -116,6 +121,8 @@ struct PlanKey {
     a: MatrixView,
     b: MatrixView,
     align: [u8; 3],
+    /// A bias per output column added in the epilogue (one unbatched product only).
+    bias: bool,
 }
 
 struct Plan {
@@ -152,7 +159,7 @@ fn alignment(ptr: u64) -> u8 {
 
 /// `lhs @ rhs` on cuBLASLt, or `None` when the product is declined (see the module docs).
 pub fn matmul(lhs: &CubeTensor<CudaRuntime>, rhs: &CubeTensor<CudaRuntime>) -> Option<CubeTensor<CudaRuntime>> {
-    let out = try_matmul(lhs, rhs);
+    let out = try_matmul(lhs, rhs, None);
     match out {
         Some(_) => TAKEN.fetch_add(1, Ordering::Relaxed),
         None => DECLINED.fetch_add(1, Ordering::Relaxed),
@@ -160,7 +167,30 @@ pub fn matmul(lhs: &CubeTensor<CudaRuntime>, rhs: &CubeTensor<CudaRuntime>) -> O
     out
 }
 
-fn try_matmul(lhs: &CubeTensor<CudaRuntime>, rhs: &CubeTensor<CudaRuntime>) -> Option<CubeTensor<CudaRuntime>> {
+/// A Linear's `x @ weight + bias` as one cuBLASLt call with the bias in its epilogue, or `None`
+/// (burn then runs the product and the add): the bias must be a contiguous `[out]` vector of the
+/// same dtype, and the product one that folds into a single unbatched GEMM (every `Linear` on a
+/// row-major input).
+pub fn linear_bias(x: &CubeTensor<CudaRuntime>, weight: &CubeTensor<CudaRuntime>, bias: &CubeTensor<CudaRuntime>) -> Option<CubeTensor<CudaRuntime>> {
+    let n = *weight.meta.shape().last()?;
+    let (bs, bst) = (bias.meta.shape(), bias.meta.strides());
+    let usable = bias.dtype == x.dtype
+        && bias.qparams.is_none()
+        && bs.len() == 1
+        && bs[0] == n
+        && (n == 1 || bst[0] == 1)
+        // cuBLASLt's epilogue reads the bias vectorised: keep it 16-byte aligned (cubecl's
+        // allocations are 512-byte aligned; only an offset view could break it).
+        && bias.handle.offset_start.unwrap_or(0) % 16 == 0;
+    let out = if usable { try_matmul(x, weight, Some(bias)) } else { None };
+    match out {
+        Some(_) => TAKEN.fetch_add(1, Ordering::Relaxed),
+        None => DECLINED.fetch_add(1, Ordering::Relaxed),
+    };
+    out
+}
+
+fn try_matmul(lhs: &CubeTensor<CudaRuntime>, rhs: &CubeTensor<CudaRuntime>, bias: Option<&CubeTensor<CudaRuntime>>) -> Option<CubeTensor<CudaRuntime>> {
     if lhs.dtype != rhs.dtype || lhs.qparams.is_some() || rhs.qparams.is_some() {
         return None;
     }
@@ -222,6 +252,9 @@ fn try_matmul(lhs: &CubeTensor<CudaRuntime>, rhs: &CubeTensor<CudaRuntime>) -> O
         MatrixView { row_major, ld, batch_stride }
     };
     let batch_i32 = i32::try_from(batch).ok()?;
+    if bias.is_some() && batch != 1 {
+        return None;
+    }
     let key = PlanKey {
         dtype: dt_code,
         m: rows as u64,
@@ -232,6 +265,7 @@ fn try_matmul(lhs: &CubeTensor<CudaRuntime>, rhs: &CubeTensor<CudaRuntime>) -> O
         b: rhs_view,
         // Any address is aligned to its element size: the plan every address can use.
         align: [elem_align(dt_code); 3],
+        bias: bias.is_some(),
     };
     // Decline here, while burn can still run the product, if cuBLASLt has no algorithm for it.
     let supported = STATE.with(|cell| {
@@ -250,22 +284,31 @@ fn try_matmul(lhs: &CubeTensor<CudaRuntime>, rhs: &CubeTensor<CudaRuntime>) -> O
         let a_res = lhs.client.get_resource(lhs.handle.clone()).ok()?;
         let b_res = rhs.client.get_resource(rhs.handle.clone()).ok()?;
         let d_res = out.client.get_resource(out.handle.clone()).ok()?;
+        let bias_res = match bias {
+            Some(b) => Some(b.client.get_resource(b.handle.clone()).ok()?),
+            None => None,
+        };
         let ptrs = [a_res.resource().ptr, b_res.resource().ptr, d_res.resource().ptr];
-        let launched = launch(device, key, dt, ptrs, d_res.resource().stream);
-        drop((a_res, b_res, d_res));
+        let launched = launch(device, key, dt, ptrs, bias_res.as_ref().map(|r| r.resource().ptr), d_res.resource().stream);
+        drop((a_res, b_res, d_res, bias_res));
         return launched.is_ok().then_some(out);
     }
     // The call runs on CubeCL's server thread, in order with its kernels: the caller does not wait
     // for three resource lookups there (one blocking round trip each).
     let bindings = [lhs.handle.clone().binding(), rhs.handle.clone().binding(), out.handle.clone().binding()];
+    let bias_binding = bias.map(|b| b.handle.clone().binding());
     lhs.client.submit_to_server(move |server, stream_id| {
         let [a, b, d] = bindings;
         let result = (|| {
             let a = server.get_resource(a, stream_id).map_err(|e| format!("{e:?}"))?;
             let b = server.get_resource(b, stream_id).map_err(|e| format!("{e:?}"))?;
             let d = server.get_resource(d, stream_id).map_err(|e| format!("{e:?}"))?;
+            let bias = match bias_binding {
+                Some(binding) => Some(server.get_resource(binding, stream_id).map_err(|e| format!("{e:?}"))?),
+                None => None,
+            };
             let ptrs = [a.resource().ptr, b.resource().ptr, d.resource().ptr];
-            launch(device, key, dt, ptrs, d.resource().stream)
+            launch(device, key, dt, ptrs, bias.as_ref().map(|r| r.resource().ptr), d.resource().stream)
         })();
         if let Err(e) = result {
             // The output was handed out already: never silently. `counts()` reports these and
@@ -298,9 +341,12 @@ fn state(st: &mut Option<ThreadState>, device: usize) -> Option<&mut ThreadState
 
 /// One cuBLASLt call on `stream` with this thread's handle and workspace: the plan made for the
 /// operands' actual alignment, else the element-aligned one `key` names.
-fn launch(device: usize, key: PlanKey, dt: sys::cudaDataType, ptrs: [u64; 3], stream: cudarc::driver::sys::CUstream) -> Result<(), String> {
+fn launch(device: usize, key: PlanKey, dt: sys::cudaDataType, ptrs: [u64; 3], bias: Option<u64>, stream: cudarc::driver::sys::CUstream) -> Result<(), String> {
     if stream.is_null() {
         return Err("the memory resource names no CUDA stream".into());
+    }
+    if key.bias != bias.is_some() {
+        return Err("the plan and the call disagree on the bias".into());
     }
     let [a_ptr, b_ptr, d_ptr] = ptrs;
     STATE.with(|cell| {
@@ -316,6 +362,19 @@ fn launch(device: usize, key: PlanKey, dt: sys::cudaDataType, ptrs: [u64; 3], st
             .or_insert_with(|| Plan::new(handle, &use_key, dt, WORKSPACE_BYTES).ok())
             .as_ref()
             .ok_or("cuBLASLt has no algorithm for this product")?;
+        if let Some(bias) = bias {
+            // The plans are this thread's and each call sets its own vector before it runs.
+            let ptr = bias as *const c_void;
+            unsafe {
+                lt::set_matmul_desc_attribute(
+                    plan.desc,
+                    sys::cublasLtMatmulDescAttributes_t::CUBLASLT_MATMUL_DESC_BIAS_POINTER,
+                    &ptr as *const *const c_void as *const c_void,
+                    size_of::<*const c_void>(),
+                )
+            }
+            .map_err(|e| format!("{e:?}"))?;
+        }
         let (alpha, beta) = (1.0f32, 0.0f32);
         // Row-major C[m, n] = A[m, k] B[k, n] is column-major C^T = B^T A^T: cuBLASLt's first
         // operand is rhs, its second lhs.
@@ -401,6 +460,26 @@ impl Plan {
         }
         // Stored shapes (before op): a row-major [k, n] is column-major n x k; a column-major one
         // is k x n. Likewise lhs [m, k]: k x m or m x k.
+        if key.bias {
+            // D is column-major `n x m` (the output's transpose): its rows are the output
+            // features, so the epilogue's bias vector (one value per row of D) is the Linear's.
+            let epilogue = sys::cublasLtEpilogue_t::CUBLASLT_EPILOGUE_BIAS;
+            let bias_type = dt;
+            unsafe {
+                lt::set_matmul_desc_attribute(
+                    desc,
+                    sys::cublasLtMatmulDescAttributes_t::CUBLASLT_MATMUL_DESC_EPILOGUE,
+                    &epilogue as *const _ as *const c_void,
+                    size_of::<sys::cublasLtEpilogue_t>(),
+                )?;
+                lt::set_matmul_desc_attribute(
+                    desc,
+                    sys::cublasLtMatmulDescAttributes_t::CUBLASLT_MATMUL_DESC_BIAS_DATA_TYPE,
+                    &bias_type as *const _ as *const c_void,
+                    size_of::<sys::cudaDataType>(),
+                )?;
+            }
+        }
         let (a_rows, a_cols) = if key.b.row_major { (n, k) } else { (k, n) };
         let (b_rows, b_cols) = if key.a.row_major { (k, m) } else { (m, k) };
         let a = layout(dt, a_rows, a_cols, key.b.ld, key.batch, key.b.batch_stride)?;
