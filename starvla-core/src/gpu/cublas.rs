@@ -181,7 +181,7 @@ pub fn linear_bias(x: &CubeTensor<CudaRuntime>, weight: &CubeTensor<CudaRuntime>
         && (n == 1 || bst[0] == 1)
         // cuBLASLt's epilogue reads the bias vectorised: keep it 16-byte aligned (cubecl's
         // allocations are 512-byte aligned; only an offset view could break it).
-        && bias.handle.offset_start.unwrap_or(0) % 16 == 0;
+        && bias.handle.offset_start.unwrap_or(0).is_multiple_of(16);
     let out = if usable { try_matmul(x, weight, Some(bias)) } else { None };
     match out {
         Some(_) => TAKEN.fetch_add(1, Ordering::Relaxed),

@@ -113,7 +113,7 @@ fn softmax_backward_kernel<G: Float>(
 pub fn attention_softmax<R: CubeRuntime>(scores: &CubeTensor<R>, bias: Option<&CubeTensor<R>>, queries: usize, scale: f32) -> Option<CubeTensor<R>> {
     let (rows, width) = rows_width(scores)?;
     let dims = scores.meta.shape().to_vec();
-    if dims.len() != 4 || queries == 0 || dims[2] % queries != 0 {
+    if dims.len() != 4 || queries == 0 || !dims[2].is_multiple_of(queries) {
         return None;
     }
     let rows_per_batch = dims[1] * dims[2];
