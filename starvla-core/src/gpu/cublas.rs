@@ -159,7 +159,11 @@ fn alignment(ptr: u64) -> u8 {
 
 /// `lhs @ rhs` on cuBLASLt, or `None` when the product is declined (see the module docs).
 pub fn matmul(lhs: &CubeTensor<CudaRuntime>, rhs: &CubeTensor<CudaRuntime>) -> Option<CubeTensor<CudaRuntime>> {
-    let out = try_matmul(lhs, rhs, None);
+    counted(try_matmul(lhs, rhs, None))
+}
+
+/// Counts a product as taken or declined (see [`counts`]).
+fn counted(out: Option<CubeTensor<CudaRuntime>>) -> Option<CubeTensor<CudaRuntime>> {
     match out {
         Some(_) => TAKEN.fetch_add(1, Ordering::Relaxed),
         None => DECLINED.fetch_add(1, Ordering::Relaxed),
@@ -182,12 +186,7 @@ pub fn linear_bias(x: &CubeTensor<CudaRuntime>, weight: &CubeTensor<CudaRuntime>
         // cuBLASLt's epilogue reads the bias vectorised: keep it 16-byte aligned (cubecl's
         // allocations are 512-byte aligned; only an offset view could break it).
         && bias.handle.offset_start.unwrap_or(0).is_multiple_of(16);
-    let out = if usable { try_matmul(x, weight, Some(bias)) } else { None };
-    match out {
-        Some(_) => TAKEN.fetch_add(1, Ordering::Relaxed),
-        None => DECLINED.fetch_add(1, Ordering::Relaxed),
-    };
-    out
+    counted(if usable { try_matmul(x, weight, Some(bias)) } else { None })
 }
 
 fn try_matmul(lhs: &CubeTensor<CudaRuntime>, rhs: &CubeTensor<CudaRuntime>, bias: Option<&CubeTensor<CudaRuntime>>) -> Option<CubeTensor<CudaRuntime>> {
@@ -364,16 +363,8 @@ fn launch(device: usize, key: PlanKey, dt: sys::cudaDataType, ptrs: [u64; 3], bi
             .ok_or("cuBLASLt has no algorithm for this product")?;
         if let Some(bias) = bias {
             // The plans are this thread's and each call sets its own vector before it runs.
-            let ptr = bias as *const c_void;
-            unsafe {
-                lt::set_matmul_desc_attribute(
-                    plan.desc,
-                    sys::cublasLtMatmulDescAttributes_t::CUBLASLT_MATMUL_DESC_BIAS_POINTER,
-                    &ptr as *const *const c_void as *const c_void,
-                    size_of::<*const c_void>(),
-                )
-            }
-            .map_err(|e| format!("{e:?}"))?;
+            set_desc(plan.desc, sys::cublasLtMatmulDescAttributes_t::CUBLASLT_MATMUL_DESC_BIAS_POINTER, &(bias as *const c_void))
+                .map_err(|e| format!("{e:?}"))?;
         }
         let (alpha, beta) = (1.0f32, 0.0f32);
         // Row-major C[m, n] = A[m, k] B[k, n] is column-major C^T = B^T A^T: cuBLASLt's first
@@ -415,6 +406,12 @@ impl ThreadState {
     }
 }
 
+/// Sets one attribute of a matmul descriptor to `value` (of the attribute's own type).
+fn set_desc<T>(desc: sys::cublasLtMatmulDesc_t, attr: sys::cublasLtMatmulDescAttributes_t, value: &T) -> Result<(), lt::CublasError> {
+    // SAFETY: `value` is a live `T` and its size is passed with it; cuBLASLt copies the bytes.
+    unsafe { lt::set_matmul_desc_attribute(desc, attr, value as *const T as *const c_void, size_of::<T>()) }
+}
+
 fn layout(dt: sys::cudaDataType, rows: u64, cols: u64, ld: i64, batch: i32, stride: i64) -> Result<sys::cublasLtMatrixLayout_t, lt::CublasError> {
     let l = lt::create_matrix_layout(dt, rows, cols, ld)?;
     if batch > 1 {
@@ -443,43 +440,17 @@ impl Plan {
         let op = |row_major: bool| -> i32 { if row_major { 0 } else { 1 } };
         let desc = lt::create_matmul_desc(sys::cublasComputeType_t::CUBLAS_COMPUTE_32F, sys::cudaDataType::CUDA_R_32F)?;
         // cuBLASLt operand A = rhs (n x k after op), operand B = lhs (k x m after op).
-        let (ta, tb) = (op(key.b.row_major), op(key.a.row_major));
-        unsafe {
-            lt::set_matmul_desc_attribute(
-                desc,
-                sys::cublasLtMatmulDescAttributes_t::CUBLASLT_MATMUL_DESC_TRANSA,
-                &ta as *const _ as *const c_void,
-                size_of::<i32>(),
-            )?;
-            lt::set_matmul_desc_attribute(
-                desc,
-                sys::cublasLtMatmulDescAttributes_t::CUBLASLT_MATMUL_DESC_TRANSB,
-                &tb as *const _ as *const c_void,
-                size_of::<i32>(),
-            )?;
-        }
-        // Stored shapes (before op): a row-major [k, n] is column-major n x k; a column-major one
-        // is k x n. Likewise lhs [m, k]: k x m or m x k.
+        use sys::cublasLtMatmulDescAttributes_t as D;
+        set_desc(desc, D::CUBLASLT_MATMUL_DESC_TRANSA, &op(key.b.row_major))?;
+        set_desc(desc, D::CUBLASLT_MATMUL_DESC_TRANSB, &op(key.a.row_major))?;
         if key.bias {
             // D is column-major `n x m` (the output's transpose): its rows are the output
             // features, so the epilogue's bias vector (one value per row of D) is the Linear's.
-            let epilogue = sys::cublasLtEpilogue_t::CUBLASLT_EPILOGUE_BIAS;
-            let bias_type = dt;
-            unsafe {
-                lt::set_matmul_desc_attribute(
-                    desc,
-                    sys::cublasLtMatmulDescAttributes_t::CUBLASLT_MATMUL_DESC_EPILOGUE,
-                    &epilogue as *const _ as *const c_void,
-                    size_of::<sys::cublasLtEpilogue_t>(),
-                )?;
-                lt::set_matmul_desc_attribute(
-                    desc,
-                    sys::cublasLtMatmulDescAttributes_t::CUBLASLT_MATMUL_DESC_BIAS_DATA_TYPE,
-                    &bias_type as *const _ as *const c_void,
-                    size_of::<sys::cudaDataType>(),
-                )?;
-            }
+            set_desc(desc, D::CUBLASLT_MATMUL_DESC_EPILOGUE, &sys::cublasLtEpilogue_t::CUBLASLT_EPILOGUE_BIAS)?;
+            set_desc(desc, D::CUBLASLT_MATMUL_DESC_BIAS_DATA_TYPE, &dt)?;
         }
+        // Stored shapes (before op): a row-major [k, n] is column-major n x k; a column-major one
+        // is k x n. Likewise lhs [m, k]: k x m or m x k.
         let (a_rows, a_cols) = if key.b.row_major { (n, k) } else { (k, n) };
         let (b_rows, b_cols) = if key.a.row_major { (k, m) } else { (m, k) };
         let a = layout(dt, a_rows, a_cols, key.b.ld, key.batch, key.b.batch_stride)?;

@@ -290,13 +290,17 @@ impl ForwardInputs {
 
     /// `[rows, row_len]` pixels, `None` without images.
     pub fn pixels<B: Backend>(&self, device: &B::Device) -> Option<Tensor<B, 2>> {
-        (!self.pixels.is_empty()).then(|| Tensor::from_data(TensorData::new(self.pixels.clone(), [self.pixels.len() / self.row_len, self.row_len]), device))
+        self.pixel_tensor(self.pixels.clone(), device)
     }
 
     /// [`Self::pixels`] for a single use: the patches move into the tensor's data instead of
     /// being copied (megabytes per view, on the host's critical path at inference).
     pub fn take_pixels<B: Backend>(&mut self, device: &B::Device) -> Option<Tensor<B, 2>> {
         let pixels = std::mem::take(&mut self.pixels);
+        self.pixel_tensor(pixels, device)
+    }
+
+    fn pixel_tensor<B: Backend>(&self, pixels: Vec<f32>, device: &B::Device) -> Option<Tensor<B, 2>> {
         (!pixels.is_empty()).then(|| {
             let rows = pixels.len() / self.row_len;
             Tensor::from_data(TensorData::new(pixels, [rows, self.row_len]), device)
