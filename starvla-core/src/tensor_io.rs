@@ -213,6 +213,20 @@ impl TensorSource {
         self.tensors.keys().map(String::as_str)
     }
 
+    /// Renames every tensor by `rename` (a checkpoint layout's names to the module's paths); two
+    /// names mapped to one is an error naming both.
+    pub fn rename(self, rename: impl Fn(&str) -> String) -> Result<Self> {
+        let mut out: BTreeMap<String, (String, HostTensor)> = BTreeMap::new();
+        for (name, t) in self.tensors {
+            let new = rename(&name);
+            if let Some((other, _)) = out.get(&new) {
+                return Err(Error::Checkpoint { file: self.origin.clone(), message: format!("tensors `{other}` and `{name}` both map to `{new}`") });
+            }
+            out.insert(new, (name, t));
+        }
+        Ok(Self { tensors: out.into_iter().map(|(k, (_, t))| (k, t)).collect(), origin: self.origin })
+    }
+
     pub fn get(&self, name: &str) -> Option<&HostTensor> {
         self.tensors.get(name)
     }

@@ -36,5 +36,6 @@
 pub mod frameworks;
 pub mod heads;
 pub mod policy;
+pub mod qwen2_5_vl;
 pub mod qwen3_vl;
 pub mod vit;

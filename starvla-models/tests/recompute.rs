@@ -89,8 +89,8 @@ fn recomputed_gradients_equal_one_backward_pass_for_every_qwen_head() {
         // both sides: `check` found no parameter with a gradient on one side only). Without one
         // on either side: the lm_head (heads do not read the logits), and what a head leaves unused.
         let patch = match &model {
-            AnyFramework::QwenOft(f) => f.qwen_vl_interface.model.model.visual.patch_embed.proj.weight.id,
-            AnyFramework::QwenGr00t(f) | AnyFramework::QwenPi(f) => f.qwen_vl_interface.model.model.visual.patch_embed.proj.weight.id,
+            AnyFramework::QwenOft(f) => f.qwen_vl_interface.model.model.visual.patch_embed().proj.weight.id,
+            AnyFramework::QwenGr00t(f) | AnyFramework::QwenPi(f) => f.qwen_vl_interface.model.model.visual.patch_embed().proj.weight.id,
             _ => unreachable!("{label} has a Qwen backbone"),
         };
         let examples = task(0);

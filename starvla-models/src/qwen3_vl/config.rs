@@ -1,6 +1,8 @@
-//! `config.json` of a Qwen3-VL snapshot, as transformers writes it.
+//! `config.json` of a Qwen-VL snapshot, as transformers writes it: Qwen3-VL, and Qwen2.5-VL
+//! normalised into the same structure by [`crate::qwen2_5_vl::config`] ([`Family`] tells them
+//! apart).
 //!
-//! Two layouts exist on users' disks and both load:
+//! Two Qwen3-VL layouts exist on users' disks and both load:
 //! - transformers 4.57 (the released hub checkpoints, Cosmos-Reason2): `rope_theta` and
 //!   `rope_scaling` (`mrope_section`, `mrope_interleaved`) inside `text_config`;
 //! - transformers 5.x `save_pretrained`: `rope_parameters` (with `rope_theta` inside).
@@ -91,6 +93,24 @@ pub struct VisionConfig {
     pub num_position_embeddings: usize,
     #[serde(default = "d_deepstack")]
     pub deepstack_visual_indexes: Vec<usize>,
+    /// Qwen2.5-VL: the attention window in pixels (`window_size / spatial_merge_size /
+    /// patch_size` merged tokens a side); blocks outside `fullatt_block_indexes` attend within it.
+    #[serde(default)]
+    pub window_size: Option<usize>,
+    /// Qwen2.5-VL: the blocks that attend the whole image.
+    #[serde(default)]
+    pub fullatt_block_indexes: Vec<usize>,
+}
+
+/// Which model family a config describes (the architectures differ in the vision tower and in
+/// the decoder's attention; the prompt, processor and positions are shared).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Family {
+    /// HF `Qwen3VLForConditionalGeneration`.
+    #[default]
+    Qwen3Vl,
+    /// HF `Qwen2_5_VLForConditionalGeneration`.
+    Qwen2_5Vl,
 }
 
 /// The whole `config.json` (HF `Qwen3VLConfig`).
@@ -112,6 +132,9 @@ pub struct Qwen3VlConfig {
     pub vision_end_token_id: u32,
     #[serde(default)]
     pub tie_word_embeddings: Option<bool>,
+    /// Set from `model_type` when parsed.
+    #[serde(skip)]
+    pub family: Family,
 }
 
 fn default_silu() -> String {
@@ -178,7 +201,7 @@ impl TextConfig {
         self.head_dim.unwrap_or(self.hidden_size / self.num_attention_heads)
     }
 
-    fn rope(&self) -> Option<&RopeParameters> {
+    pub fn rope(&self) -> Option<&RopeParameters> {
         self.rope_parameters.as_ref().or(self.rope_scaling.as_ref())
     }
 
@@ -210,10 +233,20 @@ pub const QWEN3_VL_4B_CONFIG: &str = r#"{"architectures":["Qwen3VLForConditional
   "vision_end_token_id":151653,"vision_start_token_id":151652}"#;
 
 impl Qwen3VlConfig {
-    /// Parses and validates a `config.json` string; `origin` names it in errors.
+    /// Parses and validates a `config.json` string; `origin` names it in errors. A Qwen2.5-VL
+    /// config (`model_type: qwen2_5_vl`) is normalised first.
     pub fn from_json_str(json: &str, origin: &str) -> Result<Self> {
-        let de = &mut serde_json::Deserializer::from_str(json);
-        let cfg: Self = serde_path_to_error::deserialize(de).map_err(|e| Error::config(origin, e.path().to_string(), e.inner().to_string()))?;
+        let value: serde_json::Value = serde_json::from_str(json).map_err(|e| Error::Parse { file: origin.to_string(), message: e.to_string() })?;
+        let family = match value.get("model_type").and_then(|m| m.as_str()) {
+            Some(m) if m.starts_with("qwen2_5_vl") => Family::Qwen2_5Vl,
+            _ => Family::Qwen3Vl,
+        };
+        let value = match family {
+            Family::Qwen2_5Vl => crate::qwen2_5_vl::config::normalize(value, origin)?,
+            Family::Qwen3Vl => value,
+        };
+        let mut cfg: Self = serde_path_to_error::deserialize(value).map_err(|e| Error::config(origin, e.path().to_string(), e.inner().to_string()))?;
+        cfg.family = family;
         cfg.validate(origin)?;
         Ok(cfg)
     }
@@ -232,29 +265,17 @@ impl Qwen3VlConfig {
 
     /// Rejects what this port does not implement, naming the field.
     pub fn validate(&self, origin: &str) -> Result<()> {
+        match self.family {
+            Family::Qwen3Vl => self.validate_qwen3(origin)?,
+            Family::Qwen2_5Vl => crate::qwen2_5_vl::config::validate(self, origin)?,
+        }
+        self.validate_shared(origin)
+    }
+
+    /// What both families require of the text model.
+    fn validate_shared(&self, origin: &str) -> Result<()> {
         let unsupported = |key: &str, msg: String| Err(Error::config(origin, key, msg));
-        if let Some(mt) = &self.model_type {
-            if mt.contains("moe") {
-                return unsupported("model_type", format!("`{mt}`: Qwen3-VL mixture-of-experts models are not supported"));
-            }
-            if mt != "qwen3_vl" {
-                return unsupported("model_type", format!("`{mt}` is not a Qwen3-VL config (expected `qwen3_vl`)"));
-            }
-        }
-        if let Some(archs) = &self.architectures
-            && let Some(a) = archs.iter().find(|a| a.contains("Moe"))
-        {
-            return unsupported("architectures", format!("`{a}`: mixture-of-experts models are not supported"));
-        }
         let t = &self.text_config;
-        if t.num_experts.is_some() || t.moe_intermediate_size.is_some() {
-            return unsupported("text_config.num_experts", "mixture-of-experts text models are not supported".into());
-        }
-        if let Some(mt) = &t.model_type
-            && mt != "qwen3_vl_text"
-        {
-            return unsupported("text_config.model_type", format!("`{mt}` is not supported (expected `qwen3_vl_text`)"));
-        }
         if t.hidden_act != "silu" {
             return unsupported("text_config.hidden_act", format!("`{}` is not supported (only `silu`)", t.hidden_act));
         }
@@ -278,11 +299,42 @@ impl Qwen3VlConfig {
             );
         }
         let v = &self.vision_config;
-        if v.hidden_act != "gelu_pytorch_tanh" {
-            return unsupported("vision_config.hidden_act", format!("`{}` is not supported (only `gelu_pytorch_tanh`)", v.hidden_act));
-        }
         if v.num_heads == 0 || !v.hidden_size.is_multiple_of(v.num_heads) || !(v.hidden_size / v.num_heads).is_multiple_of(4) {
             return unsupported("vision_config.num_heads", format!("vision head_dim {}/{} must be a multiple of 4", v.hidden_size, v.num_heads));
+        }
+        if v.out_hidden_size != t.hidden_size {
+            return unsupported("vision_config.out_hidden_size", format!("{} differs from text_config.hidden_size {}", v.out_hidden_size, t.hidden_size));
+        }
+        Ok(())
+    }
+
+    fn validate_qwen3(&self, origin: &str) -> Result<()> {
+        let unsupported = |key: &str, msg: String| Err(Error::config(origin, key, msg));
+        if let Some(mt) = &self.model_type {
+            if mt.contains("moe") {
+                return unsupported("model_type", format!("`{mt}`: Qwen3-VL mixture-of-experts models are not supported"));
+            }
+            if mt != "qwen3_vl" {
+                return unsupported("model_type", format!("`{mt}` is not a Qwen-VL config this port builds (expected `qwen3_vl` or `qwen2_5_vl`)"));
+            }
+        }
+        if let Some(archs) = &self.architectures
+            && let Some(a) = archs.iter().find(|a| a.contains("Moe"))
+        {
+            return unsupported("architectures", format!("`{a}`: mixture-of-experts models are not supported"));
+        }
+        let t = &self.text_config;
+        if t.num_experts.is_some() || t.moe_intermediate_size.is_some() {
+            return unsupported("text_config.num_experts", "mixture-of-experts text models are not supported".into());
+        }
+        if let Some(mt) = &t.model_type
+            && mt != "qwen3_vl_text"
+        {
+            return unsupported("text_config.model_type", format!("`{mt}` is not supported (expected `qwen3_vl_text`)"));
+        }
+        let v = &self.vision_config;
+        if v.hidden_act != "gelu_pytorch_tanh" {
+            return unsupported("vision_config.hidden_act", format!("`{}` is not supported (only `gelu_pytorch_tanh`)", v.hidden_act));
         }
         let side = (v.num_position_embeddings as f64).sqrt() as usize;
         if side * side != v.num_position_embeddings {
@@ -296,9 +348,6 @@ impl Qwen3VlConfig {
                 "vision_config.deepstack_visual_indexes",
                 format!("{} deepstack levels for {} text layers", v.deepstack_visual_indexes.len(), t.num_hidden_layers),
             );
-        }
-        if v.out_hidden_size != t.hidden_size {
-            return unsupported("vision_config.out_hidden_size", format!("{} differs from text_config.hidden_size {}", v.out_hidden_size, t.hidden_size));
         }
         Ok(())
     }

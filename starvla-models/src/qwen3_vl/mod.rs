@@ -29,6 +29,7 @@ pub mod positions;
 pub mod processor;
 pub mod recompute;
 pub mod text;
+pub mod tower;
 pub mod vision;
 pub mod weights;
 
@@ -46,13 +47,13 @@ use chat::QwenTokenizer;
 use config::Qwen3VlConfig;
 use processor::{ImageProcessor, ImageProcessorConfig, ProcessedImage};
 use text::{Deepstack, KvCache, TextModel, TextModelConfig};
-use vision::{VisionModel, VisionModelConfig};
+use tower::VisionTower;
 pub use weights::Precision;
 
-/// HF `Qwen3VLModel`: parameters under `model.`.
+/// HF `Qwen3VLModel` (or `Qwen2_5_VLModel`): parameters under `model.`.
 #[derive(Module, Debug)]
 pub struct Qwen3VlModel<B: Backend> {
-    pub visual: VisionModel<B>,
+    pub visual: VisionTower<B>,
     pub language_model: TextModel<B>,
 }
 
@@ -135,10 +136,7 @@ impl<B: Backend> Qwen3VlForConditionalGeneration<B> {
     pub fn init(config: &Qwen3VlConfig, device: &B::Device) -> Self {
         let t = &config.text_config;
         Self {
-            model: Qwen3VlModel {
-                visual: VisionModelConfig::from_hf(&config.vision_config).init(device),
-                language_model: TextModelConfig::from_hf(t).init(device),
-            },
+            model: Qwen3VlModel { visual: VisionTower::init(config, device), language_model: TextModelConfig::from_hf(t).init(device) },
             lm_head: (!config.tied_embeddings()).then(|| LinearConfig::new(t.hidden_size, t.vocab_size).with_bias(false).init(device)),
         }
     }
@@ -258,7 +256,7 @@ impl ForwardInputs {
         let (b, l) = (batch.batch_size(), batch.seq_len());
         let image_id = config.image_token_id;
         if batch.input_ids.iter().flatten().any(|&t| t == config.video_token_id) {
-            return Err(Error::Unsupported(format!("the prompt holds video tokens (id {}): Qwen3-VL video inputs are not supported", config.video_token_id)));
+            return Err(Error::Unsupported(format!("the prompt holds video tokens (id {}): video inputs are not supported", config.video_token_id)));
         }
         let ids: Vec<i64> = batch.input_ids.iter().flatten().map(|&x| x as i64).collect();
         let (pixels, row_len, grids) = batch.pixel_values();
@@ -352,6 +350,10 @@ impl<B: Backend> Qwen3Vl<B> {
     pub fn from_dir(dir: &Path, precision: Precision, device: &B::Device) -> Result<Self> {
         let config = Qwen3VlConfig::from_dir(dir)?;
         let source = weights::load_snapshot_tensors(dir)?;
+        let source = match config.family {
+            config::Family::Qwen3Vl => source,
+            config::Family::Qwen2_5Vl => source.rename(crate::qwen2_5_vl::module_path)?,
+        };
         let model = Qwen3VlForConditionalGeneration::<B>::init(&config, device);
         // Parameters stay uninitialised until loaded (no random init of billions of weights).
         let (model, _) = model.load(&source, config.tied_embeddings())?;

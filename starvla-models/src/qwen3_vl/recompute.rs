@@ -15,7 +15,6 @@ use starvla_core::recompute::{GradientSink, add_grads, backward_segment, leaf, t
 use starvla_core::{BackboneOutput, BackboneRequest, Error, Result};
 
 use super::text::{add_deepstack, causal_mask};
-use super::vision::patch_lengths;
 use super::{ForwardInputs, QwenBackbone, named_positions};
 
 type Inner<AB> = <AB as AutodiffBackend>::InnerBackend;
@@ -37,7 +36,7 @@ impl<AB: AutodiffBackend> QwenBackbone<AB> {
         let inputs = ForwardInputs::new(&self.config, &batch)?;
         let model = &self.model;
         let (lm, vm) = (&model.model.language_model, &model.model.visual);
-        if lm.layers.is_empty() || (!inputs.pixels.is_empty() && vm.blocks.is_empty()) {
+        if lm.layers.is_empty() || (!inputs.pixels.is_empty() && vm.num_blocks() == 0) {
             return Err(Error::Unsupported("recomputed training needs at least one decoder layer and one vision block".into()));
         }
         let device = lm.embed_tokens.weight.device();
@@ -45,7 +44,6 @@ impl<AB: AutodiffBackend> QwenBackbone<AB> {
         let (ilm, ivm) = (&inner.model.language_model, &inner.model.visual);
         let (b, l, h) = (inputs.batch, inputs.len, model.hidden_size());
         let grids = &inputs.grids;
-        let lengths = patch_lengths(grids);
 
         // The forward pass without a graph.
         // Vision: `vx[i]` is block i's input, `vx[n]` the last block's output.
@@ -53,17 +51,17 @@ impl<AB: AutodiffBackend> QwenBackbone<AB> {
         let mut features: Vec<Tensor<Inner<AB>, 2>> = Vec::new();
         let mut image_features = None;
         if let Some(pv) = inputs.pixels::<Inner<AB>>(&device) {
-            let (cos, sin) = ivm.rotary_tables(grids, &device);
-            let mut x = ivm.stem(pv, grids);
-            for (i, block) in ivm.blocks.iter().enumerate() {
+            let plan = ivm.plan(grids, &device);
+            let mut x = ivm.stem(pv, &plan);
+            for i in 0..ivm.num_blocks() {
                 vx.push(x.clone());
-                x = block.forward(x, &cos, &sin, &lengths);
+                x = ivm.block(i, x, &plan);
                 if let Some(level) = ivm.deepstack_level(i) {
-                    features.push(ivm.deepstack_merger_list[level].forward(x.clone()));
+                    features.push(ivm.deepstack(level, x.clone()));
                 }
             }
             vx.push(x.clone());
-            let embeds = ivm.merger.forward(x);
+            let embeds = ivm.merge(x, &plan);
             inputs.check_features(embeds.dims()[0])?;
             image_features = Some(embeds);
         }
@@ -167,8 +165,8 @@ impl<AB: AutodiffBackend> QwenBackbone<AB> {
         };
 
         // Vision blocks, top down, then the patch embedding.
-        let (cos, sin) = vm.rotary_tables(grids, &device);
-        let n_blocks = vm.blocks.len();
+        let plan = vm.plan(grids, &device);
+        let n_blocks = vm.num_blocks();
         let mut level_feature = vec![None; n_blocks];
         let mut k = 0;
         for (i, slot) in level_feature.iter_mut().enumerate() {
@@ -194,16 +192,16 @@ impl<AB: AutodiffBackend> QwenBackbone<AB> {
             let got = backward_segment::<AB, 2>(
                 &vx[i..i + 1],
                 |t| {
-                    let x = vm.blocks[i].forward(t[0].clone(), &cos, &sin, &lengths);
+                    let x = vm.block(i, t[0].clone(), &plan);
                     let mut outs = Vec::new();
                     if !last {
                         outs.push(x.clone());
                     }
                     if let Some((level, _)) = ds {
-                        outs.push(vm.deepstack_merger_list[level].forward(x.clone()));
+                        outs.push(vm.deepstack(level, x.clone()));
                     }
                     if last {
-                        outs.push(vm.merger.forward(x));
+                        outs.push(vm.merge(x, &plan));
                     }
                     outs
                 },
@@ -212,9 +210,9 @@ impl<AB: AutodiffBackend> QwenBackbone<AB> {
             );
             g_v = got.into_iter().next().flatten();
         }
-        if trains_any::<AB, _>(&vm.patch_embed) || trains_any::<AB, _>(&vm.pos_embed) {
+        if vm.stem_trains() {
             let pixels = inputs.pixels::<AB>(&device).expect("images were encoded");
-            backward_segment::<AB, 2>(&[], |_| vec![vm.stem(pixels, grids)], &[g_v], sink);
+            backward_segment::<AB, 2>(&[], |_| vec![vm.stem(pixels, &plan)], &[g_v], sink);
         }
         Ok(value)
     }

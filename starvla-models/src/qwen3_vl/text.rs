@@ -3,6 +3,10 @@
 //! per-head RMSNorm on q and k, interleaved multimodal RoPE, SwiGLU MLP), final RMSNorm.
 //! Deepstack visual features are added to the residual stream at the image tokens after the
 //! first `len(deepstack)` layers, exactly where HF adds them.
+//!
+//! The same decoder is Qwen2.5-VL's Qwen2 text model (HF `Qwen2_5_VLTextModel`) with three
+//! differences, all from the config: biases on q/k/v but not on o, no q/k norms, and the RoPE
+//! sections laid out in contiguous chunks instead of interleaved.
 
 use burn::config::Config;
 use burn::module::Module;
@@ -22,19 +26,26 @@ pub struct TextAttentionConfig {
     pub num_heads: usize,
     pub num_kv_heads: usize,
     pub head_dim: usize,
+    /// Biases on `q_proj`, `k_proj`, `v_proj`.
     pub bias: bool,
     pub rms_norm_eps: f64,
+    /// Bias on `o_proj` (Qwen3: as `bias`; Qwen2: none).
+    #[config(default = false)]
+    pub o_bias: bool,
+    /// Per-head RMSNorm on q and k (Qwen3; Qwen2 has none).
+    #[config(default = true)]
+    pub qk_norm: bool,
 }
 
 impl TextAttentionConfig {
     pub fn init<B: Backend>(&self, device: &B::Device) -> TextAttention<B> {
-        let lin = |i, o| -> LoraLinear<B> { LinearConfig::new(i, o).with_bias(self.bias).init(device).into() };
-        let norm = || RmsNormConfig::new(self.head_dim).with_eps(self.rms_norm_eps).init(device);
+        let lin = |i, o, bias| -> LoraLinear<B> { LinearConfig::new(i, o).with_bias(bias).init(device).into() };
+        let norm = || self.qk_norm.then(|| RmsNormConfig::new(self.head_dim).with_eps(self.rms_norm_eps).init(device));
         TextAttention {
-            q_proj: lin(self.hidden_size, self.num_heads * self.head_dim),
-            k_proj: lin(self.hidden_size, self.num_kv_heads * self.head_dim),
-            v_proj: lin(self.hidden_size, self.num_kv_heads * self.head_dim),
-            o_proj: lin(self.num_heads * self.head_dim, self.hidden_size),
+            q_proj: lin(self.hidden_size, self.num_heads * self.head_dim, self.bias),
+            k_proj: lin(self.hidden_size, self.num_kv_heads * self.head_dim, self.bias),
+            v_proj: lin(self.hidden_size, self.num_kv_heads * self.head_dim, self.bias),
+            o_proj: lin(self.num_heads * self.head_dim, self.hidden_size, self.o_bias),
             q_norm: norm(),
             k_norm: norm(),
             num_heads: self.num_heads,
@@ -51,8 +62,9 @@ pub struct TextAttention<B: Backend> {
     pub k_proj: LoraLinear<B>,
     pub v_proj: LoraLinear<B>,
     pub o_proj: LoraLinear<B>,
-    pub q_norm: RmsNorm<B>,
-    pub k_norm: RmsNorm<B>,
+    /// `None` in Qwen2.5-VL.
+    pub q_norm: Option<RmsNorm<B>>,
+    pub k_norm: Option<RmsNorm<B>>,
     pub num_heads: usize,
     pub num_kv_heads: usize,
     pub head_dim: usize,
@@ -101,8 +113,12 @@ impl<B: Backend> TextAttention<B> {
         let [b, l, _] = x.dims();
         let hd = self.head_dim;
         let heads = |t: Tensor<B, 3>, n: usize| t.reshape([b, l, n, hd]);
-        let q = self.q_norm.forward(heads(self.q_proj.forward(x.clone()), self.num_heads)).swap_dims(1, 2);
-        let k = self.k_norm.forward(heads(self.k_proj.forward(x.clone()), self.num_kv_heads)).swap_dims(1, 2);
+        let norm = |n: &Option<RmsNorm<B>>, t: Tensor<B, 4>| match n {
+            Some(n) => n.forward(t),
+            None => t,
+        };
+        let q = norm(&self.q_norm, heads(self.q_proj.forward(x.clone()), self.num_heads)).swap_dims(1, 2);
+        let k = norm(&self.k_norm, heads(self.k_proj.forward(x.clone()), self.num_kv_heads)).swap_dims(1, 2);
         let v = heads(self.v_proj.forward(x), self.num_kv_heads).swap_dims(1, 2);
         let q = apply_rotary(q, cos, sin);
         let mut k = apply_rotary(k, cos, sin);
@@ -172,21 +188,21 @@ pub struct TextModelConfig {
     pub layer: DecoderLayerConfig,
     pub rope_theta: f64,
     pub mrope_section: [usize; 3],
+    /// Qwen3-VL interleaves the sections, Qwen2.5-VL chunks them.
+    #[config(default = "MropeLayout::Interleaved")]
+    pub mrope_layout: MropeLayout,
 }
 
 impl TextModelConfig {
     pub fn from_hf(c: &TextConfig) -> Self {
         let s = c.mrope_section();
-        Self::new(
-            c.vocab_size,
-            c.num_hidden_layers,
-            DecoderLayerConfig::new(
-                TextAttentionConfig::new(c.hidden_size, c.num_attention_heads, c.num_kv_heads(), c.head_dim(), c.attention_bias, c.rms_norm_eps),
-                c.intermediate_size,
-            ),
-            c.rope_theta(),
-            [s[0], s[1], s[2]],
-        )
+        let qwen2 = c.model_type.as_deref() == Some("qwen2_5_vl_text");
+        let attention =
+            TextAttentionConfig::new(c.hidden_size, c.num_attention_heads, c.num_kv_heads(), c.head_dim(), qwen2 || c.attention_bias, c.rms_norm_eps)
+                .with_o_bias(!qwen2 && c.attention_bias)
+                .with_qk_norm(!qwen2);
+        Self::new(c.vocab_size, c.num_hidden_layers, DecoderLayerConfig::new(attention, c.intermediate_size), c.rope_theta(), [s[0], s[1], s[2]])
+            .with_mrope_layout(if qwen2 { MropeLayout::Chunked } else { MropeLayout::Interleaved })
     }
 
     pub fn init<B: Backend>(&self, device: &B::Device) -> TextModel<B> {
@@ -198,7 +214,7 @@ impl TextModelConfig {
             rotary_emb: RotaryEmbeddingConfig::new(self.layer.attention.head_dim)
                 .with_theta(self.rope_theta)
                 .with_mrope_section(Some(self.mrope_section))
-                .with_mrope_layout(MropeLayout::Interleaved)
+                .with_mrope_layout(self.mrope_layout)
                 .init(device),
         }
     }

@@ -319,7 +319,7 @@ fn merge_order_coords(grid: [usize; 3], merge: usize) -> Vec<(usize, usize)> {
 }
 
 impl<B: Backend> VisionModel<B> {
-    fn head_dim(&self) -> usize {
+    pub fn head_dim(&self) -> usize {
         self.pos_embed.weight.dims()[1] / self.num_heads
     }
 
@@ -364,27 +364,7 @@ impl<B: Backend> VisionModel<B> {
     /// The 2D rotary tables (HF's `rot_pos_emb`) of [`Self::stem`]'s rows: `(cos, sin)`, each
     /// `[N, head_dim]` in f32.
     pub fn rotary_tables(&self, grids: &[[usize; 3]], device: &B::Device) -> (Tensor<B, 2>, Tensor<B, 2>) {
-        let hd = self.head_dim();
-        let dim = hd / 2; // HF's Qwen3VLVisionRotaryEmbedding(head_dim // 2)
-        let inv_freq: Vec<f32> = (0..dim).step_by(2).map(|i| 1.0f32 / 10000f32.powf(i as f32 / dim as f32)).collect();
-        let q = inv_freq.len(); // hd / 4
-        let mut cos = Vec::new();
-        let mut sin = Vec::new();
-        let mut n = 0;
-        for &grid in grids {
-            for (r, c) in merge_order_coords(grid, self.spatial_merge_size) {
-                let mut freqs = Vec::with_capacity(hd);
-                freqs.extend(inv_freq.iter().map(|f| r as f32 * f));
-                freqs.extend(inv_freq.iter().map(|f| c as f32 * f));
-                debug_assert_eq!(freqs.len(), 2 * q);
-                let freqs2 = freqs.clone();
-                freqs.extend(freqs2);
-                cos.extend(freqs.iter().map(|x| x.cos()));
-                sin.extend(freqs.iter().map(|x| x.sin()));
-                n += 1;
-            }
-        }
-        (Tensor::from_data(TensorData::new(cos, [n, hd]), device), Tensor::from_data(TensorData::new(sin, [n, hd]), device))
+        rotary_tables(grids, self.spatial_merge_size, self.head_dim(), device)
     }
 
     /// `patches`: `[N, C*T*P*P]` from the processor; `grids`: `(t, h, w)` per image in patches.
@@ -416,6 +396,32 @@ impl<B: Backend> VisionModel<B> {
     pub fn deepstack_level(&self, i: usize) -> Option<usize> {
         self.deepstack_visual_indexes.iter().position(|&d| d == i)
     }
+}
+
+/// The 2D rotary tables of a Qwen-VL vision tower (HF's `rot_pos_emb`, the same in Qwen2.5-VL
+/// and Qwen3-VL) for patches in merge order: per patch, the first `head_dim / 4` frequencies
+/// times its row, the next `head_dim / 4` times its column, repeated twice (rotate-half).
+/// `(cos, sin)`, each `[N, head_dim]` in f32.
+pub fn rotary_tables<B: Backend>(grids: &[[usize; 3]], merge: usize, head_dim: usize, device: &B::Device) -> (Tensor<B, 2>, Tensor<B, 2>) {
+    let hd = head_dim;
+    let dim = hd / 2; // HF's VisionRotaryEmbedding(head_dim // 2)
+    let inv_freq: Vec<f32> = (0..dim).step_by(2).map(|i| 1.0f32 / 10000f32.powf(i as f32 / dim as f32)).collect();
+    let mut cos = Vec::new();
+    let mut sin = Vec::new();
+    let mut n = 0;
+    for &grid in grids {
+        for (r, c) in merge_order_coords(grid, merge) {
+            let mut freqs = Vec::with_capacity(hd);
+            freqs.extend(inv_freq.iter().map(|f| r as f32 * f));
+            freqs.extend(inv_freq.iter().map(|f| c as f32 * f));
+            let freqs2 = freqs.clone();
+            freqs.extend(freqs2);
+            cos.extend(freqs.iter().map(|x| x.cos()));
+            sin.extend(freqs.iter().map(|x| x.sin()));
+            n += 1;
+        }
+    }
+    (Tensor::from_data(TensorData::new(cos, [n, hd]), device), Tensor::from_data(TensorData::new(sin, [n, hd]), device))
 }
 
 /// Patches per image (attention runs within each image).

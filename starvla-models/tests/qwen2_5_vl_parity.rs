@@ -1,0 +1,159 @@
+//! Qwen2.5-VL against transformers (fixtures/qwen2_5_vl/make_fixtures.py): input ids, pixel
+//! values, positions, image features, every hidden state, logits and greedy tokens of two tiny
+//! random checkpoints (a bf16 file in the 5.x layout; a sharded f32 one in the released hub
+//! layout), both with windows that are full, ragged and empty.
+
+use std::path::{Path, PathBuf};
+
+use burn::backend::NdArray;
+use burn::tensor::Tensor;
+use starvla_core::tensor_io::TensorSource;
+use starvla_core::{Backbone, BackboneRequest, Example, RgbImage};
+use starvla_models::qwen3_vl::config::Family;
+use starvla_models::qwen3_vl::generate::{GenerateOptions, greedy};
+use starvla_models::qwen3_vl::{Precision, Qwen3Vl, QwenBackbone};
+
+type B = NdArray<f32>;
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/qwen2_5_vl")
+}
+
+fn load_png(name: &str) -> RgbImage {
+    // The images are the Qwen3-VL fixtures'.
+    let img = image::open(fixtures().join("../qwen3_vl").join(name)).expect("fixture image").to_rgb8();
+    RgbImage::new(img.width() as usize, img.height() as usize, img.into_raw()).unwrap()
+}
+
+struct Ref(TensorSource);
+
+impl Ref {
+    fn open(kind: &str) -> Self {
+        Ref(TensorSource::from_file(&fixtures().join(format!("ref_{kind}.safetensors"))).expect("reference file"))
+    }
+    fn f32(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
+        let t = self.0.get(name).unwrap_or_else(|| panic!("reference has no `{name}`"));
+        (t.data.iter::<f32>().collect(), t.shape.clone())
+    }
+    fn i64(&self, name: &str) -> (Vec<i64>, Vec<usize>) {
+        let t = self.0.get(name).unwrap_or_else(|| panic!("reference has no `{name}`"));
+        (t.data.iter::<i64>().collect(), t.shape.clone())
+    }
+}
+
+fn prompts() -> Vec<(Vec<RgbImage>, String)> {
+    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(fixtures().join("meta.json")).unwrap()).unwrap();
+    meta["prompts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            let imgs = p["images"].as_array().unwrap().iter().map(|n| load_png(n.as_str().unwrap())).collect();
+            (imgs, p["text"].as_str().unwrap().to_string())
+        })
+        .collect()
+}
+
+fn to_vec<const D: usize>(t: Tensor<B, D>) -> Vec<f32> {
+    t.into_data().iter::<f32>().collect()
+}
+
+/// ||ours - ref|| / ||ref|| over the rows of width `h` where `mask` is 1.
+fn rel_err(ours: &[f32], reference: &[f32], mask: &[i64], h: usize) -> f64 {
+    let (mut num, mut den) = (0f64, 0f64);
+    for (tok, &m) in mask.iter().enumerate() {
+        if m == 0 {
+            continue;
+        }
+        for j in tok * h..(tok + 1) * h {
+            let d = ours[j] as f64 - reference[j] as f64;
+            num += d * d;
+            den += (reference[j] as f64).powi(2);
+        }
+    }
+    (num / den).sqrt()
+}
+
+fn check_model(kind: &str) {
+    let dir = fixtures().join(format!("model_{kind}"));
+    let device = Default::default();
+    let vlm = Qwen3Vl::<B>::from_dir(&dir, Precision::F32, &device).expect("snapshot loads");
+    assert_eq!(vlm.config.family, Family::Qwen2_5Vl);
+    let r = Ref::open(kind);
+    let batch = vlm.prepare(&prompts()).unwrap();
+
+    let (ids, shape) = r.i64("input_ids");
+    let ours: Vec<i64> = batch.input_ids.iter().flatten().map(|&x| x as i64).collect();
+    assert_eq!(ours, ids, "input ids of model {kind} (chat template with its system turn, image pads)");
+    let (mask, _) = r.i64("attention_mask");
+    let ours_mask: Vec<i64> = batch.attention_mask.iter().flatten().map(|&m| m as i64).collect();
+    assert_eq!(ours_mask, mask);
+    let (grids, _) = r.i64("image_grid_thw");
+    let ours_grids: Vec<i64> = batch.images.iter().flat_map(|i| i.grid_thw.map(|x| x as i64)).collect();
+    assert_eq!(ours_grids, grids, "patch-14 smart_resize grids");
+    let (pv, pv_shape) = r.f32("pixel_values");
+    let (ours_pv, row_len, grid_list) = batch.pixel_values();
+    assert_eq!(ours_pv.len(), pv.len());
+    let max_pv = ours_pv.iter().zip(&pv).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+    assert!(max_pv <= 1e-6, "pixel values differ by {max_pv} (CLIP mean/std)");
+
+    // The vision tower alone.
+    let pixels = Tensor::<B, 2>::from_data(burn::tensor::TensorData::new(ours_pv, [pv_shape[0], row_len]), &device);
+    let feats = vlm.model.model.visual.forward(pixels, &grid_list).embeds;
+    let (feats_ref, fs) = r.f32("image_features");
+    let err = rel_err(&to_vec(feats), &feats_ref, &vec![1; fs[0]], fs[1]);
+    assert!(err < 1e-4, "model {kind} image features: relative error {err}");
+
+    let out = vlm.model.forward(&vlm.config, &batch, true, None).unwrap();
+    let (pos, _) = r.i64("position_ids");
+    assert_eq!(out.rope.flat(), pos, "rope positions of model {kind}");
+    let (b, l) = (shape[0], shape[1]);
+    assert_eq!(out.hidden_states.len(), vlm.model.num_layers() + 1);
+    for (i, hs) in out.hidden_states.iter().enumerate() {
+        let (reference, s) = r.f32(&format!("hidden.{i}"));
+        let err = rel_err(&to_vec(hs.clone()), &reference, &mask, s[2]);
+        assert!(err < 1e-4, "model {kind} hidden.{i}: relative error {err}");
+    }
+    let logits = vlm.model.logits(out.hidden_states.last().unwrap().clone());
+    let v = logits.dims()[2];
+    let (argmax_ref, _) = r.i64("logits_argmax");
+    let argmax: Vec<i64> = logits.clone().argmax(2).into_data().iter::<i64>().collect();
+    for t in 0..b * l {
+        if mask[t] == 1 {
+            assert_eq!(argmax[t], argmax_ref[t], "model {kind}: argmax at flat token {t}");
+        }
+    }
+    let (last_ref, _) = r.f32("logits_last");
+    let err = rel_err(&to_vec(logits.narrow(1, l - 1, 1)), &last_ref, &vec![1; b], v);
+    assert!(err < 1e-4, "model {kind} last logits: relative error {err}");
+
+    let (gen_ref, gshape) = r.i64("generated_ids");
+    let opts = GenerateOptions { max_new_tokens: gshape[1], eos_token_ids: Vec::new(), pad_token_id: vlm.tokenizer.pad_id };
+    let generated = greedy(&vlm.model, &vlm.config, &batch, &opts).unwrap();
+    let ours_gen: Vec<i64> = generated.iter().flatten().map(|&x| x as i64).collect();
+    assert_eq!(ours_gen, gen_ref, "greedy tokens of model {kind}");
+}
+
+#[test]
+fn model_a_bf16_file_v5_layout_untied() {
+    check_model("a");
+}
+
+#[test]
+fn model_b_sharded_hub_layout_tied() {
+    check_model("b");
+}
+
+/// The StarVLA backbone on a Qwen2.5-VL snapshot: every layer's states and the named positions.
+#[test]
+fn backbone_encode_on_qwen2_5_vl() {
+    let device = Default::default();
+    let backbone = QwenBackbone::<B>::from_dir(&fixtures().join("model_a"), Precision::F32, &device).unwrap();
+    let img = load_png("img_128x128.png");
+    let examples = vec![Example::new(vec![img.clone(), img], "put the bowl on the plate")];
+    let request = BackboneRequest { examples: &examples, prompt_suffixes: vec![" <|box_start|>".into()], named_tokens: vec!["<|box_start|>".into()] };
+    let out = backbone.encode(&request).unwrap();
+    assert_eq!(out.hidden_states.len(), backbone.num_layers() + 1);
+    assert_eq!(out.hidden_states[0].dims()[2], backbone.hidden_size());
+    assert_eq!(out.positions("<|box_start|>").unwrap()[0].len(), 1);
+}
