@@ -199,3 +199,22 @@ fn a_framework_not_built_here_is_refused_on_its_name_before_its_heads_keys() {
         TrainConfig::from_yaml_str(&format!("framework: {{name: {name}}}\n"), "f.yaml").unwrap();
     }
 }
+
+const OXE: &str = include_str!("../../configs/starvla/starvla_cotrain_oxe.yaml");
+
+/// StarVLA's Qwen2.5-VL config (SimplerEnv's OXE co-training) loads as it is.
+#[test]
+fn starvla_qwen2_5_vl_oxe_config_loads() {
+    let cfg = TrainConfig::from_yaml_str(OXE, "starvla_cotrain_oxe.yaml").unwrap();
+    assert_eq!(cfg.framework.name, "QwenGR00T");
+    let vl = cfg.framework.qwenvl.as_ref().unwrap();
+    assert_eq!(vl.base_vlm.as_deref(), Some("./playground/Pretrained_models/Qwen2.5-VL-3B-Instruct"));
+    assert_eq!(vl.vl_hidden_dim, Some(2048));
+    let am = &cfg.framework.action_model;
+    assert_eq!((am.action_dim, am.state_dim(), am.horizon_or(8)), (7, Some(7), 16));
+    let vla = cfg.datasets.vla_data.as_ref().unwrap();
+    assert_eq!((vla.data_mix.as_str(), vla.per_device_batch_size), ("bridge_rt_1", 16));
+    let t = &cfg.trainer;
+    assert_eq!((t.max_train_steps, t.gradient_accumulation_steps), (100_000, 1));
+    assert!(t.freeze_modules.is_empty());
+}

@@ -341,3 +341,61 @@ fn head_parameter_counts_at_starvla_default_sizes() {
     // At Qwen3-VL-4B (tied, hidden 2560, vocabulary 151936, tokenizer 151669 ids) the same rule
     // gives 153717 rows: (153717 - 151936) x 2560 = 4,559,360 parameters (README).
 }
+
+/// Every Qwen head on both Qwen-VL families from one YAML, only `framework.qwenvl.base_vlm`
+/// changed (a Qwen3-VL snapshot, then a Qwen2.5-VL one): one AdamW step that changes the
+/// backbone's and the head's weights and lowers nothing to NaN, then `predict_action` of the
+/// configured shape. (QwenFast fits its action tokenizer on the examples first.)
+#[test]
+fn every_qwen_head_trains_a_step_and_predicts_on_both_qwen_vl_families() {
+    let _rng = rng_lock();
+    let examples: Vec<Example> = task(0);
+    let dit = "    action_model_type: DiT-B\n    diffusion_model_cfg: {num_layers: 2, num_attention_heads: 2, attention_head_dim: 16, output_dim: 32}";
+    let pi = "    diffusion_model_cfg: {attention_head_dim: 16, output_dim: 32}";
+    let pi3 = "    diffusion_model_cfg: {action_dit_hidden_dim: 32, attention_head_dim: 16, output_dim: 32}";
+    let qwen3 = model_dir();
+    let qwen2_5 = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/qwen2_5_vl/model_a");
+    for (name, c) in [
+        ("QwenOFT", cfg("QwenOFT", "")),
+        ("QwenFast", cfg("QwenFast", "")),
+        ("QwenGR00T", flow_cfg("QwenGR00T", dit)),
+        ("QwenPI", flow_cfg("QwenPI", pi)),
+        ("QwenPI_v3", flow_cfg("QwenPI_v3", pi3)),
+    ] {
+        for dir in [&qwen3, &qwen2_5] {
+            let mut c = c.clone();
+            c.framework.qwenvl.as_mut().unwrap().base_vlm = Some(dir.display().to_string());
+            let label = format!("{name} on {}", dir.parent().unwrap().file_name().unwrap().to_string_lossy());
+            let mut model = seeded_build(&c, 5);
+            let run = tempfile::tempdir().unwrap();
+            model = model.fit_to_data(&examples, run.path()).unwrap();
+            let embed = |m: &AnyFramework<AB>| -> Vec<f32> {
+                let mut v = Vec::new();
+                m.visit(&mut FirstParams(&mut v));
+                v
+            };
+            let before = embed(&model);
+            let loss = model.forward(&examples).unwrap().weighted_total(|_| 1.0).unwrap();
+            let value = loss.clone().into_scalar_f64();
+            assert!(value.is_finite() && value > 0.0, "{label}: loss {value}");
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            let mut optim = AdamWConfig::new().init::<AB, AnyFramework<AB>>();
+            model = optim.step(1e-3, model, grads);
+            let after = embed(&model);
+            assert!(after.iter().all(|x| x.is_finite()), "{label}: non-finite weights after the step");
+            assert_ne!(before, after, "{label}: the step changed nothing");
+            let a = model.valid().predict_action(&examples).unwrap();
+            assert_eq!(a.dims(), [examples.len(), T, D], "{label}");
+            println!("{label}: loss {value:.4}, predict_action {:?}", a.dims());
+        }
+    }
+}
+
+/// The first values of every float parameter (the backbone's come first, then the head's).
+struct FirstParams<'a>(&'a mut Vec<f32>);
+
+impl burn::module::ModuleVisitor<AB> for FirstParams<'_> {
+    fn visit_float<const N: usize>(&mut self, param: &burn::module::Param<burn::tensor::Tensor<AB, N>>) {
+        self.0.extend(param.val().flatten::<1>(0, N - 1).narrow(0, 0, 1).into_data().iter::<f32>());
+    }
+}

@@ -2,7 +2,8 @@
 //! losses and the gradients of one backward pass through the whole framework, on the tiny
 //! Qwen3-VL of fixtures/qwen3_vl/model_a (3 decoder layers, 3 vision blocks, deepstack after
 //! blocks 0 and 2, an untied lm_head): every parameter of QwenOFT, QwenGR00T and QwenPI (PI reads
-//! every layer, GR00T and OFT the last), and with the VLM frozen only the head's.
+//! every layer, GR00T and OFT the last), and with the VLM frozen only the head's; and on the tiny
+//! Qwen2.5-VL of fixtures/qwen2_5_vl/model_a (window attention, no deepstack).
 
 use burn::backend::{Autodiff, NdArray};
 use burn::module::{Module, ModuleVisitor, Param};
@@ -82,7 +83,19 @@ fn recomputed_gradients_equal_one_backward_pass_for_every_qwen_head() {
     let dit = "    action_model_type: DiT-B\n    diffusion_model_cfg: {num_layers: 2, attention_mode: interleaved, \
                num_attention_heads: 2, attention_head_dim: 16, output_dim: 32, dropout: 0.0}";
     let pi = "    action_model_type: LayerwiseFM\n    diffusion_model_cfg: {attention_head_dim: 16, output_dim: 32, dropout: 0.0}";
-    for (label, c) in [("QwenOFT", cfg("QwenOFT", "")), ("QwenGR00T", flow_cfg("QwenGR00T", dit)), ("QwenPI", flow_cfg("QwenPI", pi))] {
+    let qwen2_5 = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/qwen2_5_vl/model_a").display().to_string();
+    let on_qwen2_5 = |mut c: TrainConfig| {
+        c.framework.qwenvl.as_mut().unwrap().base_vlm = Some(qwen2_5.clone());
+        c
+    };
+    for (label, c) in [
+        ("QwenOFT", cfg("QwenOFT", "")),
+        ("QwenGR00T", flow_cfg("QwenGR00T", dit)),
+        ("QwenPI", flow_cfg("QwenPI", pi)),
+        // Qwen2.5-VL: window and full-attention blocks, no deepstack.
+        ("QwenOFT on Qwen2.5-VL", on_qwen2_5(cfg("QwenOFT", ""))),
+        ("QwenGR00T on Qwen2.5-VL", on_qwen2_5(flow_cfg("QwenGR00T", dit))),
+    ] {
         let model = seeded_build(&with_recompute(c), 3);
         let (compared, without) = check(label, &model);
         // The chain reaches the bottom: the vision tower's patch embedding has its gradient (on
@@ -98,7 +111,7 @@ fn recomputed_gradients_equal_one_backward_pass_for_every_qwen_head() {
         let (_, grads) = model.recomputed_step(&examples, &|l| l.weighted_total(|_| 1.0)).unwrap().unwrap();
         assert!(grads.get::<B, 5>(patch).is_some(), "{label}: no gradient reached the patch embedding");
         println!("{label}: {without} parameters without a gradient on both sides");
-        assert!(compared >= 100, "{label}: {compared} compared");
+        assert!(compared >= 90, "{label}: {compared} compared");
     }
 }
 

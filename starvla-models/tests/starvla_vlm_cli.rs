@@ -1,5 +1,6 @@
-//! The `starvla-vlm` binary on a fixture snapshot: `--json` ids agree with the library and
-//! `--dump-hidden` writes every hidden state plus the input ids.
+//! The `starvla-vlm` binary on the fixture snapshots of both Qwen-VL families: `--json` ids and
+//! greedy tokens agree with transformers' and `--dump-hidden` writes every hidden state plus the
+//! input ids.
 
 use std::path::Path;
 use std::process::Command;
@@ -8,14 +9,25 @@ use starvla_core::tensor_io::TensorSource;
 
 #[test]
 fn json_and_dump_hidden() {
-    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/qwen3_vl");
+    check("qwen3_vl");
+}
+
+#[test]
+fn json_and_dump_hidden_on_qwen2_5_vl() {
+    check("qwen2_5_vl");
+}
+
+/// Both fixture folders' second prompt is this one: the 128x128 image and the text below.
+fn check(family: &str) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures");
+    let fx = root.join(family);
     let tmp = tempfile::tempdir().unwrap();
     let dump = tmp.path().join("hidden.safetensors");
     let out = Command::new(env!("CARGO_BIN_EXE_starvla-vlm"))
         .arg("--model")
         .arg(fx.join("model_a"))
         .arg("--image")
-        .arg(fx.join("img_128x128.png"))
+        .arg(root.join("qwen3_vl/img_128x128.png"))
         .args(["--prompt", "Put the bowl on the plate.", "--max-new-tokens", "5", "--json"])
         .arg("--dump-hidden")
         .arg(&dump)

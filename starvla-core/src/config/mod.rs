@@ -47,6 +47,7 @@ pub const IGNORED_KEYS: &[(&str, &str)] = &[
     ("trainer.enable_mixed_precision_training", "read by nothing in StarVLA"),
     ("trainer.vla_data", "a typo in StarVLA launch scripts (trainer.vla_data.video_backend)"),
     ("datasets.vla_data.action_type", "read by nothing in StarVLA training"),
+    ("datasets.vla_data.CoT_answer", "read by none of the frameworks built here (StarVLA's grounding answers)"),
     ("datasets.vla_data.load_all_data_for_training", "read by nothing in StarVLA"),
     ("datasets.vla_data.sequential_step_sampling", "read by nothing in StarVLA"),
     ("datasets.vla_data.default_prompt", "read by nothing in StarVLA"),

@@ -1,4 +1,4 @@
-//! `starvla-vlm`: run a Qwen3-VL snapshot on images and a prompt.
+//! `starvla-vlm`: run a Qwen-VL snapshot (Qwen3-VL or Qwen2.5-VL) on images and a prompt.
 //!
 //! ```text
 //! starvla-vlm --model DIR --image A.png [--image B.png ...] --prompt TEXT
