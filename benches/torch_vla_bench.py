@@ -244,7 +244,29 @@ class FlowHead(nn.Module):
 
 # ---------------------------------------------------------------- the VLA
 
+# Qwen2_5_VLVisionConfig's fields (it is strict; our nested preset adds the shared structure's keys).
+QWEN2_5_VISION_KEYS = {"depth", "hidden_size", "hidden_act", "intermediate_size", "num_heads", "in_channels", "patch_size",
+                       "spatial_merge_size", "temporal_patch_size", "tokens_per_second", "window_size", "out_hidden_size",
+                       "fullatt_block_indexes", "initializer_range"}
+
+
+def qwen2_5_config(c):
+    from transformers import Qwen2_5_VLConfig
+    text = {k: v for k, v in c["text_config"].items() if k not in ("model_type", "dtype", "torch_dtype", "head_dim", "vision_token_id")}
+    rs = text.pop("rope_scaling", None) or text.pop("rope_parameters", {})
+    rs = dict(rs, rope_theta=text.pop("rope_theta", rs.get("rope_theta", 1000000.0)), rope_type="default")
+    text["rope_parameters"] = rs
+    vis = {k: v for k, v in c["vision_config"].items() if k in QWEN2_5_VISION_KEYS}
+    cfg = Qwen2_5_VLConfig(text_config=text, vision_config=vis, image_token_id=c["image_token_id"], video_token_id=c["video_token_id"],
+                           vision_start_token_id=c["vision_start_token_id"], vision_end_token_id=c["vision_end_token_id"],
+                           tie_word_embeddings=c.get("tie_word_embeddings", False))
+    cfg._attn_implementation = "sdpa"
+    return cfg
+
+
 def qwen_config(c):
+    if str(c.get("model_type", "")).startswith("qwen2_5_vl"):
+        return qwen2_5_config(c)
     from transformers import Qwen3VLConfig
     text, vis = dict(c["text_config"]), dict(c["vision_config"])
     for k in ["model_type", "dtype"]:
@@ -264,8 +286,11 @@ def qwen_config(c):
 class Vla(nn.Module):
     def __init__(self, qcfg, head):
         super().__init__()
-        from transformers import Qwen3VLForConditionalGeneration
-        self.qwen_vl_interface = Qwen3VLForConditionalGeneration(qcfg)
+        if qcfg.model_type == "qwen2_5_vl":
+            from transformers import Qwen2_5_VLForConditionalGeneration as Model
+        else:
+            from transformers import Qwen3VLForConditionalGeneration as Model
+        self.qwen_vl_interface = Model(qcfg)
         self.kind = head["type"]
         self.action_model = OFTHead(head["input_dim"], head["hidden_dim"], head["action_dim"], head["num_blocks"]) \
             if self.kind == "oft" else FlowHead(head)
@@ -487,6 +512,18 @@ def bench_vla(row, qc, args, sampler):
                 ts.append((time.perf_counter() - t) * 1e3)
             ts.sort()
             res[f"predict_ms_bs{b}"] = ts[len(ts) // 2]
+            if b == 1:
+                # The VLM's prefill alone (every layer's states for PI, as the head reads them).
+                ts = []
+                for i in range(args.infer_runs + 2):
+                    t = time.perf_counter()
+                    with torch.no_grad():
+                        vla.encode(x, vla.kind == "pi")
+                    sync(dev)
+                    if i >= 2:
+                        ts.append((time.perf_counter() - t) * 1e3)
+                ts.sort()
+                res["prefill_ms_bs1"] = ts[len(ts) // 2]
         except torch.OutOfMemoryError:
             res[f"predict_ms_bs{b}"] = None
     del vla

@@ -31,9 +31,9 @@ pub fn render(ours: &Path, torch: &Path) -> Result<String> {
     let _ = writeln!(s, "ours: {} ({}); torch: {} ({})", env(&ours)["gpu"], env(&ours)["backend"], env(&torch)["gpu"], env(&torch)["torch"]);
     let _ = writeln!(
         s,
-        "\n| framework | batch | ours samples/s | torch samples/s | ratio | ours peak MiB | torch peak MiB | ours predict ms (b1/b8) | torch predict ms (b1/b8) | ratio b1 |"
+        "\n| framework | batch | ours samples/s | torch samples/s | ratio | ours peak MiB | torch peak MiB | ours predict ms (b1/b8) | torch predict ms (b1/b8) | ratio b1 | prefill b1 ms ours/torch |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|");
     // Each attempt of ours: its plan row and, when it finished, its result row (a plan with no
     // result is a run that died, e.g. out of GPU memory: its log says why).
     let same = |a: &Value, b: &Value| a["framework"] == b["framework"] && a["variant"] == b["variant"];
@@ -68,7 +68,7 @@ pub fn render(ours: &Path, torch: &Path) -> Result<String> {
         let ratio = |a: Option<f64>, b: Option<f64>| a.zip(b).map(|(a, b)| a / b);
         let _ = writeln!(
             s,
-            "| {name} | {} | {} | {} | {} | {} | {} | {}/{} | {}/{} | {} |",
+            "| {name} | {} | {} | {} | {} | {} | {} | {}/{} | {}/{} | {} | {}/{} |",
             plan["batch"],
             cell(f(&o["samples_per_s"]), 2),
             cell(tv("samples_per_s"), 2),
@@ -80,6 +80,8 @@ pub fn render(ours: &Path, torch: &Path) -> Result<String> {
             cell(tv("predict_ms_bs1"), 1),
             cell(tv("predict_ms_bs8"), 1),
             cell(ratio(f(&o["predict_ms_bs1"]), tv("predict_ms_bs1")), 2),
+            cell(f(&o["prefill_ms_bs1"]), 1),
+            cell(tv("prefill_ms_bs1"), 1),
         );
         // Where a step's time went, when both sides measured it.
         let keys = ["forward_s_median", "forward_queued_s_median", "forward_backward_s_median", "optimizer_s_median", "grad_norm_s_median"];

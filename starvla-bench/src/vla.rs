@@ -172,6 +172,31 @@ pub fn prompt_batch<B: Backend>(model: &AnyFramework<B>, examples: &[Example]) -
     })
 }
 
+/// The median time of the backbone's pass over `examples` (`None` for QwenFast, whose backbone
+/// pass is its answer's prefill).
+fn prefill_ms<B: Backend>(model: &AnyFramework<B>, examples: &[Example], runs: usize, device: &B::Device) -> Result<Option<f64>> {
+    macro_rules! time {
+        ($v:expr) => {{
+            let mut ts = Vec::new();
+            for i in 0..runs + 2 {
+                let t = Instant::now();
+                let out = $v.encode(examples)?;
+                sync::<B>(device)?;
+                if i >= 2 {
+                    ts.push(t.elapsed().as_secs_f64() * 1e3);
+                }
+                drop(out);
+            }
+            Some(median(ts))
+        }};
+    }
+    Ok(match model {
+        AnyFramework::QwenOft(v) => time!(v),
+        AnyFramework::QwenGr00t(v) | AnyFramework::QwenPi(v) => time!(v),
+        _ => None,
+    })
+}
+
 /// The workload as the PyTorch reference reads it: token ids, masks, image grids, positions.
 fn workload_json(batch: &MultimodalBatch, named: &Value) -> Value {
     let (_, row, grids) = batch.pixel_values();
@@ -336,6 +361,12 @@ where
         let ms = median(ts);
         eprintln!("[{framework}] predict_action batch {b}: {ms:.1} ms median");
         infer.insert(format!("predict_ms_bs{b}"), json!(ms));
+    }
+    // The VLM's prefill alone at batch 1 (the backbone's pass with the head's prompt, every
+    // hidden state kept as the heads read them).
+    if let Some(ms) = prefill_ms(&valid, &workload::examples(1, args.views, args.side, state_dim, horizon, action_dim, 11)?, args.infer_runs, &inner_device)? {
+        eprintln!("[{framework}] backbone prefill batch 1: {ms:.1} ms median");
+        infer.insert("prefill_ms_bs1".into(), json!(ms));
     }
     let mut v = json!({
         "bench": "vla_train", "framework": framework, "variant": args.variant, "size": args.size.name(),

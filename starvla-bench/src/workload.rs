@@ -34,6 +34,8 @@ pub enum Size {
     B4,
     /// Qwen3-VL-2B.
     B2,
+    /// Qwen2.5-VL-3B (StarVLA's Qwen2.5-VL backbone: its OXE and MetaWorld runs).
+    Qwen25B3,
     /// The tiny random test model (CPU, CI).
     Tiny,
 }
@@ -44,7 +46,8 @@ impl Size {
             "4b" | "4B" => Ok(Self::B4),
             "2b" | "2B" => Ok(Self::B2),
             "tiny" => Ok(Self::Tiny),
-            other => Err(Error::config("command line", "--size", format!("`{other}`: expected 4b, 2b or tiny"))),
+            "2.5-3b" | "qwen2.5-3b" => Ok(Self::Qwen25B3),
+            other => Err(Error::config("command line", "--size", format!("`{other}`: expected 4b, 2b, 2.5-3b or tiny"))),
         }
     }
 
@@ -52,6 +55,7 @@ impl Size {
         match self {
             Self::B4 => "Qwen3-VL-4B",
             Self::B2 => "Qwen3-VL-2B",
+            Self::Qwen25B3 => "Qwen2.5-VL-3B",
             Self::Tiny => "tiny",
         }
     }
@@ -60,6 +64,16 @@ impl Size {
     pub fn config_json(self) -> Value {
         let mut c: Value = match self {
             Self::Tiny => serde_json::from_str(TINY_CONFIG).expect("fixture config"),
+            Self::Qwen25B3 => {
+                // The released hub file in the nested layout (text_config, vision_config) that the
+                // GEMM table and the PyTorch reference read; it loads the same.
+                let hub = serde_json::from_str(starvla_models::qwen2_5_vl::config::QWEN2_5_VL_3B_CONFIG).expect("3B preset");
+                let mut c = starvla_models::qwen2_5_vl::config::normalize(hub, "Qwen2.5-VL-3B").expect("3B preset normalises");
+                let t = &mut c["text_config"];
+                let hd = t["hidden_size"].as_u64().unwrap_or(0) / t["num_attention_heads"].as_u64().unwrap_or(1);
+                t["head_dim"] = json!(hd);
+                c
+            }
             _ => serde_json::from_str(starvla_models::qwen3_vl::config::QWEN3_VL_4B_CONFIG).expect("4B preset"),
         };
         if self == Self::B2 {
@@ -81,8 +95,18 @@ impl Size {
 /// 256x256 (64 visual tokens) as StarVLA's processor makes it.
 fn processor_config(size: Size) -> String {
     let mut p: Value = serde_json::from_str(PROCESSOR).expect("fixture processor");
-    if size != Size::Tiny {
-        p["image_processor"]["size"] = json!({"shortest_edge": 65536, "longest_edge": 16777216});
+    match size {
+        Size::Tiny => {}
+        // Qwen2.5-VL's released processor: a 224x224 view stays 224x224 (16x16 patches of 14,
+        // 64 visual tokens).
+        Size::Qwen25B3 => {
+            let ip = &mut p["image_processor"];
+            ip["patch_size"] = json!(14);
+            ip["image_mean"] = json!([0.48145466, 0.4578275, 0.40821073]);
+            ip["image_std"] = json!([0.26862954, 0.26130258, 0.27577711]);
+            ip["size"] = json!({"shortest_edge": 3136, "longest_edge": 12845056});
+        }
+        _ => p["image_processor"]["size"] = json!({"shortest_edge": 65536, "longest_edge": 16777216}),
     }
     serde_json::to_string_pretty(&p).expect("json")
 }
@@ -220,7 +244,7 @@ mod tests {
     /// gives `<|image_pad|>` the id their config names, in a prompt too.
     #[test]
     fn snapshot_tokenizers_match_their_configs() {
-        for size in [Size::B4, Size::B2, Size::Tiny] {
+        for size in [Size::B4, Size::B2, Size::Qwen25B3, Size::Tiny] {
             let snap = Snapshot::new(size).unwrap();
             let tok = QwenTokenizer::from_dir(&snap.path).unwrap();
             let config = starvla_models::qwen3_vl::config::Qwen3VlConfig::from_dir(&snap.path).unwrap();
@@ -232,5 +256,21 @@ mod tests {
                 assert_eq!(config.image_token_id, 151_655);
             }
         }
+    }
+
+    /// The Qwen2.5-VL-3B snapshot is that family, with its processor: a 224x224 view gives 16x16
+    /// patches of 14 (64 visual tokens).
+    #[test]
+    fn qwen2_5_vl_snapshot_is_that_family() {
+        use starvla_models::qwen3_vl::config::{Family, Qwen3VlConfig};
+        use starvla_models::qwen3_vl::processor::{ImageProcessor, ImageProcessorConfig};
+        let snap = Snapshot::new(Size::Qwen25B3).unwrap();
+        let config = Qwen3VlConfig::from_dir(&snap.path).unwrap();
+        assert_eq!(config.family, Family::Qwen2_5Vl);
+        assert_eq!((config.text_config.hidden_size, config.text_config.head_dim()), (2048, 128));
+        let p = ImageProcessor::new(ImageProcessorConfig::from_dir_for(&snap.path, config.family).unwrap());
+        let img = RgbImage::new(224, 224, vec![7; 224 * 224 * 3]).unwrap();
+        let out = p.process_all(&[&img]).unwrap();
+        assert_eq!(out[0].grid_thw, [1, 16, 16]);
     }
 }

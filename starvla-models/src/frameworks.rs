@@ -40,11 +40,17 @@ impl<B: Backend, V: Backbone<B> + Module<B> + ModuleDisplay, H: ActionHead<B> + 
         self.devices().into_iter().next().unwrap_or_default()
     }
 
-    fn run(&self, examples: &[Example], training: bool) -> Result<(starvla_core::BackboneOutput<B>, ActionBatch<B>)> {
+    /// The backbone's pass over raw examples with the head's prompt additions: what `forward`
+    /// and `predict_action` start with (the VLM's prefill).
+    pub fn encode(&self, examples: &[Example]) -> Result<starvla_core::BackboneOutput<B>> {
         validate_batch(examples)?;
         let prompt_suffixes = examples.iter().map(|ex| self.action_model.prompt_suffix(ex)).collect::<Result<Vec<_>>>()?;
         let request = BackboneRequest { examples, prompt_suffixes, named_tokens: self.action_model.named_tokens() };
-        let out = self.qwen_vl_interface.encode(&request)?;
+        self.qwen_vl_interface.encode(&request)
+    }
+
+    fn run(&self, examples: &[Example], training: bool) -> Result<(starvla_core::BackboneOutput<B>, ActionBatch<B>)> {
+        let out = self.encode(examples)?;
         let batch = ActionBatch::from_examples(examples, self.action_horizon, self.action_dim, self.state_dim, training, &self.device())?;
         Ok((out, batch))
     }

@@ -365,7 +365,7 @@ impl<B: Backend> Qwen3Vl<B> {
         let tokenizer = QwenTokenizer::from_dir(dir)?;
         tokenizer.check_vision_ids(&config, dir)?;
         Ok(Self {
-            processor: ImageProcessor::new(ImageProcessorConfig::from_dir(dir)?),
+            processor: ImageProcessor::new(ImageProcessorConfig::from_dir_for(dir, config.family)?),
             tokenizer,
             chat_template: chat::ChatTemplate::from_dir(dir)?,
             config,

@@ -14,6 +14,8 @@ use serde_json::Value;
 use starvla_core::resize::{Filter, resize};
 use starvla_core::{Error, Result, RgbImage};
 
+use super::config::Family;
+
 /// Image-processor settings (`preprocessor_config.json` or `processor_config.json`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImageProcessorConfig {
@@ -46,9 +48,33 @@ impl Default for ImageProcessorConfig {
 }
 
 impl ImageProcessorConfig {
+    /// The released settings of a family's processor (Qwen2.5-VL: patch 14, CLIP's mean and
+    /// std, 56x56 to 3584x3584 pixels).
+    // CLIP's mean and std as transformers writes them (`OPENAI_CLIP_MEAN`/`STD`), rounded to f32
+    // as its processor rounds them.
+    #[allow(clippy::excessive_precision)]
+    pub fn for_family(family: Family) -> Self {
+        match family {
+            Family::Qwen3Vl => Self::default(),
+            Family::Qwen2_5Vl => Self {
+                patch_size: 14,
+                min_pixels: 3136,
+                max_pixels: 12845056,
+                image_mean: [0.48145466, 0.4578275, 0.40821073],
+                image_std: [0.26862954, 0.26130258, 0.27577711],
+                ..Self::default()
+            },
+        }
+    }
+
     /// From the JSON object of an image processor (keys absent keep Qwen3-VL's defaults).
     pub fn from_json(v: &Value, origin: &str) -> Result<Self> {
-        let mut c = Self::default();
+        Self::from_json_over(Self::default(), v, origin)
+    }
+
+    /// From the JSON object of an image processor, keys absent keeping `base`'s values.
+    pub fn from_json_over(base: Self, v: &Value, origin: &str) -> Result<Self> {
+        let mut c = base;
         let bad = |key: &str| Error::config(origin, key, "has the wrong type");
         let uint = |key: &str, v: &Value| v.as_u64().map(|x| x as usize).ok_or_else(|| bad(key));
         if let Some(x) = v.get("patch_size") {
@@ -97,6 +123,11 @@ impl ImageProcessorConfig {
     /// From a snapshot: `preprocessor_config.json` (transformers 4.x) or the `image_processor`
     /// entry of `processor_config.json` (5.x); Qwen3-VL's defaults when neither exists.
     pub fn from_dir(dir: &Path) -> Result<Self> {
+        Self::from_dir_for(dir, Family::Qwen3Vl)
+    }
+
+    /// [`Self::from_dir`] with `family`'s released settings for what the snapshot leaves out.
+    pub fn from_dir_for(dir: &Path, family: Family) -> Result<Self> {
         let read = |name: &str| -> Result<Option<(Value, String)>> {
             let p = dir.join(name);
             if !p.exists() {
@@ -106,14 +137,15 @@ impl ImageProcessorConfig {
             let v = serde_json::from_str(&text).map_err(|e| Error::Parse { file: p.display().to_string(), message: e.to_string() })?;
             Ok(Some((v, p.display().to_string())))
         };
+        let base = Self::for_family(family);
         if let Some((v, origin)) = read("preprocessor_config.json")? {
-            return Self::from_json(&v, &origin);
+            return Self::from_json_over(base, &v, &origin);
         }
         if let Some((v, origin)) = read("processor_config.json")? {
             let ip = v.get("image_processor").unwrap_or(&v);
-            return Self::from_json(ip, &origin);
+            return Self::from_json_over(base, ip, &origin);
         }
-        Ok(Self::default())
+        Ok(base)
     }
 
     /// `patch_size * merge_size`.

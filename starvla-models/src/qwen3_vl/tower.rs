@@ -10,8 +10,9 @@ use super::config::{Family, Qwen3VlConfig};
 use super::vision::{VisionModel, VisionModelConfig, VisionOutput, patch_lengths};
 use crate::qwen2_5_vl::vision::{Qwen2_5VisionModel, Qwen2_5VisionModelConfig, WindowedInputs};
 
-/// HF's `model.visual` of either family.
+/// HF's `model.visual` of either family (one per model, so the variants' sizes do not matter).
 #[derive(Module, Debug)]
+#[allow(clippy::large_enum_variant)]
 pub enum VisionTower<B: Backend> {
     /// `Qwen3VLVisionModel`: LayerNorm blocks over whole images, learned positions, deepstack.
     Qwen3(VisionModel<B>),
