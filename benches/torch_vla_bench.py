@@ -396,8 +396,9 @@ def phases(vla, opt, inp, runs, dev):
         loss.backward()
         sync(dev)
         t = time.perf_counter()
-        # What clip_grad_norm_ computes before it scales (foreach norms, one stacked norm).
-        torch.linalg.vector_norm(torch.stack(torch._foreach_norm([p.grad for p in trained])))
+        # What clip_grad_norm_ computes before it scales (foreach norms, one stacked norm, over the
+        # parameters that have a gradient: a head may leave some unused).
+        torch.linalg.vector_norm(torch.stack(torch._foreach_norm([p.grad for p in trained if p.grad is not None])))
         sync(dev)
         t_opt = time.perf_counter()
         torch.nn.utils.clip_grad_norm_(trained, 1.0)
