@@ -6,6 +6,7 @@
 mod fast_tokenizer;
 mod flow_head_parity;
 mod flow_head_sizes;
+mod param_paths;
 mod qwen2_5_vl_parity;
 mod qwen3_vl_parity;
 mod qwen_frameworks;
