@@ -154,47 +154,33 @@ fn count_params<B: Backend, M: Module<B>>(m: &M) -> usize {
 /// positions of the head's named tokens (what the PyTorch reference is fed). `None` for
 /// QwenFast, whose answer tokens follow the prompt.
 pub fn prompt_batch<B: Backend>(model: &AnyFramework<B>, examples: &[Example]) -> Result<Option<(MultimodalBatch, Value)>> {
-    macro_rules! from_vla {
-        ($v:expr) => {{
-            let suffixes = examples.iter().map(|e| $v.action_model.prompt_suffix(e)).collect::<Result<Vec<_>>>()?;
-            let request = BackboneRequest { examples, prompt_suffixes: suffixes, named_tokens: $v.action_model.named_tokens() };
-            let bb = &$v.qwen_vl_interface;
-            let batch = bb.prepare_rendered(&bb.user_turns(&request)?)?;
-            let named = named_positions(&bb.tokenizer, &batch, &request.named_tokens)?;
-            Some((batch, json!(named)))
-        }};
-    }
-    Ok(match model {
-        AnyFramework::QwenOft(v) => from_vla!(v),
-        AnyFramework::QwenGr00t(v) => from_vla!(v),
-        AnyFramework::QwenPi(v) => from_vla!(v),
-        _ => None,
-    })
+    let Some(bb) = model.qwen_vl_interface.qwen().filter(|_| model.action_model.fast().is_none()) else {
+        return Ok(None);
+    };
+    let suffixes = examples.iter().map(|e| model.action_model.prompt_suffix(e)).collect::<Result<Vec<_>>>()?;
+    let request = BackboneRequest { examples, prompt_suffixes: suffixes, named_tokens: model.action_model.named_tokens() };
+    let batch = bb.prepare_rendered(&bb.user_turns(&request)?)?;
+    let named = named_positions(&bb.tokenizer, &batch, &request.named_tokens)?;
+    Ok(Some((batch, json!(named))))
 }
 
 /// The median time of the backbone's pass over `examples` (`None` for QwenFast, whose backbone
 /// pass is its answer's prefill).
 fn prefill_ms<B: Backend>(model: &AnyFramework<B>, examples: &[Example], runs: usize, device: &B::Device) -> Result<Option<f64>> {
-    macro_rules! time {
-        ($v:expr) => {{
-            let mut ts = Vec::new();
-            for i in 0..runs + 2 {
-                let t = Instant::now();
-                let out = $v.encode(examples)?;
-                sync::<B>(device)?;
-                if i >= 2 {
-                    ts.push(t.elapsed().as_secs_f64() * 1e3);
-                }
-                drop(out);
-            }
-            Some(median(ts))
-        }};
+    if model.qwen_vl_interface.qwen().is_none() || model.action_model.fast().is_some() {
+        return Ok(None);
     }
-    Ok(match model {
-        AnyFramework::QwenOft(v) => time!(v),
-        AnyFramework::QwenGr00t(v) | AnyFramework::QwenPi(v) => time!(v),
-        _ => None,
-    })
+    let mut ts = Vec::new();
+    for i in 0..runs + 2 {
+        let t = Instant::now();
+        let out = model.encode(examples)?;
+        sync::<B>(device)?;
+        if i >= 2 {
+            ts.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        drop(out);
+    }
+    Ok(Some(median(ts)))
 }
 
 /// The workload as the PyTorch reference reads it: token ids, masks, image grids, positions.
@@ -254,12 +240,7 @@ where
     let model = model.fit_to_data(&examples, scratch.path())?;
     let prompt = prompt_batch(&model, &examples)?;
     let seq_len = prompt.as_ref().map(|(b, _)| b.seq_len());
-    let (hidden, layers) = match &model {
-        AnyFramework::QwenOft(v) => (v.qwen_vl_interface.model.hidden_size(), v.qwen_vl_interface.model.num_layers()),
-        AnyFramework::QwenGr00t(v) | AnyFramework::QwenPi(v) => (v.qwen_vl_interface.model.hidden_size(), v.qwen_vl_interface.model.num_layers()),
-        AnyFramework::QwenFast(f) => (f.qwen_vl_interface.model.hidden_size(), f.qwen_vl_interface.model.num_layers()),
-        _ => (0, 0),
-    };
+    let (hidden, layers) = (starvla_core::Backbone::hidden_size(&model.qwen_vl_interface), starvla_core::Backbone::num_layers(&model.qwen_vl_interface));
     let groups = ParamGroups::with_lora::<AB, _>(&model, &cfg.trainer, cfg.lora.as_ref())?;
     let (trainable, frozen) = (groups.trainable(), groups.frozen_count);
     let mut model = groups.stop_frozen_gradients::<AB, _>(model);
@@ -342,7 +323,7 @@ where
     let inner_device = device.clone();
     let mut infer = serde_json::Map::new();
     // A FAST answer from random weights is no action chunk (decoding it is an error, by design).
-    let infer_batches: &[usize] = if framework == "QwenFast" { &[] } else { &args.infer_batches };
+    let infer_batches: &[usize] = if valid.action_model.fast().is_some() { &[] } else { &args.infer_batches };
     for &b in infer_batches {
         let ex = workload::examples(b, args.views, args.side, state_dim, horizon, action_dim, 11)?;
         let mut ts = Vec::new();

@@ -84,4 +84,21 @@ pub trait Backbone<B: Backend> {
     fn lm_loss(&self, _conversations: &[crate::conversation::Conversation]) -> Result<Tensor<B, 1>> {
         Err(Error::Unsupported("this backbone has no language-model head: VLM co-training (datasets.vlm_data) needs a Qwen-VL backbone".into()))
     }
+
+    /// A token-emitting head's training loss: the causal-LM cross-entropy of `answers[i]` (text,
+    /// e.g. FAST's action tokens and the end of the turn) after example `i`'s prompt, with labels
+    /// on the answers only.
+    fn answer_loss(&self, _request: &BackboneRequest<'_>, _answers: &[String]) -> Result<Tensor<B, 1>> {
+        Err(Error::Unsupported("this backbone has no language-model head: token-emitting heads (FAST) need a Qwen-VL backbone".into()))
+    }
+
+    /// A token-emitting head's inference: per example, the greedy answer ids after its prompt,
+    /// each step restricted to `allowed(example, emitted so far)`, at most `max_new_tokens`,
+    /// stopping at `end` (included).
+    fn generate_answers(&self, _request: &BackboneRequest<'_>, _max_new_tokens: usize, _end: u32, _allowed: AllowedTokens<'_>) -> Result<Vec<Vec<u32>>> {
+        Err(Error::Unsupported("this backbone has no language-model head: token-emitting heads (FAST) need a Qwen-VL backbone".into()))
+    }
 }
+
+/// Which token ids may come next: `(example, ids emitted so far) -> allowed ids`.
+pub type AllowedTokens<'a> = &'a dyn Fn(usize, &[u32]) -> Result<Vec<u32>>;

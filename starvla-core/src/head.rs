@@ -3,7 +3,7 @@
 
 use burn::tensor::{Tensor, TensorData, backend::Backend};
 
-use crate::backbone::BackboneOutput;
+use crate::backbone::{Backbone, BackboneOutput};
 use crate::error::{Error, Result};
 use crate::example::Example;
 use crate::framework::Losses;
@@ -102,6 +102,18 @@ pub trait ActionHead<B: Backend> {
 
     /// Normalised actions `[B, T, D]` for a batch.
     fn sample(&self, backbone: &BackboneOutput<B>, batch: &ActionBatch<B>) -> Result<Tensor<B, 3>>;
+
+    /// A head that answers in the backbone's own tokens (FAST) trains through the backbone's
+    /// language model instead of reading its states: `Some` replaces `encode` + [`Self::loss`].
+    fn token_loss(&self, _backbone: &dyn Backbone<B>, _examples: &[Example]) -> Option<Result<Losses<B>>> {
+        None
+    }
+
+    /// Inference of a token-answering head: `Some` replaces `encode` + [`Self::sample`]; the
+    /// chunk is made on `device`.
+    fn token_sample(&self, _backbone: &dyn Backbone<B>, _examples: &[Example], _device: &B::Device) -> Option<Result<Tensor<B, 3>>> {
+        None
+    }
 }
 
 /// Mean of `|pred - target|` (or squared) over real dimensions only: the masked losses every

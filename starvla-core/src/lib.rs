@@ -44,7 +44,7 @@ pub mod rng;
 pub mod statistics;
 pub mod tensor_io;
 
-pub use backbone::{Backbone, BackboneOutput, BackboneRequest};
+pub use backbone::{AllowedTokens, Backbone, BackboneOutput, BackboneRequest};
 pub use conversation::Conversation;
 pub use error::{Error, Result};
 pub use example::{Example, Matrix, RgbImage};

@@ -1,6 +1,7 @@
-//! Frameworks: a backbone and an action head composed behind the one I/O contract, chosen by
-//! `framework.name` through [`registry`]. A new composition is one builder function and one
-//! registry line.
+//! Frameworks: a backbone and an action head composed behind the one I/O contract. One generic
+//! [`Vla`] composes them; [`AnyFramework`] is it over [`AnyBackbone`] and [`AnyHead`], and
+//! `framework.name` picks a (backbone, head) pair in one table, [`FRAMEWORKS`]. A new backbone or
+//! head is its module, one enum variant and a line in the table.
 
 use std::marker::PhantomData;
 
@@ -8,7 +9,7 @@ use burn::module::Module;
 use burn::module::ModuleDisplay;
 use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::tensor::backend::AutodiffBackend;
-use burn::tensor::{Device, Tensor, backend::Backend};
+use burn::tensor::{Tensor, backend::Backend};
 use starvla_core::config::TrainConfig;
 use starvla_core::example::validate_batch;
 use starvla_core::head::ActionBatch;
@@ -16,11 +17,13 @@ use starvla_core::recompute::{GradientSink, Objective, RecomputedTraining};
 use starvla_core::registry::Registry;
 use starvla_core::{ActionHead, Backbone, BackboneRequest, Example, Framework, Losses, Result};
 
-use crate::heads::fast::{FastTokenizer, QwenFast};
+pub use crate::backbones::{AnyBackbone, BackboneKind};
+use crate::heads::fast::{FastHead, FastTokenizer, action_token_names};
 use crate::heads::flow::RtcOptions;
-use crate::heads::{FlowMatchingHead, OftHead, OftHeadConfig, PiVariant, gr00t_head_config, pi_head_config};
+use crate::heads::{AnyHead, FlowMatchingHead, OftHeadConfig, PiVariant, gr00t_head_config, pi_head_config};
+use crate::qwen3_vl::chat::IM_END;
 use crate::qwen3_vl::{Precision, QwenBackbone};
-use crate::vit::{VitBackbone, VitBackboneConfig};
+use crate::vit::VitBackboneConfig;
 
 /// A backbone (`qwen_vl_interface`, StarVLA's attribute name, so its `learning_rate` and
 /// `freeze_modules` paths apply unchanged) plus an action head (`action_model`).
@@ -70,11 +73,18 @@ impl<B: Backend, V: Backbone<B> + Module<B> + ModuleDisplay, H: ActionHead<B> + 
     }
 
     fn forward(&self, examples: &[Example]) -> Result<Losses<B>> {
+        // A token-answering head (FAST) trains through the backbone's language model.
+        if let Some(losses) = self.action_model.token_loss(&self.qwen_vl_interface, examples) {
+            return losses;
+        }
         let (out, batch) = self.run(examples, true)?;
         self.action_model.loss(&out, &batch)
     }
 
     fn predict_action(&self, examples: &[Example]) -> Result<Tensor<B, 3>> {
+        if let Some(actions) = self.action_model.token_sample(&self.qwen_vl_interface, examples, &self.device()) {
+            return actions;
+        }
         let (out, batch) = self.run(examples, false)?;
         self.action_model.sample(&out, &batch)
     }
@@ -87,157 +97,61 @@ impl<B: Backend, V: Backbone<B> + Module<B> + ModuleDisplay, H: ActionHead<B> + 
     }
 }
 
-impl<AB: AutodiffBackend, H: ActionHead<AB> + Module<AB> + ModuleDisplay> Vla<AB, QwenBackbone<AB>, H> {
-    /// [`Framework::forward`] and the backward pass of `objective`, the backbone's activations
-    /// recomputed layer by layer (`framework.qwenvl.enable_gradient_checkpointing`).
-    fn recomputed_loss(&self, examples: &[Example], objective: Objective<'_, AB>, sink: GradientSink<'_, AB>) -> Result<Losses<AB>> {
-        validate_batch(examples)?;
-        let prompt_suffixes = examples.iter().map(|ex| self.action_model.prompt_suffix(ex)).collect::<Result<Vec<_>>>()?;
-        let request = BackboneRequest { examples, prompt_suffixes, named_tokens: self.action_model.named_tokens() };
-        let batch = ActionBatch::from_examples(examples, self.action_horizon, self.action_dim, self.state_dim, true, &self.device())?;
-        self.qwen_vl_interface.train_recomputed(
-            &request,
-            |out| {
-                let losses = self.action_model.loss(out, &batch)?;
-                let total = objective(&losses)?;
-                Ok((losses, total))
-            },
-            sink,
-        )
-    }
-}
-
 /// Every composition, as one module type the trainer and the server can hold.
-#[derive(Module, Debug)]
-pub enum AnyFramework<B: Backend> {
-    /// `VitOFT`: the small ViT backbone with the OFT head (OpenVLA-OFT, Kim et al. 2025: parallel
-    /// decoding of the chunk from placeholder tokens, L1 regression); the same head code as
-    /// `QwenOFT`, proving it runs on any backbone.
-    VitOft(Vla<B, VitBackbone<B>, OftHead<B>>),
-    /// `QwenOFT`: Qwen3-VL with the OFT head (OpenVLA-OFT, Kim et al. 2025): the prompt ends in
-    /// `T` copies of StarVLA's placeholder "🔍"; the last layer's hidden states there go through
-    /// the per-token MLPResNet to the `T` actions, trained with L1. With
-    /// `datasets.vla_data.include_state` the state is written into the prompt as 256-bin text
-    /// (pi0.5 style, [`crate::heads::oft::state_text`]). The same head code as `VitOFT`.
-    QwenOft(Vla<B, QwenBackbone<B>, OftHead<B>>),
-    /// `QwenFast`: Qwen3-VL answering with FAST action tokens (Pertsch et al. 2025, pi0-FAST);
-    /// see [`crate::heads::fast::qwen_fast`].
-    QwenFast(QwenFast<B>),
-    /// `VitGR00T`: the small ViT backbone with the GR00T flow-matching DiT head (NVIDIA GR00T N1 /
-    /// N1.5, 2025: a DiT action expert denoising the chunk by flow matching while cross-attending
-    /// the backbone's last layer); the same head code as `QwenGR00T`.
-    VitGr00t(Vla<B, VitBackbone<B>, FlowMatchingHead<B>>),
-    /// `VitPI` (alias `VitFM`) and `VitPI_v3`: the small ViT backbone with StarVLA's layer-wise
-    /// cross-DiT flow-matching head (pi0-style flow matching, Black et al. 2024: DiT block `i`
-    /// attends backbone layer `i`); the same head code as `QwenPI`.
-    VitPi(Vla<B, VitBackbone<B>, FlowMatchingHead<B>>),
-    /// `QwenGR00T`: Qwen3-VL with the GR00T flow-matching DiT head (GR00T N1.5's dual system:
-    /// the VLM is System 2, the DiT action expert System 1 cross-attending its last layer). Tokens
-    /// `[state? | 32 future tokens | T action tokens]`, Beta(1.5, 1) flow times, Euler inference
-    /// (NVIDIA, "GR00T N1: An Open Foundation Model for Generalist Humanoid Robots", 2025).
-    QwenGr00t(Vla<B, QwenBackbone<B>, FlowMatchingHead<B>>),
-    /// `QwenPI` (alias `QwenFM`) and `QwenPI_v3`: Qwen3-VL with StarVLA's layer-wise cross-DiT
-    /// (pi0-style flow matching, Black et al. 2024, "pi0: A Vision-Language-Action Flow Model
-    /// for General Robot Control"; DiT block `i` attends LLM layer `i`, width = the LLM's). The v3
-    /// variant adds per-layer LayerNorm+Linear projectors and all-cross attention. Real-time
-    /// chunking (Black et al. 2025) is an inference option.
-    QwenPi(Vla<B, QwenBackbone<B>, FlowMatchingHead<B>>),
-}
+pub type AnyFramework<B> = Vla<B, AnyBackbone<B>, AnyHead<B>>;
 
-macro_rules! delegate {
-    ($self:ident, $f:ident => $body:expr) => {
-        match $self {
-            AnyFramework::VitOft($f) => $body,
-            AnyFramework::QwenOft($f) => $body,
-            AnyFramework::QwenFast($f) => $body,
-            AnyFramework::VitGr00t($f) => $body,
-            AnyFramework::VitPi($f) => $body,
-            AnyFramework::QwenGr00t($f) => $body,
-            AnyFramework::QwenPi($f) => $body,
-        }
-    };
-}
-
-impl<B: Backend> Framework<B> for AnyFramework<B> {
-    fn name(&self) -> &str {
-        delegate!(self, f => f.name())
-    }
-    fn action_horizon(&self) -> usize {
-        delegate!(self, f => f.action_horizon())
-    }
-    fn action_dim(&self) -> usize {
-        delegate!(self, f => f.action_dim())
-    }
-    fn forward(&self, examples: &[Example]) -> Result<Losses<B>> {
-        delegate!(self, f => f.forward(examples))
-    }
-    fn predict_action(&self, examples: &[Example]) -> Result<Tensor<B, 3>> {
-        delegate!(self, f => f.predict_action(examples))
-    }
-    fn vlm_loss(&self, conversations: &[starvla_core::Conversation]) -> Result<Tensor<B, 1>> {
-        delegate!(self, f => f.vlm_loss(conversations))
-    }
-}
-
-/// Which backbone a framework is built on.
+/// Which head a framework puts on its backbone.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum BackboneKind {
-    /// Qwen3-VL: any number of images per example, placed in the prompt.
-    Qwen3Vl,
-    /// The small ViT: a fixed number of camera views (`framework.vit.num_cameras`).
-    Vit,
+pub enum HeadKind {
+    /// OpenVLA-OFT (Kim et al. 2025): the prompt ends in `T` placeholders whose last-layer states
+    /// go through a per-token MLPResNet to the `T` actions, trained with L1.
+    Oft,
+    /// GR00T N1.5's flow-matching DiT (NVIDIA 2025), cross-attending the backbone's last layer;
+    /// Beta(1.5, 1) flow times, Euler inference.
+    Gr00t,
+    /// StarVLA's layer-wise cross-DiT (pi0-style flow matching, Black et al. 2024: DiT block `i`
+    /// attends backbone layer `i`); `V3` adds per-layer projectors and all-cross attention.
+    Pi(PiVariant),
+    /// FAST action tokens (Pertsch et al. 2025) answered by the backbone's language model.
+    Fast,
 }
 
-impl<B: Backend> AnyFramework<B> {
-    /// The backbone this framework is built on (from its variant, not its name).
-    pub fn backbone_kind(&self) -> BackboneKind {
-        match self {
-            AnyFramework::VitOft(_) | AnyFramework::VitGr00t(_) | AnyFramework::VitPi(_) => BackboneKind::Vit,
-            AnyFramework::QwenOft(_) | AnyFramework::QwenFast(_) | AnyFramework::QwenGr00t(_) | AnyFramework::QwenPi(_) => BackboneKind::Qwen3Vl,
-        }
-    }
+/// A framework: its backbone and head.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Composition {
+    pub backbone: BackboneKind,
+    pub head: HeadKind,
 }
 
-/// The Qwen frameworks with an action head recompute their backbone's activations when
-/// `framework.qwenvl.enable_gradient_checkpointing` is on; the others (and QwenFast, whose loss
-/// is the language model's) train through one backward pass.
-impl<AB: AutodiffBackend> RecomputedTraining<AB> for AnyFramework<AB> {
-    fn recomputed_step(&self, examples: &[Example], objective: Objective<'_, AB>) -> Option<Result<(Losses<AB>, GradientsParams)>> {
-        let mut acc = GradientsAccumulator::<Self>::new();
-        let mut sink = |grads: AB::Gradients| acc.accumulate::<AB>(self, GradientsParams::from_grads(grads, self));
-        let losses = match self {
-            AnyFramework::QwenOft(f) if f.qwen_vl_interface.gradient_checkpointing => f.recomputed_loss(examples, objective, &mut sink),
-            AnyFramework::QwenGr00t(f) | AnyFramework::QwenPi(f) if f.qwen_vl_interface.gradient_checkpointing => {
-                f.recomputed_loss(examples, objective, &mut sink)
-            }
-            _ => return None,
-        };
-        Some(losses.map(|l| (l, acc.grads())))
-    }
-}
+/// Every framework built here by StarVLA's `framework.name`: the one table of compositions.
+pub const FRAMEWORKS: &[(&str, BackboneKind, HeadKind)] = &[
+    ("VitOFT", BackboneKind::Vit, HeadKind::Oft),
+    ("VitGR00T", BackboneKind::Vit, HeadKind::Gr00t),
+    ("VitPI", BackboneKind::Vit, HeadKind::Pi(PiVariant::Layerwise)),
+    ("VitPI_v3", BackboneKind::Vit, HeadKind::Pi(PiVariant::V3)),
+    ("QwenOFT", BackboneKind::QwenVl, HeadKind::Oft),
+    ("QwenGR00T", BackboneKind::QwenVl, HeadKind::Gr00t),
+    ("QwenPI", BackboneKind::QwenVl, HeadKind::Pi(PiVariant::Layerwise)),
+    ("QwenPI_v3", BackboneKind::QwenVl, HeadKind::Pi(PiVariant::V3)),
+    ("QwenFast", BackboneKind::QwenVl, HeadKind::Fast),
+];
 
-/// Builds a framework from the config on a device.
-pub type Builder<B> = fn(&TrainConfig, &Device<B>) -> Result<AnyFramework<B>>;
+/// StarVLA's other names for the frameworks above.
+pub const ALIASES: &[(&str, &str)] = &[("VitFM", "VitPI"), ("QwenFM", "QwenPI")];
 
-/// The registry of frameworks by `framework.name`.
-pub fn registry<B: Backend>() -> Registry<Builder<B>> {
-    Registry::new("framework")
-        .register("VitOFT", build_vit_oft::<B> as Builder<B>)
-        .register("QwenOFT", build_qwen_oft::<B> as Builder<B>)
-        .register("QwenFast", build_qwen_fast::<B> as Builder<B>)
-        .register("VitGR00T", build_vit_gr00t::<B> as Builder<B>)
-        .register("VitPI", build_vit_pi::<B> as Builder<B>)
-        .register("VitPI_v3", build_vit_pi_v3::<B> as Builder<B>)
-        .alias("VitFM", "VitPI")
-        .register("QwenGR00T", build_qwen_gr00t::<B> as Builder<B>)
-        .register("QwenPI", build_qwen_pi::<B> as Builder<B>)
-        .register("QwenPI_v3", build_qwen_pi_v3::<B> as Builder<B>)
-        .alias("QwenFM", "QwenPI")
+/// The registry of frameworks by `framework.name` (from [`FRAMEWORKS`] and [`ALIASES`]).
+pub fn registry() -> Registry<Composition> {
+    let r = FRAMEWORKS.iter().fold(Registry::new("framework"), |r, &(name, backbone, head)| r.register(name, Composition { backbone, head }));
+    ALIASES.iter().fold(r, |r, &(alias, target)| r.alias(alias, target))
 }
 
 /// Builds the framework `cfg.framework.name` names.
 pub fn build<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
-    (registry::<B>().get(&cfg.framework.name)?)(cfg, device)
+    let registry = registry();
+    let composition = *registry.get(&cfg.framework.name)?;
+    // The table's name, not the alias the config used (StarVLA reports QwenFM as QwenPI too).
+    let name = FRAMEWORKS.iter().find(|(_, b, h)| Composition { backbone: *b, head: *h } == composition).map_or(cfg.framework.name.as_str(), |(n, _, _)| n);
+    compose(cfg, device, composition, name)
 }
 
 /// The ViT backbone's config from `framework.vit` (presets for absent fields).
@@ -262,32 +176,90 @@ fn oft_state_as_text(cfg: &TrainConfig) -> bool {
     cfg.datasets.vla_data.as_ref().is_some_and(|v| v.include_state)
 }
 
-fn build_vit_oft<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
-    let am = &cfg.framework.action_model;
-    let horizon = am.horizon_or(8);
-    let action_dim = am.padded_action_dim();
-    let head_cfg = OftHeadConfig::new(0, 0, action_dim, horizon);
-    let backbone = vit_config(cfg, vec![head_cfg.placeholder.clone()]).init::<B>(device)?;
-    let h = backbone.hidden_size();
-    let head = OftHeadConfig::new(h, am.action_hidden_dim.unwrap_or(2 * h), action_dim, horizon).with_state_as_text(oft_state_as_text(cfg)).init(device);
-    Ok(AnyFramework::VitOft(Vla {
-        qwen_vl_interface: backbone,
-        action_model: head,
-        action_horizon: horizon,
-        action_dim,
-        state_dim: None,
-        name: "VitOFT".into(),
-        phantom: PhantomData,
-    }))
-}
-
 /// The placeholder StarVLA's QwenOFT repeats `T` times; its first token id marks the positions.
 pub const QWEN_OFT_PLACEHOLDER: &str = "🔍";
 
-/// The Qwen3-VL backbone `framework.qwenvl` describes: `base_vlm` is a local HF snapshot
-/// directory, loaded with its weights, or with random weights when `random_init` is set;
-/// `use_bf16` picks bf16 parameters; `vl_hidden_dim` / `num_vl_layers` are taken from the snapshot (a
-/// disagreeing value is warned about, as StarVLA overwrites it); `datasets.vla_data.CoT_prompt` is the prompt template.
+/// The OFT placeholder on a backbone: StarVLA's "🔍" in a Qwen prompt, the head's default word
+/// (a special token of the ViT's tokenizer) elsewhere.
+fn oft_placeholder(backbone: BackboneKind) -> String {
+    match backbone {
+        BackboneKind::QwenVl => QWEN_OFT_PLACEHOLDER.to_string(),
+        BackboneKind::Vit => OftHeadConfig::new(0, 0, 0, 0).placeholder,
+    }
+}
+
+/// Composes the backbone and head of `composition` under `name`.
+fn compose<B: Backend>(cfg: &TrainConfig, device: &B::Device, composition: Composition, name: &str) -> Result<AnyFramework<B>> {
+    let am = &cfg.framework.action_model;
+    let Composition { backbone: kind, head } = composition;
+    let mut fast_ids = None;
+    let backbone = match kind {
+        BackboneKind::Vit => {
+            let specials = if head == HeadKind::Oft { vec![oft_placeholder(kind)] } else { Vec::new() };
+            AnyBackbone::Vit(vit_config(cfg, specials).init::<B>(device)?)
+        }
+        BackboneKind::QwenVl => {
+            let mut qwen = qwen_backbone::<B>(cfg, device)?;
+            if head == HeadKind::Fast {
+                let (extended, ids) = add_action_tokens(qwen, name)?;
+                qwen = extended;
+                fast_ids = Some(ids);
+            }
+            AnyBackbone::Qwen(qwen)
+        }
+    };
+    let (h, layers) = (backbone.hidden_size(), backbone.num_layers());
+    let (head, horizon, action_dim, state_dim) = match head {
+        HeadKind::Oft => {
+            let (horizon, action_dim) = (am.horizon_or(8), am.padded_action_dim());
+            let head = OftHeadConfig::new(h, am.action_hidden_dim.unwrap_or(2 * h), action_dim, horizon)
+                .with_placeholder(oft_placeholder(kind))
+                .with_state_as_text(oft_state_as_text(cfg))
+                .init(device);
+            (AnyHead::Oft(head), horizon, action_dim, None)
+        }
+        HeadKind::Gr00t | HeadKind::Pi(_) => {
+            let head = match head {
+                HeadKind::Pi(variant) => pi_head_config(cfg, h, layers, variant)?.init(device)?,
+                _ => gr00t_head_config(cfg, h)?.init(device)?,
+            };
+            let s = head.settings.clone();
+            let state_dim = head.state_encoder.as_ref().map(|m| m.layer1.weight.dims()[0]);
+            (AnyHead::Flow(head), s.action_horizon, s.action_dim, state_dim)
+        }
+        HeadKind::Fast => {
+            // StarVLA's QwenFast default chunk.
+            let (horizon, action_dim) = (am.horizon_or(16), am.padded_action_dim());
+            let (base, end) =
+                fast_ids.ok_or_else(|| starvla_core::Error::Unsupported(format!("{name}: FAST needs a backbone with a language-model head (Qwen-VL)")))?;
+            let mut fast = FastHead::new(base, end, format!("{IM_END}\n"), horizon, action_dim);
+            if let Some(dir) = &am.fast_tokenizer {
+                fast = fast.with_action_tokenizer(FastTokenizer::from_dir(std::path::Path::new(dir), horizon, action_dim)?)?;
+            }
+            (AnyHead::Fast(fast), horizon, action_dim, None)
+        }
+    };
+    Ok(Vla { qwen_vl_interface: backbone, action_model: head, action_horizon: horizon, action_dim, state_dim, name: name.into(), phantom: PhantomData })
+}
+
+/// Extends a Qwen-VL backbone's vocabulary with FAST's 2048 action tokens; returns it with the
+/// id of the first and of the token that ends an answer.
+fn add_action_tokens<B: Backend>(qwen: QwenBackbone<B>, name: &str) -> Result<(QwenBackbone<B>, (u32, u32))> {
+    if qwen.gradient_checkpointing {
+        eprintln!(
+            "starvla: note: framework.qwenvl.enable_gradient_checkpointing: {name}'s loss is the language model's own; it trains with every activation kept"
+        );
+    }
+    let (qwen, base) = qwen.add_tokens(&action_token_names())?;
+    let end = qwen.tokenizer.im_end_id.ok_or_else(|| starvla_core::Error::Input(format!("{name}: the tokenizer has no `{IM_END}` to end answers with")))?;
+    Ok((qwen, (base, end)))
+}
+
+/// The Qwen-VL backbone `framework.qwenvl` describes: `base_vlm` is a local HF snapshot
+/// directory (Qwen3-VL or Qwen2.5-VL), loaded with its weights, or with random weights when
+/// `random_init` is set; `use_bf16` picks bf16 parameters; `vl_hidden_dim` / `num_vl_layers` are
+/// taken from the snapshot (a disagreeing value is warned about, as StarVLA overwrites it);
+/// `datasets.vla_data.CoT_prompt` is the prompt template.
 pub fn qwen_backbone<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<QwenBackbone<B>> {
     let file = "config";
     let q = cfg
@@ -334,144 +306,91 @@ pub fn backbone_precision<B: Backend>(use_bf16: bool, device: &B::Device) -> Pre
     Precision::F32
 }
 
-fn build_qwen_oft<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
-    let am = &cfg.framework.action_model;
-    let horizon = am.horizon_or(8);
-    let action_dim = am.padded_action_dim();
-    let backbone = qwen_backbone::<B>(cfg, device)?;
-    let h = backbone.hidden_size();
-    let head = OftHeadConfig::new(h, am.action_hidden_dim.unwrap_or(2 * h), action_dim, horizon)
-        .with_placeholder(QWEN_OFT_PLACEHOLDER.to_string())
-        .with_state_as_text(oft_state_as_text(cfg))
-        .init(device);
-    Ok(AnyFramework::QwenOft(Vla {
-        qwen_vl_interface: backbone,
-        action_model: head,
-        action_horizon: horizon,
-        action_dim,
-        state_dim: None,
-        name: "QwenOFT".into(),
-        phantom: PhantomData,
-    }))
-}
-
-fn build_qwen_fast<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
-    let am = &cfg.framework.action_model;
-    // StarVLA's QwenFast default chunk.
-    let horizon = am.horizon_or(16);
-    let action_dim = am.padded_action_dim();
-    let backbone = qwen_backbone::<B>(cfg, device)?;
-    if backbone.gradient_checkpointing {
-        eprintln!(
-            "starvla: note: framework.qwenvl.enable_gradient_checkpointing: QwenFast's loss is the language model's own; it trains with every activation kept"
-        );
-    }
-    let mut fast = QwenFast::new(backbone, horizon, action_dim)?;
-    if let Some(dir) = &am.fast_tokenizer {
-        let tok = FastTokenizer::from_dir(std::path::Path::new(dir), horizon, action_dim)?;
-        fast = fast.with_action_tokenizer(tok)?;
-    }
-    Ok(AnyFramework::QwenFast(fast))
-}
-
 impl<B: Backend> AnyFramework<B> {
-    /// Prepares a framework whose tokenisation is learned from the data before training: QwenFast
-    /// without a loaded tokenizer fits its BPE on these training examples' action chunks and
+    /// The backbone this framework is built on.
+    pub fn backbone_kind(&self) -> BackboneKind {
+        self.qwen_vl_interface.kind()
+    }
+
+    /// Whether [`Self::fit_to_data`] has something to learn (a FAST head without a tokenizer).
+    pub fn fits_to_data(&self) -> bool {
+        self.action_model.fast().is_some_and(|f| f.action_tokenizer.is_none())
+    }
+
+    /// Prepares a framework whose tokenisation is learned from the data before training: a FAST
+    /// head without a loaded tokenizer fits its BPE on these training examples' action chunks and
     /// saves it under `dir` (the run directory's `fast_tokenizer/`). Others: nothing to do.
-    pub fn fit_to_data(self, examples: &[Example], dir: &std::path::Path) -> Result<Self> {
-        match self {
-            AnyFramework::QwenFast(f) if f.action_tokenizer.is_none() => {
-                let f = f.fit_action_tokenizer(examples)?;
-                f.save_action_tokenizer(&dir.join("fast_tokenizer"))?;
-                Ok(AnyFramework::QwenFast(f))
-            }
-            other => Ok(other),
+    pub fn fit_to_data(mut self, examples: &[Example], dir: &std::path::Path) -> Result<Self> {
+        if !self.fits_to_data() {
+            return Ok(self);
         }
+        let AnyHead::Fast(fast) = self.action_model else { unreachable!("fits_to_data is true only for a FAST head") };
+        let fast = fast.fit_action_tokenizer(examples)?;
+        fast.save_action_tokenizer(&dir.join("fast_tokenizer"))?;
+        self.action_model = AnyHead::Fast(fast);
+        Ok(self)
     }
-}
 
-/// A backbone + flow head framework from the head's config.
-fn flow_vla<B: Backend, V>(backbone: V, head: FlowMatchingHead<B>, name: &str) -> Vla<B, V, FlowMatchingHead<B>> {
-    let s = head.settings.clone();
-    let state_dim = head.state_encoder.as_ref().map(|m| m.layer1.weight.dims()[0]);
-    Vla {
-        qwen_vl_interface: backbone,
-        action_model: head,
-        action_horizon: s.action_horizon,
-        action_dim: s.action_dim,
-        state_dim,
-        name: name.into(),
-        phantom: PhantomData,
-    }
-}
-
-/// **VitGR00T**: GR00T N1.5's flow-matching DiT expert (StarVLA's `QwenGR00T` head) on the small
-/// ViT backbone: the DiT cross-attends the backbone's last layer; see [`crate::heads::gr00t`].
-fn build_vit_gr00t<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
-    let backbone = vit_config(cfg, Vec::new()).init::<B>(device)?;
-    let head = gr00t_head_config(cfg, backbone.hidden_size())?.init(device)?;
-    Ok(AnyFramework::VitGr00t(flow_vla(backbone, head, "VitGR00T")))
-}
-
-fn build_vit_pi_variant<B: Backend>(cfg: &TrainConfig, device: &B::Device, variant: PiVariant, name: &str) -> Result<AnyFramework<B>> {
-    let backbone = vit_config(cfg, Vec::new()).init::<B>(device)?;
-    let head = pi_head_config(cfg, backbone.hidden_size(), backbone.num_layers(), variant)?.init(device)?;
-    Ok(AnyFramework::VitPi(flow_vla(backbone, head, name)))
-}
-
-/// **VitPI**: StarVLA's layer-wise cross-DiT (`QwenPI`/`QwenFM`; pi0-style flow matching) on the
-/// small ViT backbone: DiT block `i` attends backbone layer `i`; see [`crate::heads::pi`].
-fn build_vit_pi<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
-    build_vit_pi_variant(cfg, device, PiVariant::Layerwise, "VitPI")
-}
-
-/// **VitPI_v3**: `QwenPI_v3`'s head (per-layer projectors, all-cross-attention DiT) on the small
-/// ViT backbone.
-fn build_vit_pi_v3<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
-    build_vit_pi_variant(cfg, device, PiVariant::V3, "VitPI_v3")
-}
-
-/// **QwenGR00T**: GR00T N1.5's flow-matching DiT expert on Qwen3-VL's last layer.
-fn build_qwen_gr00t<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
-    let backbone = qwen_backbone::<B>(cfg, device)?;
-    let head = gr00t_head_config(cfg, backbone.hidden_size())?.init(device)?;
-    Ok(AnyFramework::QwenGr00t(flow_vla(backbone, head, "QwenGR00T")))
-}
-
-fn build_qwen_pi_variant<B: Backend>(cfg: &TrainConfig, device: &B::Device, variant: PiVariant, name: &str) -> Result<AnyFramework<B>> {
-    let backbone = qwen_backbone::<B>(cfg, device)?;
-    let head = pi_head_config(cfg, backbone.hidden_size(), backbone.num_layers(), variant)?.init(device)?;
-    Ok(AnyFramework::QwenPi(flow_vla(backbone, head, name)))
-}
-
-/// **QwenPI** / **QwenFM**: StarVLA's layer-wise cross-DiT on Qwen3-VL (block `i` attends LLM
-/// layer `i` of the last `L`).
-fn build_qwen_pi<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
-    build_qwen_pi_variant(cfg, device, PiVariant::Layerwise, "QwenPI")
-}
-
-/// **QwenPI_v3**: per-layer LayerNorm+Linear projectors to 1024, all-cross-attention DiT.
-fn build_qwen_pi_v3<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
-    build_qwen_pi_variant(cfg, device, PiVariant::V3, "QwenPI_v3")
-}
-
-impl<B: Backend, V: Backbone<B> + Module<B> + ModuleDisplay> Vla<B, V, FlowMatchingHead<B>> {
     /// Real-time chunking (StarVLA's `predict_action_realtime`): samples the next chunk
     /// conditioned on `prev` `[B, T' <= T, D]`, the previous chunk in normalised units, whose first
-    /// `opts.inference_delay` actions are being executed. Any backend runs
-    /// `RtcMode::SimulatedDelay`; `RtcMode::Guided` (ΠGDM) needs
+    /// `opts.inference_delay` actions are being executed. A flow head (GR00T, PI) on any backend
+    /// runs `RtcMode::SimulatedDelay`; `RtcMode::Guided` (ΠGDM) needs
     /// [`Self::predict_action_realtime_guided`] on an autodiff backend.
     pub fn predict_action_realtime(&self, examples: &[Example], prev: &Tensor<B, 3>, opts: &RtcOptions) -> Result<Tensor<B, 3>> {
+        let flow = self.flow_head()?;
         let (out, batch) = self.run(examples, false)?;
-        self.action_model.sample_realtime(&out, &batch, prev, opts)
+        flow.sample_realtime(&out, &batch, prev, opts)
+    }
+
+    fn flow_head(&self) -> Result<&FlowMatchingHead<B>> {
+        self.action_model
+            .flow()
+            .ok_or_else(|| starvla_core::Error::Unsupported(format!("{}: real-time chunking needs a flow-matching head (GR00T or PI frameworks)", self.name)))
     }
 }
 
-impl<B: burn::tensor::backend::AutodiffBackend, V: Backbone<B> + Module<B> + ModuleDisplay> Vla<B, V, FlowMatchingHead<B>> {
+impl<B: AutodiffBackend> AnyFramework<B> {
     /// [`Self::predict_action_realtime`] with ΠGDM guidance available.
     pub fn predict_action_realtime_guided(&self, examples: &[Example], prev: &Tensor<B, 3>, opts: &RtcOptions) -> Result<Tensor<B, 3>> {
+        let flow = self.flow_head()?;
         let (out, batch) = self.run(examples, false)?;
-        self.action_model.sample_realtime_guided(&out, &batch, prev, opts)
+        flow.sample_realtime_guided(&out, &batch, prev, opts)
+    }
+}
+
+/// A Qwen-VL backbone with a head that reads its states recomputes its activations when
+/// `framework.qwenvl.enable_gradient_checkpointing` is on; the others (and FAST, whose loss is the
+/// language model's) train through one backward pass.
+impl<AB: AutodiffBackend> RecomputedTraining<AB> for AnyFramework<AB> {
+    fn recomputed_step(&self, examples: &[Example], objective: Objective<'_, AB>) -> Option<Result<(Losses<AB>, GradientsParams)>> {
+        let qwen = self.qwen_vl_interface.qwen().filter(|q| q.gradient_checkpointing)?;
+        if self.action_model.fast().is_some() {
+            return None;
+        }
+        let mut acc = GradientsAccumulator::<Self>::new();
+        let mut sink = |grads: AB::Gradients| acc.accumulate::<AB>(self, GradientsParams::from_grads(grads, self));
+        let losses = self.recomputed_loss(qwen, examples, objective, &mut sink);
+        Some(losses.map(|l| (l, acc.grads())))
+    }
+}
+
+impl<AB: AutodiffBackend> AnyFramework<AB> {
+    /// [`Framework::forward`] and the backward pass of `objective`, the backbone's activations
+    /// recomputed layer by layer (`framework.qwenvl.enable_gradient_checkpointing`).
+    fn recomputed_loss(&self, qwen: &QwenBackbone<AB>, examples: &[Example], objective: Objective<'_, AB>, sink: GradientSink<'_, AB>) -> Result<Losses<AB>> {
+        validate_batch(examples)?;
+        let prompt_suffixes = examples.iter().map(|ex| self.action_model.prompt_suffix(ex)).collect::<Result<Vec<_>>>()?;
+        let request = BackboneRequest { examples, prompt_suffixes, named_tokens: self.action_model.named_tokens() };
+        let batch = ActionBatch::from_examples(examples, self.action_horizon, self.action_dim, self.state_dim, true, &self.device())?;
+        qwen.train_recomputed(
+            &request,
+            |out| {
+                let losses = self.action_model.loss(out, &batch)?;
+                let total = objective(&losses)?;
+                Ok((losses, total))
+            },
+            sink,
+        )
     }
 }
 
@@ -481,7 +400,7 @@ mod tests {
     /// two lists must be the same.
     #[test]
     fn the_registry_builds_exactly_the_frameworks_the_config_accepts() {
-        let names = super::registry::<burn::backend::NdArray<f32>>().names();
+        let names = super::registry().names();
         let mut built: Vec<String> = starvla_core::config::framework::BUILT_FRAMEWORKS.iter().map(|s| s.to_string()).collect();
         built.sort();
         assert_eq!(names, built);

@@ -33,6 +33,7 @@
 //! # Ok::<(), starvla_core::Error>(())
 //! ```
 
+pub mod backbones;
 pub mod frameworks;
 pub mod heads;
 pub mod policy;

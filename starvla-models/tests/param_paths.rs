@@ -20,7 +20,8 @@ fn fixtures() -> PathBuf {
 
 /// A small config of `name` (the tiny Qwen3-VL fixture for the Qwen frameworks).
 fn config(name: &str) -> TrainConfig {
-    let dit = "diffusion_model_cfg: {num_layers: 2, num_attention_heads: 2, attention_head_dim: 8, output_dim: 16}, hidden_size: 16, num_target_vision_tokens: 4";
+    let dit =
+        "diffusion_model_cfg: {num_layers: 2, num_attention_heads: 2, attention_head_dim: 8, output_dim: 16}, hidden_size: 16, num_target_vision_tokens: 4";
     let pi = "diffusion_model_cfg: {attention_head_dim: 8, output_dim: 16}, hidden_size: 16";
     let pi3 = "diffusion_model_cfg: {action_dit_hidden_dim: 32, attention_head_dim: 8, output_dim: 16}, hidden_size: 16";
     let head = match name {
@@ -48,7 +49,7 @@ fn every_framework_keeps_its_parameter_paths() {
     let path = fixtures().join("frameworks/param_paths.json");
     let device = Default::default();
     let mut now: BTreeMap<String, BTreeMap<String, Vec<usize>>> = BTreeMap::new();
-    for name in registry::<B>().names() {
+    for name in registry().names() {
         let model = build::<B>(&config(&name), &device).unwrap_or_else(|e| panic!("{name}: {e}"));
         now.insert(name, shapes(&model));
     }

@@ -172,7 +172,7 @@ fn processor_default_settings_match_transformers() {
 #[test]
 fn backbone_encode_returns_every_layer_and_named_positions() {
     let device = Default::default();
-    let vlm = Qwen3Vl::<B>::from_dir(&fixtures().join("model_a"), Precision::F32, &device).unwrap();
+    let vlm = starvla_models::qwen3_vl::QwenBackbone::<B>::from_dir(&fixtures().join("model_a"), Precision::F32, &device).unwrap();
     // Same camera count per example (a StarVLA batch); different prompt lengths.
     let cams = || vec![load_png("img_128x128.png"), load_png("img_64x96.png")];
     let examples =

@@ -174,14 +174,11 @@ fn qwen_frameworks_build_from_snapshots_or_random_weights() {
     assert_eq!(w(&loaded), w(&model_a()));
     assert_ne!(w(&random), w(&model_a()));
     assert_eq!(random.hidden_size(), 64);
-    match build::<B>(&cfg(", random_init: true"), &device).unwrap() {
-        AnyFramework::QwenOft(f) => {
-            let names: Vec<String> = starvla_core::tensor_io::param_shapes::<B, _>(&f).into_keys().collect();
-            assert!(names.iter().any(|n| n == "qwen_vl_interface.model.model.language_model.layers.0.self_attn.q_proj.weight"));
-            assert!(names.iter().any(|n| n == "action_model.fc1.weight"));
-        }
-        _ => panic!("QwenOFT builds a QwenOft"),
-    }
+    let f: AnyFramework<B> = build::<B>(&cfg(", random_init: true"), &device).unwrap();
+    assert!(f.qwen_vl_interface.qwen().is_some() && f.action_model.oft().is_some(), "QwenOFT is the Qwen-VL backbone with the OFT head");
+    let names: Vec<String> = starvla_core::tensor_io::param_shapes::<B, _>(&f).into_keys().collect();
+    assert!(names.iter().any(|n| n == "qwen_vl_interface.model.model.language_model.layers.0.self_attn.q_proj.weight"));
+    assert!(names.iter().any(|n| n == "action_model.fc1.weight"));
     // A disagreeing `vl_hidden_dim` is overwritten by the snapshot's size, as StarVLA does
     // (its own LIBERO config says 2048 for the 4B model); a missing directory and unknown keys
     // are named.

@@ -137,7 +137,7 @@ fn qwen_fast_learns_the_task_and_decodes_its_answers() {
     model = model.fit_to_data(&examples, run.path()).unwrap();
     let saved = run.path().join("fast_tokenizer");
     assert!(saved.join("processor_config.json").exists() && saved.join("tokenizer.json").exists());
-    if let AnyFramework::QwenFast(f) = &model {
+    if let Some(f) = model.action_model.fast() {
         for ex in &examples[..4] {
             println!("answer tokens: {:?}", f.action_ids(ex.action.as_ref().unwrap()).unwrap());
         }
@@ -154,9 +154,9 @@ fn qwen_fast_learns_the_task_and_decodes_its_answers() {
     assert!(err <= 0.1 + 1e-4, "max abs error {err}");
 
     // The saved tokenizer loads through the config key and tokenises identically.
-    let AnyFramework::QwenFast(fast) = &valid else { panic!("QwenFast") };
+    let fast = valid.action_model.fast().expect("QwenFast has the FAST head");
     let reloaded = seeded_build(&cfg("QwenFast", &format!(", fast_tokenizer: '{}'", saved.display())), 6);
-    let AnyFramework::QwenFast(reloaded) = &reloaded else { panic!("QwenFast") };
+    let reloaded = reloaded.action_model.fast().expect("QwenFast has the FAST head");
     for ex in &examples {
         let a = ex.action.as_ref().unwrap();
         assert_eq!(fast.action_ids(a).unwrap(), reloaded.action_ids(a).unwrap());
@@ -329,12 +329,13 @@ fn head_parameter_counts_at_starvla_default_sizes() {
     let fast_cfg = cfg("QwenFast", "");
     let plain = starvla_models::frameworks::qwen_backbone::<NdArray<f32>>(&fast_cfg, &Default::default()).unwrap();
     let (vocab, hidden, tied) = (plain.config.text_config.vocab_size, plain.hidden_size(), plain.config.tied_embeddings());
-    let AnyFramework::QwenFast(fast) = build::<NdArray<f32>>(&fast_cfg, &Default::default()).unwrap() else { panic!("QwenFast") };
-    let first = fast.action_token_base as usize;
-    assert_eq!(fast.qwen_vl_interface.tokenizer.tokenizer.token_to_id("<robot_action_0>"), Some(first as u32));
-    let rows = fast.qwen_vl_interface.config.text_config.vocab_size;
+    let model = build::<NdArray<f32>>(&fast_cfg, &Default::default()).unwrap();
+    let (head, qwen) = (model.action_model.fast().expect("the FAST head"), model.qwen_vl_interface.qwen().expect("a Qwen-VL backbone"));
+    let first = head.action_token_base as usize;
+    assert_eq!(qwen.tokenizer.tokenizer.token_to_id("<robot_action_0>"), Some(first as u32));
+    let rows = qwen.config.text_config.vocab_size;
     assert_eq!(rows, vocab.max(first + 2048), "the vocabulary ends after the last action token");
-    let added = fast.num_params() - plain.num_params();
+    let added = model.num_params() - plain.num_params();
     println!("FAST on the tiny snapshot: vocabulary {vocab} -> {rows} rows (first action id {first}), {added} new parameters");
     assert!(rows > vocab && !tied);
     assert_eq!(added, 2 * (rows - vocab) * hidden, "embedding + LM head rows, nothing else");

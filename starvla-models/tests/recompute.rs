@@ -101,11 +101,8 @@ fn recomputed_gradients_equal_one_backward_pass_for_every_qwen_head() {
         // The chain reaches the bottom: the vision tower's patch embedding has its gradient (on
         // both sides: `check` found no parameter with a gradient on one side only). Without one
         // on either side: the lm_head (heads do not read the logits), and what a head leaves unused.
-        let patch = match &model {
-            AnyFramework::QwenOft(f) => f.qwen_vl_interface.model.model.visual.patch_embed().proj.weight.id,
-            AnyFramework::QwenGr00t(f) | AnyFramework::QwenPi(f) => f.qwen_vl_interface.model.model.visual.patch_embed().proj.weight.id,
-            _ => unreachable!("{label} has a Qwen backbone"),
-        };
+        let qwen = model.qwen_vl_interface.qwen().unwrap_or_else(|| panic!("{label} has a Qwen backbone"));
+        let patch = qwen.model.model.visual.patch_embed().proj.weight.id;
         let examples = task(0);
         <AB as burn::tensor::backend::Backend>::seed(&Default::default(), 1);
         let (_, grads) = model.recomputed_step(&examples, &|l| l.weighted_total(|_| 1.0)).unwrap().unwrap();
@@ -118,22 +115,11 @@ fn recomputed_gradients_equal_one_backward_pass_for_every_qwen_head() {
 #[test]
 fn a_frozen_backbone_gets_no_gradient_and_the_head_the_same() {
     let _rng = rng_lock();
-    let model = match seeded_build(&with_recompute(cfg("QwenOFT", "")), 4) {
-        AnyFramework::QwenOft(mut f) => {
-            f.qwen_vl_interface = f.qwen_vl_interface.no_grad();
-            AnyFramework::QwenOft(f)
-        }
-        _ => unreachable!("QwenOFT builds the QwenOft variant"),
-    };
+    let mut model = seeded_build(&with_recompute(cfg("QwenOFT", "")), 4);
+    model.qwen_vl_interface = model.qwen_vl_interface.no_grad();
     let (compared, _) = check("QwenOFT, VLM frozen", &model);
-    let head = match &model {
-        AnyFramework::QwenOft(f) => {
-            let mut n = 0;
-            f.action_model.visit(&mut CountFloat(&mut n));
-            n
-        }
-        _ => unreachable!(),
-    };
+    let mut head = 0;
+    model.action_model.visit(&mut CountFloat(&mut head));
     assert_eq!(compared, head, "only the head's parameters have gradients");
 }
 

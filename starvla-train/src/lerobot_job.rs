@@ -197,12 +197,12 @@ fn resolve_against_data<AB: AutodiffBackend>(cfg: &TrainConfig, device: &AB::Dev
 }
 
 /// The framework, seeded by `seed` (initial weights and any noise the heads sample, as
-/// StarVLA's `set_seed`); QwenFast fits its action BPE on (up to 4096) training chunks, saved
+/// StarVLA's `set_seed`); a FAST head fits its action BPE on (up to 4096) training chunks, saved
 /// in the run directory.
 fn build_for_data<AB: AutodiffBackend>(cfg: &TrainConfig, device: &AB::Device, mixture: &Mixture, run: &RunDir) -> Result<AnyFramework<AB>> {
     AB::seed(device, cfg.seed);
     let model: AnyFramework<AB> = build(cfg, device)?;
-    if !matches!(model, AnyFramework::QwenFast(_)) {
+    if !model.fits_to_data() {
         return Ok(model);
     }
     let n = mixture.len().min(4096) as u64;

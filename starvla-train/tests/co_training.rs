@@ -7,7 +7,7 @@ use burn::backend::{Autodiff, NdArray};
 use burn::tensor::backend::Backend;
 use starvla_core::checkpoint::RunDir;
 use starvla_core::config::{Override, TrainConfig};
-use starvla_models::frameworks::{AnyFramework, build};
+use starvla_models::frameworks::build;
 use starvla_train::builtin_reach::reach_example;
 use starvla_train::data::{CoTrainSource, InMemorySource, conversation_source};
 use starvla_train::trainer::{TrainOptions, train};
@@ -117,13 +117,8 @@ fn recomputed_activations_train_as_one_backward_pass_with_co_training() {
     let built = build::<AB>(&cfg, &Default::default()).unwrap();
     starvla_core::tensor_io::param_shapes::<AB, _>(&built);
     let history = |recompute: bool| {
-        let model = match built.clone() {
-            AnyFramework::QwenOft(mut f) => {
-                f.qwen_vl_interface.gradient_checkpointing = recompute;
-                AnyFramework::QwenOft(f)
-            }
-            _ => unreachable!("QwenOFT builds the QwenOft variant"),
-        };
+        let mut model = built.clone();
+        model.qwen_vl_interface.qwen_mut().expect("QwenOFT has a Qwen-VL backbone").gradient_checkpointing = recompute;
         let actions = InMemorySource::new((0..16).map(|i| reach_example(i, 4)).collect(), 4, 5);
         let vlm = conversation_source(&cfg).unwrap().expect("datasets.vlm_data gives a VLM source");
         let run = RunDir::create(tmp.path().join(format!("run-{recompute}"))).unwrap();

@@ -12,7 +12,7 @@ use burn::tensor::{Tensor, TensorData};
 use starvla_core::checkpoint::RunDir;
 use starvla_core::config::{RtcMode, RtcOptions, TrainConfig};
 use starvla_core::{Example, Framework, Matrix, RgbImage};
-use starvla_models::frameworks::{AnyFramework, build};
+use starvla_models::frameworks::{AnyFramework, BackboneKind, build};
 use starvla_train::data::{InMemorySource, mix};
 use starvla_train::trainer::{LogLine, TrainOptions, action_mse, train};
 
@@ -192,7 +192,8 @@ fn vit_gr00t_learns_image_and_instruction_to_action() {
 fn vit_pi_learns_and_real_time_chunking_keeps_the_prefix() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let t = check_learns("VitPI", &config("VitPI", PI_HEAD, steps(300)));
-    let AnyFramework::VitPi(vla) = &t.model else { panic!("VitPI built {:?}", t.model.name()) };
+    let vla = &t.model;
+    assert!(vla.backbone_kind() == BackboneKind::Vit && vla.action_model.flow().is_some(), "VitPI built {:?}", vla.name());
     let batch = &t.heldout[..4];
     // A previous chunk far from what the model would predict: the executed prefix must be kept.
     let prev = Tensor::<IB, 3>::from_data(TensorData::new(vec![0.7f32; 4 * HORIZON * 3], [4, HORIZON, 3]), &Default::default());
@@ -214,7 +215,7 @@ fn vit_pi_v3_projects_every_layer_and_learns() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = config("VitPI_v3", PI_V3_HEAD, steps(250));
     let t = check_learns("VitPI_v3", &cfg);
-    let AnyFramework::VitPi(vla) = &t.model else { panic!() };
-    assert_eq!(vla.action_model.project_layers.len(), 2);
-    assert_eq!(vla.action_model.width(), 48);
+    let head = t.model.action_model.flow().expect("VitPI_v3 has a flow head");
+    assert_eq!(head.project_layers.len(), 2);
+    assert_eq!(head.width(), 48);
 }

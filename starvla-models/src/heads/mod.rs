@@ -1,6 +1,7 @@
-//! Action heads behind starvla-core's `ActionHead` trait (FAST: a framework of its own, since its
-//! head is the VLM's language-model head).
+//! Action heads behind starvla-core's `ActionHead` trait, and [`AnyHead`], the one type the
+//! frameworks hold (FAST answers through the backbone's language-model head).
 
+pub mod any;
 pub mod fast;
 pub mod flow;
 pub mod gather;
@@ -8,6 +9,7 @@ pub mod gr00t;
 pub mod oft;
 pub mod pi;
 
+pub use any::AnyHead;
 pub use flow::{FlowMatchingHead, FlowMatchingHeadConfig};
 pub use gr00t::gr00t_head_config;
 pub use oft::{OftHead, OftHeadConfig};

@@ -11,10 +11,12 @@ use std::path::Path;
 
 use burn::module::Module;
 use burn::tensor::backend::Backend;
-use starvla_core::{Backbone, BackboneOutput, BackboneRequest, Error, Result, RgbImage};
+use starvla_core::conversation::{Conversation, Segment};
+use starvla_core::{AllowedTokens, Backbone, BackboneOutput, BackboneRequest, Error, Result, RgbImage};
 
 use super::chat::{ChatTemplate, QwenTokenizer};
 use super::config::Qwen3VlConfig;
+use super::generate::{GenerateOptions, greedy_constrained};
 use super::processor::{ImageProcessor, ImageProcessorConfig};
 use super::{MultimodalBatch, Precision, Qwen3Vl, Qwen3VlForConditionalGeneration, named_positions, prepare_rendered};
 
@@ -153,6 +155,33 @@ impl<B: Backend> Backbone<B> for QwenBackbone<B> {
 
     fn lm_loss(&self, conversations: &[starvla_core::Conversation]) -> Result<burn::tensor::Tensor<B, 1>> {
         QwenBackbone::lm_loss(self, conversations)
+    }
+
+    fn answer_loss(&self, request: &BackboneRequest<'_>, answers: &[String]) -> Result<burn::tensor::Tensor<B, 1>> {
+        if answers.len() != request.examples.len() {
+            return Err(Error::Input(format!("{} answers for {} examples", answers.len(), request.examples.len())));
+        }
+        let chats: Vec<Conversation> = self
+            .user_turns(request)?
+            .into_iter()
+            .zip(answers)
+            .map(|((images, prompt), answer)| Conversation {
+                images,
+                segments: vec![Segment { text: prompt, loss: false }, Segment { text: answer.clone(), loss: true }],
+            })
+            .collect();
+        QwenBackbone::lm_loss(self, &chats)
+    }
+
+    fn generate_answers(&self, request: &BackboneRequest<'_>, max_new_tokens: usize, end: u32, allowed: AllowedTokens<'_>) -> Result<Vec<Vec<u32>>> {
+        let chats: Vec<Conversation> = self
+            .user_turns(request)?
+            .into_iter()
+            .map(|(images, prompt)| Conversation { images, segments: vec![Segment { text: prompt, loss: false }] })
+            .collect();
+        let (batch, _) = self.tokenize_chats(&chats)?;
+        let options = GenerateOptions { max_new_tokens, eos_token_ids: vec![end], pad_token_id: end };
+        greedy_constrained(&self.model, &self.config, &batch, &options, Some(allowed))
     }
 
     fn encode(&self, request: &BackboneRequest<'_>) -> Result<BackboneOutput<B>> {

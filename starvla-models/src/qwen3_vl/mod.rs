@@ -40,7 +40,7 @@ use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Bool, Distribution, Int, Tensor, TensorData, backend::Backend};
 use starvla_core::tensor_io::{LoadOptions, LoadReport, TensorSource, load_module};
-use starvla_core::{Backbone, BackboneOutput, BackboneRequest, Error, Result, RgbImage};
+use starvla_core::{Error, Result, RgbImage};
 
 pub use backbone::QwenBackbone;
 use chat::QwenTokenizer;
@@ -327,7 +327,8 @@ impl ForwardInputs {
     }
 }
 
-/// A loaded Qwen3-VL snapshot with its processor and tokenizer: a StarVLA backbone.
+/// A loaded Qwen-VL snapshot with its processor and tokenizer (what `starvla-vlm` runs); the
+/// StarVLA backbone is [`QwenBackbone`], made from it.
 pub struct Qwen3Vl<B: Backend> {
     pub config: Qwen3VlConfig,
     pub model: Qwen3VlForConditionalGeneration<B>,
@@ -435,31 +436,4 @@ pub fn named_positions(tokenizer: &QwenTokenizer, batch: &MultimodalBatch, names
         out.insert(name.clone(), per);
     }
     Ok(out)
-}
-
-impl<B: Backend> Backbone<B> for Qwen3Vl<B> {
-    fn hidden_size(&self) -> usize {
-        self.model.hidden_size()
-    }
-
-    fn num_layers(&self) -> usize {
-        self.model.num_layers()
-    }
-
-    fn encode(&self, request: &BackboneRequest<'_>) -> Result<BackboneOutput<B>> {
-        starvla_core::example::validate_batch(request.examples)?;
-        let prompts: Vec<(Vec<RgbImage>, String)> = request
-            .examples
-            .iter()
-            .enumerate()
-            .map(|(i, ex)| {
-                let suffix = request.prompt_suffixes.get(i).map_or("", String::as_str);
-                (ex.images.clone(), format!("{}{}", ex.instruction, suffix))
-            })
-            .collect();
-        let batch = self.prepare(&prompts)?;
-        let named_positions = named_positions(&self.tokenizer, &batch, &request.named_tokens)?;
-        let out = self.model.forward(&self.config, &batch, true, None)?;
-        Ok(BackboneOutput { hidden_states: out.hidden_states, attention_mask: out.attention_mask, named_positions })
-    }
 }

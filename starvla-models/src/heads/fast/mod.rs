@@ -6,16 +6,17 @@
 //! - [`tokenizer`]: scale, round, offset, byte-level BPE (fitted here or loaded from a FAST
 //!   processor directory);
 //! - [`length_constraint`]: which BPE tokens keep a partial answer decodable to one chunk;
-//! - [`qwen_fast`]: the `QwenFast` framework: BPE id `k` is the LLM token `<robot_action_k>`,
-//!   training is causal-LM cross-entropy on the action answer, inference a generation constrained
-//!   to answers that decode to one chunk.
+//! - [`head`]: the FAST head over any backbone with a language-model head (`QwenFast` on the
+//!   Qwen-VL backbone): BPE id `k` is the LLM token `<robot_action_k>`, training is causal-LM
+//!   cross-entropy on the action answer, inference a generation constrained to answers that
+//!   decode to one chunk.
 
 pub mod dct;
+pub mod head;
 pub mod length_constraint;
-pub mod qwen_fast;
 pub mod tokenizer;
 
-pub use qwen_fast::QwenFast;
+pub use head::{FastHead, action_token_names};
 pub use tokenizer::FastTokenizer;
 
 /// LLM tokens appended for FAST (StarVLA: 2048, Qwen3-VL ids 151669..153716).

@@ -1,64 +1,57 @@
-//! **QwenFast**: Qwen3-VL answering with FAST action tokens (Pertsch et al. 2025, the
-//! tokenisation behind pi0-FAST; StarVLA's `QwenFast`). The action chunk is DCT-compressed and
-//! BPE-tokenised; BPE id `k` is the LLM token `<robot_action_k>` (2048 special tokens appended to
-//! the vocabulary, embedding and `lm_head` rows drawn from N(0, 0.02)). Training: the prompt is
-//! StarVLA's user turn (images, `CoT_prompt`, generation prompt) and the answer the action tokens
-//! followed by `<|im_end|>\n`; labels are -100 before the first action token and on padding, the
-//! loss causal-LM cross-entropy. Inference: greedy generation constrained, step by step, to the
-//! action tokens that keep the answer decodable to exactly one `[T, D]` chunk and to `<|im_end|>`
-//! once it does ([`super::length_constraint`]; StarVLA decodes unconstrained and returns zeros for a
-//! malformed answer), then BPE decode, un-offset, un-scale and inverse DCT. An answer from
-//! elsewhere that does not decode to a whole chunk is an error naming why, never zeros.
+//! The **FAST** head (Pertsch et al. 2025, the tokenisation behind pi0-FAST; StarVLA's
+//! `QwenFast`): a token-emitting head over any backbone with a language-model head. The action
+//! chunk is DCT-compressed and BPE-tokenised; BPE id `k` is the LLM token `<robot_action_k>` (2048
+//! special tokens appended to the backbone's vocabulary when the framework is built). Training: the
+//! answer after StarVLA's prompt is the action tokens followed by `<|im_end|>\n`, the loss the
+//! backbone's causal-LM cross-entropy on it ([`Backbone::answer_loss`]). Inference: greedy
+//! generation constrained, step by step, to the action tokens that keep the answer decodable to
+//! exactly one `[T, D]` chunk and to the end token once it does ([`super::length_constraint`];
+//! StarVLA decodes unconstrained and returns zeros for a malformed answer), then BPE decode,
+//! un-offset, un-scale and inverse DCT. An answer that does not decode to a whole chunk is an error
+//! naming why, never zeros.
 //!
 //! Cross-embodiment: chunks are padded to the model's action dimension with zeros, and dimensions
 //! an example's `action_mask` marks as padding are zeroed before tokenising, so padding carries
 //! no information the model could learn from; predicted padding dimensions are returned as zero.
 
+use std::marker::PhantomData;
 use std::path::Path;
 
 use burn::module::Module;
 use burn::tensor::{Tensor, TensorData, backend::Backend};
-use starvla_core::conversation::{Conversation, Segment};
 use starvla_core::example::validate_batch;
-use starvla_core::{BackboneRequest, Error, Example, Framework, Losses, Matrix, Result};
+use starvla_core::head::ActionBatch;
+use starvla_core::{ActionHead, Backbone, BackboneOutput, BackboneRequest, Error, Example, Losses, Matrix, Result};
 
 use super::tokenizer::FastTokenizer;
 use super::{ACTION_TOKEN_COUNT, action_token};
-use crate::qwen3_vl::QwenBackbone;
-use crate::qwen3_vl::chat::IM_END;
-use crate::qwen3_vl::generate::{GenerateOptions, greedy_constrained};
-use crate::qwen3_vl::lm_loss::causal_lm_loss;
 
-/// The FAST composition; see the module docs.
+/// The FAST head; see the module docs. It has no parameters of its own: the backbone's
+/// language-model head (with the action tokens' rows) predicts the answer.
 #[derive(Module, Debug)]
-pub struct QwenFast<B: Backend> {
-    pub qwen_vl_interface: QwenBackbone<B>,
+pub struct FastHead<B: Backend> {
     /// `None` until fitted on training actions or loaded from a directory.
     pub action_tokenizer: Option<FastTokenizer>,
     /// LLM id of `<robot_action_0>`.
     pub action_token_base: u32,
-    /// `<|im_end|>`: ends the answer.
+    /// The token that ends the answer (`<|im_end|>`), and the text after it in a training answer.
     pub end_token: u32,
+    pub end_text: String,
     pub action_horizon: usize,
     pub action_dim: usize,
-    pub name: String,
+    pub phantom: PhantomData<B>,
 }
 
-impl<B: Backend> QwenFast<B> {
-    /// Extends the backbone's vocabulary with the 2048 action tokens.
-    pub fn new(backbone: QwenBackbone<B>, action_horizon: usize, action_dim: usize) -> Result<Self> {
-        let names: Vec<String> = (0..ACTION_TOKEN_COUNT).map(action_token).collect();
-        let (backbone, base) = backbone.add_tokens(&names)?;
-        let end_token = backbone.tokenizer.im_end_id.ok_or_else(|| Error::Input(format!("QwenFast: the tokenizer has no `{IM_END}` to end answers with")))?;
-        Ok(Self {
-            qwen_vl_interface: backbone,
-            action_tokenizer: None,
-            action_token_base: base,
-            end_token,
-            action_horizon,
-            action_dim,
-            name: "QwenFast".into(),
-        })
+/// The 2048 action tokens the backbone's vocabulary is extended with, in id order.
+pub fn action_token_names() -> Vec<String> {
+    (0..ACTION_TOKEN_COUNT).map(action_token).collect()
+}
+
+impl<B: Backend> FastHead<B> {
+    /// A head answering with action tokens from id `action_token_base` on, ending with
+    /// `end_token` (whose text is `end_text`).
+    pub fn new(action_token_base: u32, end_token: u32, end_text: String, action_horizon: usize, action_dim: usize) -> Self {
+        Self { action_tokenizer: None, action_token_base, end_token, end_text, action_horizon, action_dim, phantom: PhantomData }
     }
 
     /// Uses an already fitted tokenizer (its chunk shape must be the model's).
@@ -94,7 +87,7 @@ impl<B: Backend> QwenFast<B> {
         self.action_tokenizer.as_ref().ok_or_else(|| {
             Error::Input(
                 "QwenFast has no action tokenizer: set framework.action_model.fast_tokenizer to a FAST \
-                 tokenizer directory, or fit one on the training actions (QwenFast::fit_action_tokenizer)"
+                 tokenizer directory, or fit one on the training actions (FastHead::fit_action_tokenizer)"
                     .into(),
             )
         })
@@ -148,30 +141,22 @@ impl<B: Backend> QwenFast<B> {
         tok.decode(&bpe)
     }
 
-    fn chats(&self, examples: &[Example], answers: Option<&[Vec<u32>]>) -> Result<Vec<Conversation>> {
-        let bb = &self.qwen_vl_interface;
-        let turns = bb.user_turns(&BackboneRequest::plain(examples))?;
-        Ok(turns
-            .into_iter()
+    /// The training answer of each example: its action tokens, then the end of the turn.
+    fn answers(&self, examples: &[Example]) -> Result<Vec<String>> {
+        examples
+            .iter()
             .enumerate()
-            .map(|(i, (images, prompt))| {
-                let mut segments = vec![Segment { text: prompt, loss: false }];
-                if let Some(answers) = answers {
-                    let actions: String = answers[i].iter().map(|&id| action_token((id - self.action_token_base) as usize)).collect();
-                    segments.push(Segment { text: format!("{actions}{IM_END}\n"), loss: true });
-                }
-                Conversation { images, segments }
+            .map(|(i, ex)| {
+                let ids = self.action_ids(&self.target_chunk(i, ex)?)?;
+                let tokens: String = ids.iter().map(|&id| action_token((id - self.action_token_base) as usize)).collect();
+                Ok(format!("{tokens}{}", self.end_text))
             })
-            .collect())
+            .collect()
     }
 
     /// Per example, the greedy answer ids, constrained to decode to one chunk (end token included).
-    pub fn generate(&self, examples: &[Example]) -> Result<Vec<Vec<u32>>> {
-        let tok = self.tokenizer()?;
-        let constraint = tok.length_constraint()?;
-        let bb = &self.qwen_vl_interface;
-        let chats = self.chats(examples, None)?;
-        let (batch, _) = bb.tokenize_chats(&chats)?;
+    pub fn generate(&self, backbone: &dyn Backbone<B>, examples: &[Example]) -> Result<Vec<Vec<u32>>> {
+        let constraint = self.tokenizer()?.length_constraint()?;
         let (base, end) = (self.action_token_base, self.end_token);
         let allowed = |_: usize, emitted: &[u32]| -> Result<Vec<u32>> {
             // Until the end token every emitted token is an action token (the constraint saw to it).
@@ -182,41 +167,18 @@ impl<B: Backend> QwenFast<B> {
             let (ids, can_end) = constraint.allowed(&bpe)?;
             Ok(ids.into_iter().map(|k| base + k).chain(can_end.then_some(end)).collect())
         };
-        let options = GenerateOptions { max_new_tokens: constraint.max_tokens() + 1, eos_token_ids: vec![end], pad_token_id: end };
-        greedy_constrained(&bb.model, &bb.config, &batch, &options, Some(&allowed))
-    }
-}
-
-impl<B: Backend> Framework<B> for QwenFast<B> {
-    fn name(&self) -> &str {
-        &self.name
+        backbone.generate_answers(&BackboneRequest::plain(examples), constraint.max_tokens() + 1, end, &allowed)
     }
 
-    fn action_horizon(&self) -> usize {
-        self.action_horizon
-    }
-
-    fn action_dim(&self) -> usize {
-        self.action_dim
-    }
-
-    fn vlm_loss(&self, conversations: &[starvla_core::Conversation]) -> Result<Tensor<B, 1>> {
-        starvla_core::Backbone::lm_loss(&self.qwen_vl_interface, conversations)
-    }
-
-    fn forward(&self, examples: &[Example]) -> Result<Losses<B>> {
+    fn loss_through(&self, backbone: &dyn Backbone<B>, examples: &[Example]) -> Result<Losses<B>> {
         validate_batch(examples)?;
-        let answers = examples.iter().enumerate().map(|(i, ex)| self.action_ids(&self.target_chunk(i, ex)?)).collect::<Result<Vec<_>>>()?;
-        let bb = &self.qwen_vl_interface;
-        let (batch, labels) = bb.tokenize_chats(&self.chats(examples, Some(&answers))?)?;
-        let out = bb.model.forward(&bb.config, &batch, false, None)?;
-        let last = out.hidden_states.last().expect("final hidden").clone();
-        Ok(Losses::action(causal_lm_loss(bb.model.logits(last), &labels)?))
+        let answers = self.answers(examples)?;
+        Ok(Losses::action(backbone.answer_loss(&BackboneRequest::plain(examples), &answers)?))
     }
 
-    fn predict_action(&self, examples: &[Example]) -> Result<Tensor<B, 3>> {
+    fn sample_through(&self, backbone: &dyn Backbone<B>, examples: &[Example], device: &B::Device) -> Result<Tensor<B, 3>> {
         validate_batch(examples)?;
-        let answers = self.generate(examples)?;
+        let answers = self.generate(backbone, examples)?;
         let (t, d) = (self.action_horizon, self.action_dim);
         let mut data = Vec::with_capacity(examples.len() * t * d);
         for (i, (ids, ex)) in answers.iter().zip(examples).enumerate() {
@@ -228,7 +190,24 @@ impl<B: Backend> Framework<B> for QwenFast<B> {
                 }
             }
         }
-        let device = self.qwen_vl_interface.model.model.language_model.embed_tokens.weight.device();
-        Ok(Tensor::from_data(TensorData::new(data, [examples.len(), t, d]), &device))
+        Ok(Tensor::from_data(TensorData::new(data, [examples.len(), t, d]), device))
+    }
+}
+
+impl<B: Backend> ActionHead<B> for FastHead<B> {
+    fn loss(&self, _backbone: &BackboneOutput<B>, _batch: &ActionBatch<B>) -> Result<Losses<B>> {
+        Err(Error::Unsupported("the FAST head answers in tokens: it trains through the backbone's language model (token_loss), not on its states".into()))
+    }
+
+    fn sample(&self, _backbone: &BackboneOutput<B>, _batch: &ActionBatch<B>) -> Result<Tensor<B, 3>> {
+        Err(Error::Unsupported("the FAST head answers in tokens: it samples through the backbone's language model (token_sample), not from its states".into()))
+    }
+
+    fn token_loss(&self, backbone: &dyn Backbone<B>, examples: &[Example]) -> Option<Result<Losses<B>>> {
+        Some(self.loss_through(backbone, examples))
+    }
+
+    fn token_sample(&self, backbone: &dyn Backbone<B>, examples: &[Example], device: &B::Device) -> Option<Result<Tensor<B, 3>>> {
+        Some(self.sample_through(backbone, examples, device))
     }
 }
