@@ -5,7 +5,6 @@
 
 mod checkpoint;
 mod config;
-mod dit_parity;
 #[cfg(feature = "wgpu")]
 mod gpu_kernels;
 #[cfg(feature = "wgpu")]

@@ -4,8 +4,8 @@
 use burn::backend::NdArray;
 use burn::tensor::{Bool, Tensor, TensorData};
 use starvla_core::config::AttentionMode;
-use starvla_core::nn::dit::DitConfig;
 use starvla_core::tensor_io::{LoadOptions, TensorSource, load_module};
+use starvla_models::heads::flow::dit::DitConfig;
 use starvla_models::heads::flow::{Condition, Conditioning, FlowMatchingHead, FlowMatchingHeadConfig};
 
 type B = NdArray<f32>;

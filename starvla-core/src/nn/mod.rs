@@ -5,7 +5,6 @@
 pub mod activation;
 pub mod attention;
 pub mod attention_grad;
-pub mod dit;
 pub mod fused;
 pub mod layer_norm;
 pub mod lora;

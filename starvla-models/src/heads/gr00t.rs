@@ -5,8 +5,8 @@
 //! Presets `DiT-B` (768 = 12 x 64, the default) and `DiT-L` (1536 = 32 x 48); 16 layers, dropout
 //! 0.2, output 1024, horizon 8, repeat 8, 4 Euler steps.
 
+use crate::heads::flow::dit::DitConfig;
 use starvla_core::config::{ActionModelConfig, AttentionMode, DiffusionModelConfig, TrainConfig};
-use starvla_core::nn::dit::DitConfig;
 use starvla_core::{Error, Result};
 
 use super::flow::{Conditioning, FlowMatchingHeadConfig};

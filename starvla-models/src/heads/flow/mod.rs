@@ -8,6 +8,7 @@
 //! through per-layer projectors, QwenPI_v3) and decodes the last block's output. See
 //! [`super::gr00t`] and [`super::pi`] for the presets.
 
+pub mod dit;
 pub mod encoders;
 pub mod rtc;
 pub mod time;
@@ -16,8 +17,8 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{Embedding, EmbeddingConfig, Initializer, Linear, LinearConfig};
 use burn::tensor::{Bool, Distribution, Int, Tensor, TensorData, backend::Backend};
+use dit::{Dit, DitConfig, DitEncoder, EncoderKv};
 use starvla_core::head::{ActionBatch, ActionHead, masked_mean_error};
-use starvla_core::nn::dit::{Dit, DitConfig, DitEncoder, EncoderKv};
 use starvla_core::nn::{LayerNorm, LayerNormConfig};
 use starvla_core::{BackboneOutput, Error, Losses, Result};
 

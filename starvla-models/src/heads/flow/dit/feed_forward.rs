@@ -6,7 +6,7 @@ use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, Linear, LinearConfig};
 use burn::tensor::{Tensor, backend::Backend};
 
-use crate::nn::gelu_tanh;
+use starvla_core::nn::gelu_tanh;
 
 /// Config of [`FeedForward`].
 #[derive(Config, Debug)]

@@ -10,7 +10,7 @@ use burn::tensor::{Bool, Tensor, activation::silu, backend::Backend};
 use super::ada_norm::{AdaLayerNorm, AdaLayerNormConfig};
 use super::attention::{DitAttention, DitAttentionConfig};
 use super::feed_forward::{FeedForward, FeedForwardConfig};
-use crate::nn::{AttentionMask, LayerNorm, LayerNormConfig};
+use starvla_core::nn::{AttentionMask, LayerNorm, LayerNormConfig};
 
 /// Config of [`DitBlock`].
 #[derive(Config, Debug)]

@@ -2,7 +2,7 @@
 //! copies), assembled from diffusers' primitives. Parameter paths are those of the PyTorch modules
 //! (`transformer_blocks.0.attn1.to_q.weight`, `ff.net.0.proj.weight`, `proj_out_1.weight`, ...),
 //! so a GR00T or StarVLA `state_dict` loads by name; parity with diffusers is tested in
-//! `starvla-core/tests/dit_parity.rs` (`fixtures/dit/make_fixtures.py`).
+//! `starvla-models/tests/dit_parity.rs` (`fixtures/dit/make_fixtures.py`).
 
 pub mod ada_norm;
 pub mod attention;

@@ -7,7 +7,7 @@ use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, Linear, LinearConfig};
 use burn::tensor::{Bool, Tensor, backend::Backend};
 
-use crate::nn::{AttentionMask, attention_masked};
+use starvla_core::nn::{AttentionMask, attention_masked};
 
 /// Config of [`DitAttention`].
 #[derive(Config, Debug)]

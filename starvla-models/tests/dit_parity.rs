@@ -6,8 +6,8 @@ use burn::backend::NdArray;
 use burn::module::Module;
 use burn::tensor::{Bool, Tensor};
 use starvla_core::config::AttentionMode;
-use starvla_core::nn::dit::*;
 use starvla_core::tensor_io::{LoadOptions, TensorSource, load_module};
+use starvla_models::heads::flow::dit::*;
 
 type B = NdArray<f32>;
 

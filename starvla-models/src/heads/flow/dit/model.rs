@@ -8,9 +8,9 @@ use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Bool, Tensor, activation::silu, backend::Backend};
 
 use super::block::{DitBlock, DitBlockConfig};
-use crate::config::AttentionMode;
-use crate::error::{Error, Result};
-use crate::nn::{AttentionMask, LayerNorm, LayerNormConfig, TimestepEmbedding, TimestepEmbeddingConfig, Timesteps};
+use starvla_core::config::AttentionMode;
+use starvla_core::nn::{AttentionMask, LayerNorm, LayerNormConfig, TimestepEmbedding, TimestepEmbeddingConfig, Timesteps};
+use starvla_core::{Error, Result};
 
 /// Config of [`Dit`] (the constructor arguments of GR00T's `DiT`).
 #[derive(Config, Debug)]

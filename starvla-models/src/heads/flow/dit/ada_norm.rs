@@ -7,7 +7,7 @@ use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Tensor, activation::silu, backend::Backend};
 
-use crate::nn::{LayerNorm, LayerNormConfig};
+use starvla_core::nn::{LayerNorm, LayerNormConfig};
 
 /// Config of [`AdaLayerNorm`].
 #[derive(Config, Debug)]
