@@ -9,7 +9,7 @@ use burn::optim::GradientsParams;
 use burn::tensor::backend::{AutodiffBackend, Backend};
 use serde_json::{Value, json};
 use starvla_core::recompute::RecomputedTraining;
-use starvla_core::{ActionHead, BackboneRequest, Error, Example, Framework, Losses, Result};
+use starvla_core::{Error, Example, Framework, Losses, Result};
 use starvla_models::frameworks::{AnyFramework, build};
 use starvla_models::qwen3_vl::{MultimodalBatch, named_positions};
 use starvla_train::data::BatchSource;
@@ -157,8 +157,7 @@ pub fn prompt_batch<B: Backend>(model: &AnyFramework<B>, examples: &[Example]) -
     let Some(bb) = model.qwen_vl_interface.qwen().filter(|_| model.action_model.fast().is_none()) else {
         return Ok(None);
     };
-    let suffixes = examples.iter().map(|e| model.action_model.prompt_suffix(e)).collect::<Result<Vec<_>>>()?;
-    let request = BackboneRequest { examples, prompt_suffixes: suffixes, named_tokens: model.action_model.named_tokens() };
+    let request = model.backbone_request(examples)?;
     let batch = bb.prepare_rendered(&bb.user_turns(&request)?)?;
     let named = named_positions(&bb.tokenizer, &batch, &request.named_tokens)?;
     Ok(Some((batch, json!(named))))
@@ -170,17 +169,26 @@ fn prefill_ms<B: Backend>(model: &AnyFramework<B>, examples: &[Example], runs: u
     if model.qwen_vl_interface.qwen().is_none() || model.action_model.fast().is_some() {
         return Ok(None);
     }
-    let mut ts = Vec::new();
+    Ok(Some(median_ms::<B, _>(runs, device, false, || model.encode(examples))?))
+}
+
+/// The median of `runs` timed calls of `f` (each synchronised), after two untimed ones; with
+/// `profiled`, the timed calls are the profile's `predict` region.
+fn median_ms<B: Backend, T>(runs: usize, device: &B::Device, profiled: bool, mut f: impl FnMut() -> Result<T>) -> Result<f64> {
+    let mut ts = Vec::with_capacity(runs);
     for i in 0..runs + 2 {
+        crate::profile::region(crate::profile::Scope::Predict, profiled && i >= 2);
         let t = Instant::now();
-        let out = model.encode(examples)?;
+        let out = f()?;
         sync::<B>(device)?;
+        let dt = t.elapsed().as_secs_f64();
+        crate::profile::region(crate::profile::Scope::Predict, false);
         if i >= 2 {
-            ts.push(t.elapsed().as_secs_f64() * 1e3);
+            ts.push(dt * 1e3);
         }
         drop(out);
     }
-    Ok(Some(median(ts)))
+    Ok(median(ts))
 }
 
 /// The workload as the PyTorch reference reads it: token ids, masks, image grids, positions.
@@ -326,20 +334,7 @@ where
     let infer_batches: &[usize] = if valid.action_model.fast().is_some() { &[] } else { &args.infer_batches };
     for &b in infer_batches {
         let ex = workload::examples(b, args.views, args.side, state_dim, horizon, action_dim, 11)?;
-        let mut ts = Vec::new();
-        for i in 0..args.infer_runs + 2 {
-            crate::profile::region(crate::profile::Scope::Predict, i >= 2 && b == 1);
-            let t = Instant::now();
-            let y = valid.predict_action(&ex)?;
-            AB::InnerBackend::sync(&inner_device).map_err(|e| Error::Input(format!("{e:?}")))?;
-            let dt = t.elapsed().as_secs_f64();
-            crate::profile::region(crate::profile::Scope::Predict, false);
-            if i >= 2 {
-                ts.push(dt * 1e3);
-            }
-            drop(y);
-        }
-        let ms = median(ts);
+        let ms = median_ms::<AB::InnerBackend, _>(args.infer_runs, &inner_device, b == 1, || valid.predict_action(&ex))?;
         eprintln!("[{framework}] predict_action batch {b}: {ms:.1} ms median");
         infer.insert(format!("predict_ms_bs{b}"), json!(ms));
     }

@@ -100,11 +100,13 @@ fn processor_config(size: Size) -> String {
         // Qwen2.5-VL's released processor: a 224x224 view stays 224x224 (16x16 patches of 14,
         // 64 visual tokens).
         Size::Qwen25B3 => {
+            use starvla_models::qwen3_vl::{config::Family, processor::ImageProcessorConfig};
+            let c = ImageProcessorConfig::for_family(Family::Qwen2_5Vl);
             let ip = &mut p["image_processor"];
-            ip["patch_size"] = json!(14);
-            ip["image_mean"] = json!([0.48145466, 0.4578275, 0.40821073]);
-            ip["image_std"] = json!([0.26862954, 0.26130258, 0.27577711]);
-            ip["size"] = json!({"shortest_edge": 3136, "longest_edge": 12845056});
+            ip["patch_size"] = json!(c.patch_size);
+            ip["image_mean"] = json!(c.image_mean);
+            ip["image_std"] = json!(c.image_std);
+            ip["size"] = json!({"shortest_edge": c.min_pixels, "longest_edge": c.max_pixels});
         }
         _ => p["image_processor"]["size"] = json!({"shortest_edge": 65536, "longest_edge": 16777216}),
     }

@@ -50,14 +50,6 @@ impl<B: Backend> AnyBackbone<B> {
             _ => None,
         }
     }
-
-    /// The small ViT backbone, if this is one.
-    pub fn vit(&self) -> Option<&VitBackbone<B>> {
-        match self {
-            AnyBackbone::Vit(v) => Some(v),
-            _ => None,
-        }
-    }
 }
 
 macro_rules! each {

@@ -43,13 +43,18 @@ impl<B: Backend, V: Backbone<B> + Module<B> + ModuleDisplay, H: ActionHead<B> + 
         self.devices().into_iter().next().unwrap_or_default()
     }
 
+    /// What the backbone is asked for `examples`: their prompts with the head's additions and
+    /// the tokens whose positions the head reads.
+    pub fn backbone_request<'a>(&self, examples: &'a [Example]) -> Result<BackboneRequest<'a>> {
+        validate_batch(examples)?;
+        let prompt_suffixes = examples.iter().map(|ex| self.action_model.prompt_suffix(ex)).collect::<Result<Vec<_>>>()?;
+        Ok(BackboneRequest { examples, prompt_suffixes, named_tokens: self.action_model.named_tokens() })
+    }
+
     /// The backbone's pass over raw examples with the head's prompt additions: what `forward`
     /// and `predict_action` start with (the VLM's prefill).
     pub fn encode(&self, examples: &[Example]) -> Result<starvla_core::BackboneOutput<B>> {
-        validate_batch(examples)?;
-        let prompt_suffixes = examples.iter().map(|ex| self.action_model.prompt_suffix(ex)).collect::<Result<Vec<_>>>()?;
-        let request = BackboneRequest { examples, prompt_suffixes, named_tokens: self.action_model.named_tokens() };
-        self.qwen_vl_interface.encode(&request)
+        self.qwen_vl_interface.encode(&self.backbone_request(examples)?)
     }
 
     fn run(&self, examples: &[Example], training: bool) -> Result<(starvla_core::BackboneOutput<B>, ActionBatch<B>)> {
@@ -116,9 +121,10 @@ pub enum HeadKind {
     Fast,
 }
 
-/// A framework: its backbone and head.
+/// A framework: its name in the table (what an alias resolves to), backbone and head.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Composition {
+    pub name: &'static str,
     pub backbone: BackboneKind,
     pub head: HeadKind,
 }
@@ -141,17 +147,14 @@ pub const ALIASES: &[(&str, &str)] = &[("VitFM", "VitPI"), ("QwenFM", "QwenPI")]
 
 /// The registry of frameworks by `framework.name` (from [`FRAMEWORKS`] and [`ALIASES`]).
 pub fn registry() -> Registry<Composition> {
-    let r = FRAMEWORKS.iter().fold(Registry::new("framework"), |r, &(name, backbone, head)| r.register(name, Composition { backbone, head }));
+    let r = FRAMEWORKS.iter().fold(Registry::new("framework"), |r, &(name, backbone, head)| r.register(name, Composition { name, backbone, head }));
     ALIASES.iter().fold(r, |r, &(alias, target)| r.alias(alias, target))
 }
 
 /// Builds the framework `cfg.framework.name` names.
 pub fn build<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
-    let registry = registry();
-    let composition = *registry.get(&cfg.framework.name)?;
-    // The table's name, not the alias the config used (StarVLA reports QwenFM as QwenPI too).
-    let name = FRAMEWORKS.iter().find(|(_, b, h)| Composition { backbone: *b, head: *h } == composition).map_or(cfg.framework.name.as_str(), |(n, _, _)| n);
-    compose(cfg, device, composition, name)
+    // Named by the table, not by the alias the config used (StarVLA reports QwenFM as QwenPI too).
+    compose(cfg, device, *registry().get(&cfg.framework.name)?)
 }
 
 /// The ViT backbone's config from `framework.vit` (presets for absent fields).
@@ -188,10 +191,10 @@ fn oft_placeholder(backbone: BackboneKind) -> String {
     }
 }
 
-/// Composes the backbone and head of `composition` under `name`.
-fn compose<B: Backend>(cfg: &TrainConfig, device: &B::Device, composition: Composition, name: &str) -> Result<AnyFramework<B>> {
+/// Composes the backbone and head of `composition` under its name.
+fn compose<B: Backend>(cfg: &TrainConfig, device: &B::Device, composition: Composition) -> Result<AnyFramework<B>> {
     let am = &cfg.framework.action_model;
-    let Composition { backbone: kind, head } = composition;
+    let Composition { name, backbone: kind, head } = composition;
     let mut fast_ids = None;
     let backbone = match kind {
         BackboneKind::Vit => {
@@ -378,9 +381,7 @@ impl<AB: AutodiffBackend> AnyFramework<AB> {
     /// [`Framework::forward`] and the backward pass of `objective`, the backbone's activations
     /// recomputed layer by layer (`framework.qwenvl.enable_gradient_checkpointing`).
     fn recomputed_loss(&self, qwen: &QwenBackbone<AB>, examples: &[Example], objective: Objective<'_, AB>, sink: GradientSink<'_, AB>) -> Result<Losses<AB>> {
-        validate_batch(examples)?;
-        let prompt_suffixes = examples.iter().map(|ex| self.action_model.prompt_suffix(ex)).collect::<Result<Vec<_>>>()?;
-        let request = BackboneRequest { examples, prompt_suffixes, named_tokens: self.action_model.named_tokens() };
+        let request = self.backbone_request(examples)?;
         let batch = ActionBatch::from_examples(examples, self.action_horizon, self.action_dim, self.state_dim, true, &self.device())?;
         qwen.train_recomputed(
             &request,

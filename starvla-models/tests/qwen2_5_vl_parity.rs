@@ -7,11 +7,12 @@ use std::path::{Path, PathBuf};
 
 use burn::backend::NdArray;
 use burn::tensor::Tensor;
-use starvla_core::tensor_io::TensorSource;
 use starvla_core::{Backbone, BackboneRequest, Example, RgbImage};
 use starvla_models::qwen3_vl::config::Family;
 use starvla_models::qwen3_vl::generate::{GenerateOptions, greedy};
 use starvla_models::qwen3_vl::{Precision, Qwen3Vl, QwenBackbone};
+
+use crate::qwen3_vl_parity::{Ref, load_png, prompts_in, rel_err, to_vec};
 
 type B = NdArray<f32>;
 
@@ -19,59 +20,8 @@ fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/qwen2_5_vl")
 }
 
-fn load_png(name: &str) -> RgbImage {
-    // The images are the Qwen3-VL fixtures'.
-    let img = image::open(fixtures().join("../qwen3_vl").join(name)).expect("fixture image").to_rgb8();
-    RgbImage::new(img.width() as usize, img.height() as usize, img.into_raw()).unwrap()
-}
-
-struct Ref(TensorSource);
-
-impl Ref {
-    fn open(kind: &str) -> Self {
-        Ref(TensorSource::from_file(&fixtures().join(format!("ref_{kind}.safetensors"))).expect("reference file"))
-    }
-    fn f32(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
-        let t = self.0.get(name).unwrap_or_else(|| panic!("reference has no `{name}`"));
-        (t.data.iter::<f32>().collect(), t.shape.clone())
-    }
-    fn i64(&self, name: &str) -> (Vec<i64>, Vec<usize>) {
-        let t = self.0.get(name).unwrap_or_else(|| panic!("reference has no `{name}`"));
-        (t.data.iter::<i64>().collect(), t.shape.clone())
-    }
-}
-
 fn prompts() -> Vec<(Vec<RgbImage>, String)> {
-    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(fixtures().join("meta.json")).unwrap()).unwrap();
-    meta["prompts"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|p| {
-            let imgs = p["images"].as_array().unwrap().iter().map(|n| load_png(n.as_str().unwrap())).collect();
-            (imgs, p["text"].as_str().unwrap().to_string())
-        })
-        .collect()
-}
-
-fn to_vec<const D: usize>(t: Tensor<B, D>) -> Vec<f32> {
-    t.into_data().iter::<f32>().collect()
-}
-
-/// ||ours - ref|| / ||ref|| over the rows of width `h` where `mask` is 1.
-fn rel_err(ours: &[f32], reference: &[f32], mask: &[i64], h: usize) -> f64 {
-    let (mut num, mut den) = (0f64, 0f64);
-    for (tok, &m) in mask.iter().enumerate() {
-        if m == 0 {
-            continue;
-        }
-        for j in tok * h..(tok + 1) * h {
-            let d = ours[j] as f64 - reference[j] as f64;
-            num += d * d;
-            den += (reference[j] as f64).powi(2);
-        }
-    }
-    (num / den).sqrt()
+    prompts_in(&fixtures())
 }
 
 fn check_model(kind: &str) {
@@ -79,7 +29,7 @@ fn check_model(kind: &str) {
     let device = Default::default();
     let vlm = Qwen3Vl::<B>::from_dir(&dir, Precision::F32, &device).expect("snapshot loads");
     assert_eq!(vlm.config.family, Family::Qwen2_5Vl);
-    let r = Ref::open(kind);
+    let r = Ref::open_at(&fixtures().join(format!("ref_{kind}.safetensors")));
     let batch = vlm.prepare(&prompts()).unwrap();
 
     let (ids, shape) = r.i64("input_ids");

@@ -17,29 +17,39 @@ fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/qwen3_vl")
 }
 
-fn load_png(name: &str) -> RgbImage {
+/// A fixture image (the Qwen2.5-VL fixtures use these too).
+pub(crate) fn load_png(name: &str) -> RgbImage {
     let img = image::open(fixtures().join(name)).expect("fixture image").to_rgb8();
     RgbImage::new(img.width() as usize, img.height() as usize, img.into_raw()).unwrap()
 }
 
-struct Ref(TensorSource);
+/// A reference file of transformers' values.
+pub(crate) struct Ref(TensorSource);
 
 impl Ref {
     fn open(name: &str) -> Self {
-        Ref(TensorSource::from_file(&fixtures().join(name)).expect("reference file"))
+        Self::open_at(&fixtures().join(name))
     }
-    fn f32(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
+    pub(crate) fn open_at(path: &Path) -> Self {
+        Ref(TensorSource::from_file(path).expect("reference file"))
+    }
+    pub(crate) fn f32(&self, name: &str) -> (Vec<f32>, Vec<usize>) {
         let t = self.0.get(name).unwrap_or_else(|| panic!("reference has no `{name}`"));
         (t.data.iter::<f32>().collect(), t.shape.clone())
     }
-    fn i64(&self, name: &str) -> (Vec<i64>, Vec<usize>) {
+    pub(crate) fn i64(&self, name: &str) -> (Vec<i64>, Vec<usize>) {
         let t = self.0.get(name).unwrap_or_else(|| panic!("reference has no `{name}`"));
         (t.data.iter::<i64>().collect(), t.shape.clone())
     }
 }
 
 fn prompts() -> Vec<(Vec<RgbImage>, String)> {
-    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(fixtures().join("meta.json")).unwrap()).unwrap();
+    prompts_in(&fixtures())
+}
+
+/// The prompts of a fixture folder's `meta.json` (images by name, text).
+pub(crate) fn prompts_in(dir: &Path) -> Vec<(Vec<RgbImage>, String)> {
+    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("meta.json")).unwrap()).unwrap();
     meta["prompts"]
         .as_array()
         .unwrap()
@@ -51,12 +61,12 @@ fn prompts() -> Vec<(Vec<RgbImage>, String)> {
         .collect()
 }
 
-fn to_vec(t: Tensor<B, 3>) -> Vec<f32> {
+pub(crate) fn to_vec<const D: usize>(t: Tensor<B, D>) -> Vec<f32> {
     t.into_data().iter::<f32>().collect()
 }
 
 /// ||ours - ref|| / ||ref|| over the real tokens of `[B, L, H]` tensors.
-fn rel_err(ours: &[f32], reference: &[f32], mask: &[i64], h: usize) -> f64 {
+pub(crate) fn rel_err(ours: &[f32], reference: &[f32], mask: &[i64], h: usize) -> f64 {
     let (mut num, mut den) = (0f64, 0f64);
     for (tok, &m) in mask.iter().enumerate() {
         if m == 0 {

@@ -133,6 +133,23 @@ impl<B: Backend> QwenBackbone<B> {
     }
 }
 
+impl<B: Backend> QwenBackbone<B> {
+    /// Each example's rendered user turn (no loss on it), followed by its answer (the loss)
+    /// when given.
+    fn answer_chats(&self, request: &BackboneRequest<'_>, answers: Option<&[String]>) -> Result<Vec<Conversation>> {
+        Ok(self
+            .user_turns(request)?
+            .into_iter()
+            .enumerate()
+            .map(|(i, (images, prompt))| {
+                let mut segments = vec![Segment { text: prompt, loss: false }];
+                segments.extend(answers.map(|a| Segment { text: a[i].clone(), loss: true }));
+                Conversation { images, segments }
+            })
+            .collect())
+    }
+}
+
 fn check_snapshot_dir(dir: &Path) -> Result<()> {
     if !dir.is_dir() {
         return Err(Error::Input(format!(
@@ -161,25 +178,11 @@ impl<B: Backend> Backbone<B> for QwenBackbone<B> {
         if answers.len() != request.examples.len() {
             return Err(Error::Input(format!("{} answers for {} examples", answers.len(), request.examples.len())));
         }
-        let chats: Vec<Conversation> = self
-            .user_turns(request)?
-            .into_iter()
-            .zip(answers)
-            .map(|((images, prompt), answer)| Conversation {
-                images,
-                segments: vec![Segment { text: prompt, loss: false }, Segment { text: answer.clone(), loss: true }],
-            })
-            .collect();
-        QwenBackbone::lm_loss(self, &chats)
+        QwenBackbone::lm_loss(self, &self.answer_chats(request, Some(answers))?)
     }
 
     fn generate_answers(&self, request: &BackboneRequest<'_>, max_new_tokens: usize, end: u32, allowed: AllowedTokens<'_>) -> Result<Vec<Vec<u32>>> {
-        let chats: Vec<Conversation> = self
-            .user_turns(request)?
-            .into_iter()
-            .map(|(images, prompt)| Conversation { images, segments: vec![Segment { text: prompt, loss: false }] })
-            .collect();
-        let (batch, _) = self.tokenize_chats(&chats)?;
+        let (batch, _) = self.tokenize_chats(&self.answer_chats(request, None)?)?;
         let options = GenerateOptions { max_new_tokens, eos_token_ids: vec![end], pad_token_id: end };
         greedy_constrained(&self.model, &self.config, &batch, &options, Some(allowed))
     }
