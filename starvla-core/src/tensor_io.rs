@@ -227,6 +227,13 @@ impl TensorSource {
         Ok(Self { tensors: out.into_iter().map(|(k, (_, t))| (k, t)).collect(), origin: self.origin })
     }
 
+    /// Only the tensors `keep` accepts (a checkpoint's tensors that no module reads, e.g.
+    /// Qwen3.5's multi-token-prediction `mtp.*`, which transformers ignores too).
+    pub fn retain(mut self, keep: impl Fn(&str) -> bool) -> Self {
+        self.tensors.retain(|name, _| keep(name));
+        self
+    }
+
     pub fn get(&self, name: &str) -> Option<&HostTensor> {
         self.tensors.get(name)
     }

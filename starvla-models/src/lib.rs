@@ -6,7 +6,9 @@
 //!
 //! - [`qwen3_vl`]: Qwen3-VL (and Cosmos-Reason2) from HF snapshots, token-for-token with
 //!   transformers: vision tower with deepstack, Qwen3 text model with interleaved M-RoPE,
-//!   processor, chat template, greedy generation with a KV cache.
+//!   processor, chat template, greedy generation with a KV cache; the same backbone type runs
+//!   [`qwen2_5_vl`] (window-attention tower, Qwen2 decoder) and [`qwen3_5`] (hybrid Gated
+//!   DeltaNet / gated-attention decoder, the delta rule chunked and recurrent).
 //! - [`vit`]: a small real ViT image encoder + byte-level text embedding (the default job's
 //!   backbone, and the second backbone every head is tested on).
 //! - [`heads`]: action heads: OFT (parallel decoding, L1), GR00T and PI flow matching (DiT,
@@ -38,5 +40,6 @@ pub mod frameworks;
 pub mod heads;
 pub mod policy;
 pub mod qwen2_5_vl;
+pub mod qwen3_5;
 pub mod qwen3_vl;
 pub mod vit;

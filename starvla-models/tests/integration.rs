@@ -9,6 +9,7 @@ mod flow_head_parity;
 mod flow_head_sizes;
 mod param_paths;
 mod qwen2_5_vl_parity;
+mod qwen3_5_parity;
 mod qwen3_vl_parity;
 mod qwen_frameworks;
 mod qwen_training;

@@ -343,12 +343,12 @@ fn head_parameter_counts_at_starvla_default_sizes() {
     // gives 153717 rows: (153717 - 151936) x 2560 = 4,559,360 parameters (README).
 }
 
-/// Every Qwen head on both Qwen-VL families from one YAML, only `framework.qwenvl.base_vlm`
-/// changed (a Qwen3-VL snapshot, then a Qwen2.5-VL one): one AdamW step that changes the
+/// Every Qwen head on every Qwen-VL family from one YAML, only `framework.qwenvl.base_vlm`
+/// changed (a Qwen3-VL snapshot, a Qwen2.5-VL one, a Qwen3.5 one): one AdamW step that changes the
 /// backbone's and the head's weights and lowers nothing to NaN, then `predict_action` of the
 /// configured shape. (QwenFast fits its action tokenizer on the examples first.)
 #[test]
-fn every_qwen_head_trains_a_step_and_predicts_on_both_qwen_vl_families() {
+fn every_qwen_head_trains_a_step_and_predicts_on_every_qwen_vl_family() {
     let _rng = rng_lock();
     let examples: Vec<Example> = task(0);
     let dit = "    action_model_type: DiT-B\n    diffusion_model_cfg: {num_layers: 2, num_attention_heads: 2, attention_head_dim: 16, output_dim: 32}";
@@ -356,6 +356,7 @@ fn every_qwen_head_trains_a_step_and_predicts_on_both_qwen_vl_families() {
     let pi3 = "    diffusion_model_cfg: {action_dit_hidden_dim: 32, attention_head_dim: 16, output_dim: 32}";
     let qwen3 = model_dir();
     let qwen2_5 = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/qwen2_5_vl/model_a");
+    let qwen3_5 = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/qwen3_5/model_a");
     for (name, c) in [
         ("QwenOFT", cfg("QwenOFT", "")),
         ("QwenFast", cfg("QwenFast", "")),
@@ -363,7 +364,7 @@ fn every_qwen_head_trains_a_step_and_predicts_on_both_qwen_vl_families() {
         ("QwenPI", flow_cfg("QwenPI", pi)),
         ("QwenPI_v3", flow_cfg("QwenPI_v3", pi3)),
     ] {
-        for dir in [&qwen3, &qwen2_5] {
+        for dir in [&qwen3, &qwen2_5, &qwen3_5] {
             let mut c = c.clone();
             c.framework.qwenvl.as_mut().unwrap().base_vlm = Some(dir.display().to_string());
             let label = format!("{name} on {}", dir.parent().unwrap().file_name().unwrap().to_string_lossy());

@@ -3,7 +3,8 @@
 //! Qwen3-VL of fixtures/qwen3_vl/model_a (3 decoder layers, 3 vision blocks, deepstack after
 //! blocks 0 and 2, an untied lm_head): every parameter of QwenOFT, QwenGR00T and QwenPI (PI reads
 //! every layer, GR00T and OFT the last), and with the VLM frozen only the head's; and on the tiny
-//! Qwen2.5-VL of fixtures/qwen2_5_vl/model_a (window attention, no deepstack).
+//! Qwen2.5-VL of fixtures/qwen2_5_vl/model_a (window attention, no deepstack) and the tiny
+//! Qwen3.5 of fixtures/qwen3_5/model_a (Gated DeltaNet and gated attention layers).
 
 use burn::backend::{Autodiff, NdArray};
 use burn::module::{Module, ModuleVisitor, Param};
@@ -84,8 +85,9 @@ fn recomputed_gradients_equal_one_backward_pass_for_every_qwen_head() {
                num_attention_heads: 2, attention_head_dim: 16, output_dim: 32, dropout: 0.0}";
     let pi = "    action_model_type: LayerwiseFM\n    diffusion_model_cfg: {attention_head_dim: 16, output_dim: 32, dropout: 0.0}";
     let qwen2_5 = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/qwen2_5_vl/model_a").display().to_string();
-    let on_qwen2_5 = |mut c: TrainConfig| {
-        c.framework.qwenvl.as_mut().unwrap().base_vlm = Some(qwen2_5.clone());
+    let qwen3_5 = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/qwen3_5/model_a").display().to_string();
+    let on = |dir: &str, mut c: TrainConfig| {
+        c.framework.qwenvl.as_mut().unwrap().base_vlm = Some(dir.to_string());
         c
     };
     for (label, c) in [
@@ -93,8 +95,10 @@ fn recomputed_gradients_equal_one_backward_pass_for_every_qwen_head() {
         ("QwenGR00T", flow_cfg("QwenGR00T", dit)),
         ("QwenPI", flow_cfg("QwenPI", pi)),
         // Qwen2.5-VL: window and full-attention blocks, no deepstack.
-        ("QwenOFT on Qwen2.5-VL", on_qwen2_5(cfg("QwenOFT", ""))),
-        ("QwenGR00T on Qwen2.5-VL", on_qwen2_5(flow_cfg("QwenGR00T", dit))),
+        ("QwenOFT on Qwen2.5-VL", on(&qwen2_5, cfg("QwenOFT", ""))),
+        ("QwenGR00T on Qwen2.5-VL", on(&qwen2_5, flow_cfg("QwenGR00T", dit))),
+        // Qwen3.5: linear-attention layers between the attention ones, no deepstack.
+        ("QwenPI on Qwen3.5", on(&qwen3_5, flow_cfg("QwenPI", pi))),
     ] {
         let model = seeded_build(&with_recompute(c), 3);
         let (compared, without) = check(label, &model);

@@ -1,4 +1,4 @@
-//! The `starvla-vlm` binary on the fixture snapshots of both Qwen-VL families: `--json` ids and
+//! The `starvla-vlm` binary on the fixture snapshots of every Qwen-VL family: `--json` ids and
 //! greedy tokens agree with transformers' and `--dump-hidden` writes every hidden state plus the
 //! input ids.
 
@@ -15,6 +15,11 @@ fn json_and_dump_hidden() {
 #[test]
 fn json_and_dump_hidden_on_qwen2_5_vl() {
     check("qwen2_5_vl");
+}
+
+#[test]
+fn json_and_dump_hidden_on_qwen3_5() {
+    check("qwen3_5");
 }
 
 /// Both fixture folders' second prompt is this one: the 128x128 image and the text below.

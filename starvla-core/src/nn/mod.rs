@@ -19,5 +19,5 @@ pub use layer_norm::{LayerNorm, LayerNormConfig};
 pub use lora::{LoraAdapter, LoraLinear, attach_lora, is_lora_param, lora_target_matches, merge_lora, unmerge_lora};
 pub use mlp::{SwiGluMlp, SwiGluMlpConfig};
 pub use rms_norm::{RmsNorm, RmsNormConfig};
-pub use rotary::{MropeLayout, RotaryEmbedding, RotaryEmbeddingConfig, apply_rotary, apply_rotary_f32, rotate_half};
+pub use rotary::{MropeLayout, RotaryEmbedding, RotaryEmbeddingConfig, apply_partial_rotary, apply_rotary, apply_rotary_f32, rotate_half};
 pub use timestep::{TimestepEmbedding, TimestepEmbeddingConfig, Timesteps, timestep_embedding};

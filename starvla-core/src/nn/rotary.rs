@@ -150,3 +150,17 @@ pub fn apply_rotary_f32<B: Backend>(x: Tensor<B, 4>, cos: &Tensor<B, 3>, sin: &T
     let dtype = x.dtype();
     if dtype == DType::F32 { apply_rotary(x, cos, sin) } else { apply_rotary(x.cast(DType::F32), cos, sin).cast(dtype) }
 }
+
+/// [`apply_rotary`] on the first `rotary_dim` channels of each head, the rest passed through
+/// (HF's partial rotary, `partial_rotary_factor < 1`: Qwen3.5, Qwen3-Next); `rotary_dim` is the
+/// tables' width. The whole head when the tables are as wide as it.
+pub fn apply_partial_rotary<B: Backend>(x: Tensor<B, 4>, cos: &Tensor<B, 3>, sin: &Tensor<B, 3>) -> Tensor<B, 4> {
+    let head_dim = x.dims()[3];
+    let rotary_dim = cos.dims()[2];
+    if rotary_dim == head_dim {
+        return apply_rotary(x, cos, sin);
+    }
+    let rot = x.clone().narrow(3, 0, rotary_dim);
+    let pass = x.narrow(3, rotary_dim, head_dim - rotary_dim);
+    Tensor::cat(vec![apply_rotary(rot, cos, sin), pass], 3)
+}

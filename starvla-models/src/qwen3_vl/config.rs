@@ -8,7 +8,8 @@
 //! - transformers 5.x `save_pretrained`: `rope_parameters` (with `rope_theta` inside).
 //!
 //! Mixture-of-experts (`qwen3_vl_moe`) and non-default RoPE types are rejected with an error
-//! naming the field.
+//! naming the field. Qwen2.5-VL and Qwen3.5 configs are normalised into the same structure by
+//! their own modules first.
 
 use std::path::Path;
 
@@ -26,6 +27,9 @@ pub struct RopeParameters {
     pub mrope_section: Option<Vec<usize>>,
     #[serde(default)]
     pub mrope_interleaved: Option<bool>,
+    /// Qwen3.5: the share of each head that rotates.
+    #[serde(default)]
+    pub partial_rotary_factor: Option<f64>,
 }
 
 /// `text_config` (HF `Qwen3VLTextConfig`).
@@ -64,6 +68,21 @@ pub struct TextConfig {
     pub num_experts: Option<usize>,
     #[serde(default)]
     pub moe_intermediate_size: Option<usize>,
+    /// Qwen3.5: `linear_attention` or `full_attention` per layer (filled in by the family's
+    /// normalisation when absent).
+    #[serde(default)]
+    pub layer_types: Option<Vec<String>>,
+    /// Qwen3.5's Gated DeltaNet sizes.
+    #[serde(default)]
+    pub linear_conv_kernel_dim: Option<usize>,
+    #[serde(default)]
+    pub linear_key_head_dim: Option<usize>,
+    #[serde(default)]
+    pub linear_value_head_dim: Option<usize>,
+    #[serde(default)]
+    pub linear_num_key_heads: Option<usize>,
+    #[serde(default)]
+    pub linear_num_value_heads: Option<usize>,
 }
 
 /// `vision_config` (HF `Qwen3VLVisionConfig`).
@@ -111,6 +130,9 @@ pub enum Family {
     Qwen3Vl,
     /// HF `Qwen2_5_VLForConditionalGeneration`.
     Qwen2_5Vl,
+    /// HF `Qwen3_5ForConditionalGeneration`: Qwen3-VL's tower without deepstack, a hybrid
+    /// linear/full-attention decoder.
+    Qwen3_5,
 }
 
 /// The whole `config.json` (HF `Qwen3VLConfig`).
@@ -214,6 +236,34 @@ impl TextConfig {
     pub fn mrope_section(&self) -> Vec<usize> {
         self.rope().and_then(|r| r.mrope_section.clone()).unwrap_or_else(|| vec![24, 20, 20])
     }
+
+    /// The share of each head that rotates (1 but in Qwen3.5).
+    pub fn partial_rotary_factor(&self) -> f64 {
+        self.rope().and_then(|r| r.partial_rotary_factor).unwrap_or(1.0)
+    }
+
+    /// Channels of each head that rotate (HF: `int(head_dim * partial_rotary_factor)`).
+    pub fn rotary_dim(&self) -> usize {
+        (self.head_dim() as f64 * self.partial_rotary_factor()) as usize
+    }
+
+    /// Qwen3.5's `layer_types`; every layer attends in the other families.
+    pub fn layer_types(&self) -> Vec<String> {
+        self.layer_types.clone().unwrap_or_else(|| vec!["full_attention".to_string(); self.num_hidden_layers])
+    }
+
+    /// Qwen3.5's Gated DeltaNet layers (transformers' defaults for absent sizes).
+    pub fn linear_attention(&self) -> crate::qwen3_5::gated_delta_net::GatedDeltaNetConfig {
+        crate::qwen3_5::gated_delta_net::GatedDeltaNetConfig::new(
+            self.hidden_size,
+            self.linear_num_key_heads.unwrap_or(16),
+            self.linear_num_value_heads.unwrap_or(32),
+            self.linear_key_head_dim.unwrap_or(128),
+            self.linear_value_head_dim.unwrap_or(128),
+            self.linear_conv_kernel_dim.unwrap_or(4),
+            self.rms_norm_eps,
+        )
+    }
 }
 
 /// The released Qwen3-VL-4B-Instruct `config.json` (transformers 4.57 layout): the 4B
@@ -239,10 +289,12 @@ impl Qwen3VlConfig {
         let value: serde_json::Value = serde_json::from_str(json).map_err(|e| Error::Parse { file: origin.to_string(), message: e.to_string() })?;
         let family = match value.get("model_type").and_then(|m| m.as_str()) {
             Some(m) if m.starts_with("qwen2_5_vl") => Family::Qwen2_5Vl,
+            Some(m) if m.starts_with("qwen3_5") => Family::Qwen3_5,
             _ => Family::Qwen3Vl,
         };
         let value = match family {
             Family::Qwen2_5Vl => crate::qwen2_5_vl::config::normalize(value, origin)?,
+            Family::Qwen3_5 => crate::qwen3_5::config::normalize(value, origin)?,
             Family::Qwen3Vl => value,
         };
         let mut cfg: Self = serde_path_to_error::deserialize(value).map_err(|e| Error::config(origin, e.path().to_string(), e.inner().to_string()))?;
@@ -268,6 +320,7 @@ impl Qwen3VlConfig {
         match self.family {
             Family::Qwen3Vl => self.validate_qwen3(origin)?,
             Family::Qwen2_5Vl => crate::qwen2_5_vl::config::validate(self, origin)?,
+            Family::Qwen3_5 => crate::qwen3_5::config::validate(self, origin)?,
         }
         self.validate_shared(origin)
     }
@@ -286,10 +339,10 @@ impl Qwen3VlConfig {
             return unsupported("text_config.rope_parameters.rope_type", format!("`{ty}` is not supported (only `default`)"));
         }
         let sec = t.mrope_section();
-        if sec.len() != 3 || sec.iter().sum::<usize>() * 2 != t.head_dim() {
+        if sec.len() != 3 || sec.iter().sum::<usize>() * 2 != t.rotary_dim() {
             return unsupported(
                 "text_config.rope_parameters.mrope_section",
-                format!("{sec:?} must have 3 entries summing to head_dim / 2 = {}", t.head_dim() / 2),
+                format!("{sec:?} must have 3 entries summing to half the rotary width, {}", t.rotary_dim() / 2),
             );
         }
         if t.num_kv_heads() == 0 || !t.num_attention_heads.is_multiple_of(t.num_kv_heads()) {

@@ -1,5 +1,7 @@
 //! Qwen3-VL (HF `Qwen3VLForConditionalGeneration`), token for token as transformers computes it,
-//! behind starvla-core's [`Backbone`].
+//! behind starvla-core's [`Backbone`]; the same backbone type runs Qwen2.5-VL
+//! ([`crate::qwen2_5_vl`]) and Qwen3.5 ([`crate::qwen3_5`]), picked by the snapshot's
+//! `model_type` ([`config::Family`]).
 //!
 //! - [`config`]: `config.json` in both the 4.57 and 5.x layouts;
 //! - [`weights`]: snapshot directories (single file or shards), f32/bf16;
@@ -354,6 +356,7 @@ impl<B: Backend> Qwen3Vl<B> {
         let source = match config.family {
             config::Family::Qwen3Vl => source,
             config::Family::Qwen2_5Vl => source.rename(crate::qwen2_5_vl::module_path)?,
+            config::Family::Qwen3_5 => source.retain(crate::qwen3_5::is_model_tensor).rename(crate::qwen3_5::module_path)?,
         };
         let model = Qwen3VlForConditionalGeneration::<B>::init(&config, device);
         // Parameters stay uninitialised until loaded (no random init of billions of weights).

@@ -55,7 +55,8 @@ impl ImageProcessorConfig {
     #[allow(clippy::excessive_precision)]
     pub fn for_family(family: Family) -> Self {
         match family {
-            Family::Qwen3Vl => Self::default(),
+            // Qwen3.5 ships Qwen3-VL's processor settings.
+            Family::Qwen3Vl | Family::Qwen3_5 => Self::default(),
             Family::Qwen2_5Vl => Self {
                 patch_size: 14,
                 min_pixels: 3136,

@@ -14,7 +14,7 @@ use burn::tensor::{Tensor, backend::AutodiffBackend};
 use starvla_core::recompute::{GradientSink, add_grads, backward_segment, leaf, trains_any};
 use starvla_core::{BackboneOutput, BackboneRequest, Error, Result};
 
-use super::text::{add_deepstack, causal_mask};
+use super::text::{LayerInputs, add_deepstack};
 use super::{ForwardInputs, QwenBackbone, named_positions};
 
 type Inner<AB> = <AB as AutodiffBackend>::InnerBackend;
@@ -68,14 +68,13 @@ impl<AB: AutodiffBackend> QwenBackbone<AB> {
         // Text: `xs[i]` is layer i's input (deepstack added), `xs[n]` the last layer's output.
         let n_layers = ilm.layers.len();
         let mask = inputs.mask::<Inner<AB>>(&device);
-        let (cos, sin) = ilm.rotary_emb.cos_sin(inputs.positions::<Inner<AB>>(&device));
+        let layer_inputs = LayerInputs::new(&ilm.rotary_emb, inputs.positions::<Inner<AB>>(&device), &mask, ilm.has_linear_layers());
         let gather = inputs.deepstack_gather::<Inner<AB>>(&device);
         let x0 = inner.embeddings(&inputs, image_features.clone());
-        let attn_mask = causal_mask(&mask);
         let mut xs = vec![x0.clone()];
         let mut hidden = vec![x0];
         for (i, layer) in ilm.layers.iter().enumerate() {
-            let y = layer.forward(xs[i].clone(), &cos, &sin, &attn_mask, None);
+            let y = layer.forward(xs[i].clone(), &layer_inputs, None);
             if i + 1 < n_layers {
                 hidden.push(y.clone());
             }
@@ -113,8 +112,7 @@ impl<AB: AutodiffBackend> QwenBackbone<AB> {
         // Decoder layers, top down, on `[B * L, H]` rows.
         let flat = |t: Tensor<AB, 3>| t.reshape([b * l, h]);
         let rows = |t: &Tensor<AB, 2>| t.clone().reshape([b, l, h]);
-        let mask = causal_mask(&inputs.mask::<AB>(&device));
-        let (cos, sin) = lm.rotary_emb.cos_sin(inputs.positions::<AB>(&device));
+        let layer_inputs = LayerInputs::new(&lm.rotary_emb, inputs.positions::<AB>(&device), &inputs.mask::<AB>(&device), lm.has_linear_layers());
         let gather = inputs.deepstack_gather::<AB>(&device);
         let mut feature_grads: Vec<Option<Tensor<Inner<AB>, 2>>> = vec![None; features.len()];
         let mut g_x = None;
@@ -132,7 +130,7 @@ impl<AB: AutodiffBackend> QwenBackbone<AB> {
             let got = backward_segment::<AB, 2>(
                 &ins,
                 |t| {
-                    let y = layer.forward(rows(&t[0]), &cos, &sin, &mask, None);
+                    let y = layer.forward(rows(&t[0]), &layer_inputs, None);
                     let next = match t.get(1) {
                         Some(f) => add_deepstack(y.clone(), &gather, f),
                         None => y.clone(),

@@ -37,7 +37,8 @@ impl<B: Backend> VisionTower<B> {
     /// The randomly initialised tower of `config`'s family.
     pub fn init(config: &Qwen3VlConfig, device: &B::Device) -> Self {
         match config.family {
-            Family::Qwen3Vl => VisionTower::Qwen3(VisionModelConfig::from_hf(&config.vision_config).init(device)),
+            // Qwen3.5's tower is Qwen3-VL's with no deepstack levels (its config has none).
+            Family::Qwen3Vl | Family::Qwen3_5 => VisionTower::Qwen3(VisionModelConfig::from_hf(&config.vision_config).init(device)),
             Family::Qwen2_5Vl => VisionTower::Qwen2_5(Qwen2_5VisionModelConfig::from_hf(&config.vision_config).init(device)),
         }
     }
