@@ -208,11 +208,15 @@ fn head_json(cfg: &starvla_core::config::TrainConfig, hidden: usize, layers: usi
     use starvla_models::heads::{PiVariant, gr00t_head_config, pi_head_config};
     let am = &cfg.framework.action_model;
     Ok(match cfg.framework.name.as_str() {
-        "QwenOFT" => json!({"type": "oft", "input_dim": hidden, "hidden_dim": am.action_hidden_dim.unwrap_or(2 * hidden),
+        "QwenOFT" => json!({"type": "oft", "input_dim": hidden, "hidden_dim": am.oft().and_then(|o| o.action_hidden_dim).unwrap_or(2 * hidden),
                            "action_dim": am.padded_action_dim(), "horizon": am.horizon_or(8), "num_blocks": 2}),
         "QwenGR00T" | "QwenPI" => {
-            let h =
-                if cfg.framework.name == "QwenGR00T" { gr00t_head_config(cfg, hidden)? } else { pi_head_config(cfg, hidden, layers, PiVariant::Layerwise)? };
+            let (flow, file) = (am.flow().expect("a flow framework's section"), cfg.source.as_str());
+            let h = if cfg.framework.name == "QwenGR00T" {
+                gr00t_head_config(am, flow, hidden, file)?
+            } else {
+                pi_head_config(am, flow, hidden, layers, PiVariant::Layerwise, file)?
+            };
             json!({"type": if cfg.framework.name == "QwenGR00T" { "gr00t" } else { "pi" },
                    "heads": h.dit.num_attention_heads, "head_dim": h.dit.attention_head_dim, "layers": h.dit.num_layers,
                    "output_dim": h.dit.output_dim, "cross_attention_dim": h.dit.cross_attention_dim,

@@ -195,8 +195,99 @@ fn a_framework_not_built_here_is_refused_on_its_name_before_its_heads_keys() {
     assert!(err.contains("unknown framework `QwenXYZ`") && err.contains("VitOFT") && !err.contains("bogus"), "{err}");
     let err = TrainConfig::from_yaml_str("framework: {name: [QwenOFT]}\n", "f.yaml").unwrap_err().to_string();
     assert!(err.contains("framework.name"), "{err}");
-    for name in starvla_core::config::framework::BUILT_FRAMEWORKS {
-        TrainConfig::from_yaml_str(&format!("framework: {{name: {name}}}\n"), "f.yaml").unwrap();
+    for (name, family) in starvla_core::config::framework::BUILT_FRAMEWORKS {
+        let cfg = TrainConfig::from_yaml_str(&format!("framework: {{name: {name}}}\n"), "f.yaml").unwrap();
+        assert_eq!(cfg.framework.action_model.head, HeadConfig::empty(*family), "{name}");
+    }
+    // Refused on the name even when the file carries that framework's own head keys, StarVLA's
+    // world-model GR00T keys and keys of a head built here alike.
+    let yaml = "framework:\n  name: WanGR00T\n  action_model: {action_model_type: DiT-B, hidden_size: 1024, extract_layers: [27], \
+                diffusion_model_cfg: {num_layers: 16, cross_attention_dim: 3072}, repeated_diffusion_steps: 8}\n";
+    let err = TrainConfig::from_yaml_str(yaml, "wan.yaml").unwrap_err().to_string();
+    assert!(err.contains("wan.yaml") && err.contains("`framework.name`") && err.contains("WanGR00T") && err.contains("Wan2.2"), "{err}");
+    assert!(!err.contains("extract_layers") && !err.contains("unknown key"), "{err}");
+    let err = TrainConfig::from_yaml_str("framework: {action_model: {hidden_size: 1}}\n", "f.yaml").unwrap_err().to_string();
+    assert!(err.contains("`framework.name`") && err.contains("missing"), "{err}");
+}
+
+/// `framework.action_model` is one flat mapping in StarVLA's files: the shared keys and the keys of
+/// the framework's head are typed, another head's keys are reported as having no effect (naming
+/// the head that reads them), and a key no head reads is an error naming the file and the key.
+#[test]
+fn action_model_keys_are_read_by_the_frameworks_head() {
+    let cfg = TrainConfig::from_yaml_str(
+        "framework: {name: QwenGR00T, action_model: {action_dim: 5, action_horizon: 4, hidden_size: 64, diffusion_model_cfg: {num_layers: 2}, \
+         rtc: {inference_delay: 2}}}\n",
+        "g.yaml",
+    )
+    .unwrap();
+    let am = &cfg.framework.action_model;
+    assert_eq!((am.action_dim, am.horizon_or(8)), (5, 4));
+    let flow = am.flow().expect("GR00T reads the flow section");
+    assert_eq!((flow.hidden_size, flow.diffusion_model_cfg.as_ref().unwrap().num_layers), (Some(64), Some(2)));
+    assert_eq!(flow.rtc_options().inference_delay, 2);
+    assert!(am.oft().is_none() && am.fast().is_none() && cfg.ignored.is_empty());
+
+    // StarVLA-style files carry one head's keys under another framework: accepted, without effect.
+    let cfg = TrainConfig::from_yaml_str(
+        "framework: {name: QwenOFT, action_model: {action_model_type: MLP, action_hidden_dim: 32, hidden_size: 1024, \
+         diffusion_model_cfg: {num_layers: 16}, fast_tokenizer: /tok}}\n",
+        "o.yaml",
+    )
+    .unwrap();
+    assert_eq!(cfg.framework.action_model.oft().unwrap().action_hidden_dim, Some(32));
+    let ignored: Vec<(&str, &str)> = cfg.ignored.iter().map(|(k, why)| (k.as_str(), why.as_str())).collect();
+    for (key, head) in [
+        ("framework.action_model.hidden_size", "flow-matching head of GR00T and PI"),
+        ("framework.action_model.diffusion_model_cfg", "flow-matching head of GR00T and PI"),
+        ("framework.action_model.fast_tokenizer", "FAST head"),
+    ] {
+        let why = ignored.iter().find(|(k, _)| *k == key).unwrap_or_else(|| panic!("{key} not reported in {ignored:?}")).1;
+        assert!(why.contains(head) && why.contains("QwenOFT uses the OFT head"), "{key}: {why}");
+    }
+    assert!(cfg.ignored_report().iter().any(|l| l.contains("`framework.action_model.hidden_size` has no effect")));
+    // ... and written back only as the head's own: the resolved config reloads without them.
+    let yaml = cfg.to_yaml();
+    assert!(yaml.contains("action_hidden_dim") && !yaml.contains("hidden_size:") && !yaml.contains("fast_tokenizer"), "{yaml}");
+    assert_eq!(TrainConfig::from_yaml_str(&yaml, "config.yaml").unwrap().framework, cfg.framework);
+
+    // Another head's keys are still typed as that head's: a misspelt one is an error.
+    let err =
+        TrainConfig::from_yaml_str("framework: {name: QwenFast, action_model: {diffusion_model_cfg: {num_layer: 2}}}\n", "f.yaml").unwrap_err().to_string();
+    assert!(err.contains("f.yaml") && err.contains("`framework.action_model.diffusion_model_cfg.num_layer`") && err.contains("unknown"), "{err}");
+    let err = TrainConfig::from_yaml_str("framework: {name: VitPI, action_model: {noise_s: high}}\n", "f.yaml").unwrap_err().to_string();
+    assert!(err.contains("`framework.action_model.noise_s`"), "{err}");
+    // A key no head reads names the file, the key and what the framework's head reads.
+    let err = TrainConfig::from_yaml_str("framework: {name: VitOFT, action_model: {action_hiden_dim: 2}}\n", "f.yaml").unwrap_err().to_string();
+    assert!(err.contains("f.yaml") && err.contains("`framework.action_model.action_hiden_dim`") && err.contains("unknown key"), "{err}");
+    assert!(err.contains("`action_hidden_dim`") && err.contains("the OFT head"), "{err}");
+    let err = TrainConfig::from_yaml_str("framework: {name: VitOFT, action_model: [1]}\n", "f.yaml").unwrap_err().to_string();
+    assert!(err.contains("`framework.action_model`") && err.contains("map"), "{err}");
+}
+
+/// A `config.yaml` written before the heads had sections of their own (one flat union of keys, as
+/// the resolved config of every earlier run holds it) loads into the same values.
+#[test]
+fn a_config_saved_before_the_head_sections_loads() {
+    let saved = "framework:\n  name: VitPI\n  action_model:\n    action_model_type: LayerwiseFM\n    action_dim: 3\n    state_dim: 2\n    \
+                 action_horizon: 4\n    hidden_size: 16\n    repeated_diffusion_steps: 2\n    noise_beta_alpha: 1.5\n    num_inference_timesteps: 4\n    \
+                 diffusion_model_cfg:\n      attention_mode: interleaved\n      attention_head_dim: 8\n      output_dim: 16\n    \
+                 rtc:\n      inference_delay: 1\n      mode: guided\n      prefix_attention_schedule: exp\n      max_guidance_weight: 10.0\n  \
+                 vit:\n    hidden_size: 32\ndatasets: {}\ntrainer: {}\nseed: 42\nrun_root_dir: runs\nrun_id: starvla\n";
+    let cfg = TrainConfig::from_yaml_str(saved, "config.yaml").unwrap();
+    assert!(cfg.ignored.is_empty(), "{:?}", cfg.ignored);
+    let am = &cfg.framework.action_model;
+    assert_eq!((am.action_model_type.as_deref(), am.action_dim, am.state_dim(), am.horizon_or(16)), (Some("LayerwiseFM"), 3, Some(2), 4));
+    let flow = am.flow().unwrap();
+    assert_eq!((flow.hidden_size, flow.repeated_diffusion_steps, flow.noise_beta_alpha), (Some(16), Some(2), Some(1.5)));
+    assert_eq!(flow.diffusion_model_cfg.as_ref().unwrap().attention_mode_or(AttentionMode::AllCross), AttentionMode::Interleaved);
+    assert_eq!(flow.rtc.as_ref().unwrap().mode, RtcMode::Guided);
+    let again = TrainConfig::from_yaml_str(&cfg.to_yaml(), "config.yaml").unwrap();
+    assert_eq!(again.framework, cfg.framework);
+    for name in ["QwenOFT", "QwenFast"] {
+        let key = if name == "QwenOFT" { "action_hidden_dim: 64" } else { "fast_tokenizer: /runs/x/fast_tokenizer" };
+        let cfg = TrainConfig::from_yaml_str(&format!("framework:\n  name: {name}\n  action_model:\n    action_dim: 7\n    {key}\n"), "config.yaml").unwrap();
+        assert!(cfg.ignored.is_empty() && cfg.to_yaml().contains(key), "{name}");
     }
 }
 
@@ -217,4 +308,25 @@ fn starvla_qwen2_5_vl_oxe_config_loads() {
     let t = &cfg.trainer;
     assert_eq!((t.max_train_steps, t.gradient_accumulation_steps), (100_000, 1));
     assert!(t.freeze_modules.is_empty());
+}
+
+/// Every shipped config (`configs/`, `configs/starvla/`) loads, and every key it writes under
+/// `framework.action_model` is read by its framework's head: none is set aside as without effect.
+#[test]
+fn every_shipped_config_gives_its_head_every_action_model_key() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+    let mut files: Vec<_> = [root.clone(), root.join("starvla")]
+        .iter()
+        .flat_map(|d| std::fs::read_dir(d).unwrap().map(|e| e.unwrap().path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "yaml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 10, "{files:?}");
+    for path in files {
+        let cfg = TrainConfig::load(&path, &[]).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let stray: Vec<_> = cfg.ignored.iter().filter(|(k, _)| k.starts_with("framework.action_model")).collect();
+        assert!(stray.is_empty(), "{}: {stray:?}", path.display());
+        let (_, family) = framework::BUILT_FRAMEWORKS.iter().find(|(n, _)| *n == cfg.framework.name).unwrap();
+        assert_eq!(cfg.framework.action_model.head.family(), *family, "{}", path.display());
+    }
 }

@@ -2,6 +2,11 @@
 //! [`Vla`] composes them; [`AnyFramework`] is it over [`AnyBackbone`] and [`AnyHead`], and
 //! `framework.name` picks a (backbone, head) pair in one table, [`FRAMEWORKS`]. A new backbone or
 //! head is its module, one enum variant and a line in the table.
+//!
+//! A framework is built from its `framework:` section ([`FrameworkConfig`]) and the few settings
+//! StarVLA keeps elsewhere in the file ([`BuildContext`]); each head from its own section of
+//! `framework.action_model` and the backbone's sizes. A training run, a checkpoint's saved config
+//! and the server all build through [`build_framework`].
 
 use std::marker::PhantomData;
 
@@ -10,7 +15,7 @@ use burn::module::ModuleDisplay;
 use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::tensor::backend::AutodiffBackend;
 use burn::tensor::{Tensor, backend::Backend};
-use starvla_core::config::TrainConfig;
+use starvla_core::config::{ActionModelConfig, FlowConfig, FrameworkConfig, HeadConfig, HeadFamily, TrainConfig};
 use starvla_core::example::validate_batch;
 use starvla_core::head::ActionBatch;
 use starvla_core::recompute::{GradientSink, Objective, RecomputedTraining};
@@ -18,7 +23,7 @@ use starvla_core::registry::Registry;
 use starvla_core::{ActionHead, Backbone, BackboneRequest, Example, Framework, Losses, Result};
 
 pub use crate::backbones::{AnyBackbone, BackboneKind};
-use crate::heads::fast::{FastHead, FastTokenizer, action_token_names};
+use crate::heads::fast::{FastHead, action_token_names};
 use crate::heads::flow::RtcOptions;
 use crate::heads::{AnyHead, FlowMatchingHead, OftHeadConfig, PiVariant, gr00t_head_config, pi_head_config};
 use crate::qwen3_vl::chat::IM_END;
@@ -121,6 +126,17 @@ pub enum HeadKind {
     Fast,
 }
 
+impl HeadKind {
+    /// The section of `framework.action_model` the head reads.
+    pub fn family(self) -> HeadFamily {
+        match self {
+            HeadKind::Oft => HeadFamily::Oft,
+            HeadKind::Gr00t | HeadKind::Pi(_) => HeadFamily::Flow,
+            HeadKind::Fast => HeadFamily::Fast,
+        }
+    }
+}
+
 /// A framework: its name in the table (what an alias resolves to), backbone and head.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Composition {
@@ -151,15 +167,60 @@ pub fn registry() -> Registry<Composition> {
     ALIASES.iter().fold(r, |r, &(alias, target)| r.alias(alias, target))
 }
 
-/// Builds the framework `cfg.framework.name` names.
+/// What building a framework reads from outside `framework:`: StarVLA keeps these in other
+/// sections of its YAML. A run's config gives them ([`BuildContext::of`]); a server takes them
+/// from the checkpoint's saved config like the framework section itself.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct BuildContext {
+    /// The config file the sections came from (errors name it).
+    pub file: String,
+    /// `datasets.vla_data.CoT_prompt`: the Qwen-VL backbone's prompt template.
+    pub cot_prompt: Option<String>,
+    /// `datasets.vla_data.include_state`: OFT writes the state into the prompt as text whenever
+    /// the data carries one (StarVLA's `"state" in examples[0]`).
+    pub include_state: bool,
+    /// `trainer.repeated_diffusion_steps`: where StarVLA's QwenPI_v3 reads its repeat count when
+    /// `framework.action_model.repeated_diffusion_steps` is absent (only the loss uses it).
+    pub trainer_repeated_diffusion_steps: Option<usize>,
+}
+
+impl BuildContext {
+    /// The settings of a whole config.
+    pub fn of(cfg: &TrainConfig) -> Self {
+        let vla = cfg.datasets.vla_data.as_ref();
+        Self {
+            file: if cfg.source.is_empty() { "<config>".into() } else { cfg.source.clone() },
+            cot_prompt: vla.and_then(|v| v.cot_prompt.clone()),
+            include_state: vla.is_some_and(|v| v.include_state),
+            trainer_repeated_diffusion_steps: cfg.trainer.repeated_diffusion_steps,
+        }
+    }
+}
+
+/// Builds the framework `cfg.framework.name` names: [`build_framework`] with the config's
+/// [`BuildContext`].
 pub fn build<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<AnyFramework<B>> {
+    build_framework(&cfg.framework, &BuildContext::of(cfg), device)
+}
+
+/// Builds the framework `framework.name` names from its section and `ctx`.
+pub fn build_framework<B: Backend>(framework: &FrameworkConfig, ctx: &BuildContext, device: &B::Device) -> Result<AnyFramework<B>> {
     // Named by the table, not by the alias the config used (StarVLA reports QwenFM as QwenPI too).
-    compose(cfg, device, *registry().get(&cfg.framework.name)?)
+    let composition = *registry().get(&framework.name).map_err(|e| starvla_core::Error::config(&ctx.file, "framework.name", e.to_string()))?;
+    let (wants, holds) = (composition.head.family(), framework.action_model.head.family());
+    if wants != holds {
+        return Err(starvla_core::Error::config(
+            &ctx.file,
+            ActionModelConfig::PATH,
+            format!("holds the keys of {}, but {} uses {}", holds.describe(), framework.name, wants.describe()),
+        ));
+    }
+    compose(framework, ctx, device, composition)
 }
 
 /// The ViT backbone's config from `framework.vit` (presets for absent fields).
-fn vit_config(cfg: &TrainConfig, special_tokens: Vec<String>) -> VitBackboneConfig {
-    let v = cfg.framework.vit.clone().unwrap_or_default();
+fn vit_config(framework: &FrameworkConfig, special_tokens: Vec<String>) -> VitBackboneConfig {
+    let v = framework.vit.clone().unwrap_or_default();
     let d = VitBackboneConfig::tiny();
     VitBackboneConfig::new()
         .with_image_size(v.image_size.unwrap_or(d.image_size))
@@ -171,12 +232,6 @@ fn vit_config(cfg: &TrainConfig, special_tokens: Vec<String>) -> VitBackboneConf
         .with_intermediate_size(v.intermediate_size.unwrap_or(d.intermediate_size))
         .with_max_text_len(v.max_text_len.unwrap_or(d.max_text_len))
         .with_special_tokens(special_tokens)
-}
-
-/// OFT writes the state into the prompt as text whenever the data carries one (StarVLA's
-/// `"state" in examples[0]`), i.e. when `datasets.vla_data.include_state` is on.
-fn oft_state_as_text(cfg: &TrainConfig) -> bool {
-    cfg.datasets.vla_data.as_ref().is_some_and(|v| v.include_state)
 }
 
 /// The placeholder StarVLA's QwenOFT repeats `T` times; its first token id marks the positions.
@@ -192,17 +247,17 @@ fn oft_placeholder(backbone: BackboneKind) -> String {
 }
 
 /// Composes the backbone and head of `composition` under its name.
-fn compose<B: Backend>(cfg: &TrainConfig, device: &B::Device, composition: Composition) -> Result<AnyFramework<B>> {
-    let am = &cfg.framework.action_model;
+fn compose<B: Backend>(framework: &FrameworkConfig, ctx: &BuildContext, device: &B::Device, composition: Composition) -> Result<AnyFramework<B>> {
+    let am = &framework.action_model;
     let Composition { name, backbone: kind, head } = composition;
     let mut fast_ids = None;
     let backbone = match kind {
         BackboneKind::Vit => {
             let specials = if head == HeadKind::Oft { vec![oft_placeholder(kind)] } else { Vec::new() };
-            AnyBackbone::Vit(vit_config(cfg, specials).init::<B>(device)?)
+            AnyBackbone::Vit(vit_config(framework, specials).init::<B>(device)?)
         }
         BackboneKind::QwenVl => {
-            let mut qwen = qwen_backbone::<B>(cfg, device)?;
+            let mut qwen = qwen_backbone::<B>(framework, ctx, device)?;
             if head == HeadKind::Fast {
                 let (extended, ids) = add_action_tokens(qwen, name)?;
                 qwen = extended;
@@ -212,37 +267,43 @@ fn compose<B: Backend>(cfg: &TrainConfig, device: &B::Device, composition: Compo
         }
     };
     let (h, layers) = (backbone.hidden_size(), backbone.num_layers());
-    let (head, horizon, action_dim, state_dim) = match head {
-        HeadKind::Oft => {
-            let (horizon, action_dim) = (am.horizon_or(8), am.padded_action_dim());
-            let head = OftHeadConfig::new(h, am.action_hidden_dim.unwrap_or(2 * h), action_dim, horizon)
-                .with_placeholder(oft_placeholder(kind))
-                .with_state_as_text(oft_state_as_text(cfg))
-                .init(device);
-            (AnyHead::Oft(head), horizon, action_dim, None)
+    let (head, horizon, action_dim, state_dim) = match (head, &am.head) {
+        (HeadKind::Oft, HeadConfig::Oft(oft)) => {
+            let config = OftHeadConfig::from_section(am, oft, h).with_placeholder(oft_placeholder(kind)).with_state_as_text(ctx.include_state);
+            let (horizon, action_dim) = (config.action_horizon, config.action_dim);
+            (AnyHead::Oft(config.init(device)), horizon, action_dim, None)
         }
-        HeadKind::Gr00t | HeadKind::Pi(_) => {
-            let head = match head {
-                HeadKind::Pi(variant) => pi_head_config(cfg, h, layers, variant)?.init(device)?,
-                _ => gr00t_head_config(cfg, h)?.init(device)?,
+        (HeadKind::Gr00t | HeadKind::Pi(_), HeadConfig::Flow(flow)) => {
+            let file = ctx.file.as_str();
+            let config = match head {
+                HeadKind::Pi(variant) => pi_head_config(am, &pi_flow_section(flow, variant, ctx), h, layers, variant, file)?,
+                _ => gr00t_head_config(am, flow, h, file)?,
             };
+            let head = config.init(device)?;
             let s = head.settings.clone();
             let state_dim = head.state_encoder.as_ref().map(|m| m.layer1.weight.dims()[0]);
             (AnyHead::Flow(head), s.action_horizon, s.action_dim, state_dim)
         }
-        HeadKind::Fast => {
-            // StarVLA's QwenFast default chunk.
-            let (horizon, action_dim) = (am.horizon_or(16), am.padded_action_dim());
+        (HeadKind::Fast, HeadConfig::Fast(section)) => {
             let (base, end) =
                 fast_ids.ok_or_else(|| starvla_core::Error::Unsupported(format!("{name}: FAST needs a backbone with a language-model head (Qwen-VL)")))?;
-            let mut fast = FastHead::new(base, end, format!("{IM_END}\n"), horizon, action_dim);
-            if let Some(dir) = &am.fast_tokenizer {
-                fast = fast.with_action_tokenizer(FastTokenizer::from_dir(std::path::Path::new(dir), horizon, action_dim)?)?;
-            }
+            let fast = FastHead::from_section(am, section, base, end, format!("{IM_END}\n"))?;
+            let (horizon, action_dim) = (fast.action_horizon, fast.action_dim);
             (AnyHead::Fast(fast), horizon, action_dim, None)
         }
+        (head, section) => unreachable!("build_framework checked that {head:?} reads {:?}", section.family()),
     };
     Ok(Vla { qwen_vl_interface: backbone, action_model: head, action_horizon: horizon, action_dim, state_dim, name: name.into(), phantom: PhantomData })
+}
+
+/// The flow section a PI head reads: QwenPI_v3's repeat count falls back on
+/// `trainer.repeated_diffusion_steps`, where StarVLA reads it.
+fn pi_flow_section(flow: &FlowConfig, variant: PiVariant, ctx: &BuildContext) -> FlowConfig {
+    let mut flow = flow.clone();
+    if variant == PiVariant::V3 {
+        flow.repeated_diffusion_steps = flow.repeated_diffusion_steps.or(ctx.trainer_repeated_diffusion_steps);
+    }
+    flow
 }
 
 /// Extends a Qwen-VL backbone's vocabulary with FAST's 2048 action tokens; returns it with the
@@ -262,14 +323,13 @@ fn add_action_tokens<B: Backend>(qwen: QwenBackbone<B>, name: &str) -> Result<(Q
 /// directory (Qwen3-VL or Qwen2.5-VL), loaded with its weights, or with random weights when
 /// `random_init` is set; `use_bf16` picks bf16 parameters; `vl_hidden_dim` / `num_vl_layers` are
 /// taken from the snapshot (a disagreeing value is warned about, as StarVLA overwrites it);
-/// `datasets.vla_data.CoT_prompt` is the prompt template.
-pub fn qwen_backbone<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Result<QwenBackbone<B>> {
-    let file = "config";
-    let q = cfg
-        .framework
+/// `ctx.cot_prompt` (`datasets.vla_data.CoT_prompt`) is the prompt template.
+pub fn qwen_backbone<B: Backend>(framework: &FrameworkConfig, ctx: &BuildContext, device: &B::Device) -> Result<QwenBackbone<B>> {
+    let file = ctx.file.as_str();
+    let q = framework
         .qwenvl
         .as_ref()
-        .ok_or_else(|| starvla_core::Error::config(file, "framework.qwenvl", format!("{} needs a Qwen-VL backbone", cfg.framework.name)))?;
+        .ok_or_else(|| starvla_core::Error::config(file, "framework.qwenvl", format!("{} needs a Qwen-VL backbone", framework.name)))?;
     let dir = q
         .base_vlm
         .as_ref()
@@ -290,8 +350,7 @@ pub fn qwen_backbone<B: Backend>(cfg: &TrainConfig, device: &B::Device) -> Resul
             eprintln!("starvla: warning: {key} is {g}, the snapshot `{}` has {actual}; using {actual} as StarVLA does", dir.display());
         }
     }
-    let cot = cfg.datasets.vla_data.as_ref().and_then(|v| v.cot_prompt.clone());
-    Ok(backbone.with_cot_prompt(cot).with_gradient_checkpointing(q.enable_gradient_checkpointing.unwrap_or(false)))
+    Ok(backbone.with_cot_prompt(ctx.cot_prompt.clone()).with_gradient_checkpointing(q.enable_gradient_checkpointing.unwrap_or(false)))
 }
 
 /// `framework.qwenvl.use_bf16` on a backend that has bf16 (CUDA); f32 elsewhere. Every shipped
@@ -397,13 +456,17 @@ impl<AB: AutodiffBackend> AnyFramework<AB> {
 
 #[cfg(test)]
 mod tests {
-    /// The config refuses every name outside `BUILT_FRAMEWORKS` before the registry is asked, so the
-    /// two lists must be the same.
+    /// The config refuses every name outside `BUILT_FRAMEWORKS` before the registry is asked, and
+    /// types `action_model` by the head family listed there, so the two tables must agree.
     #[test]
     fn the_registry_builds_exactly_the_frameworks_the_config_accepts() {
-        let names = super::registry().names();
-        let mut built: Vec<String> = starvla_core::config::framework::BUILT_FRAMEWORKS.iter().map(|s| s.to_string()).collect();
-        built.sort();
-        assert_eq!(names, built);
+        let registry = super::registry();
+        let built = starvla_core::config::framework::BUILT_FRAMEWORKS;
+        let mut names: Vec<String> = built.iter().map(|(n, _)| n.to_string()).collect();
+        names.sort();
+        assert_eq!(registry.names(), names);
+        for (name, family) in built {
+            assert_eq!(registry.get(name).unwrap().head.family(), *family, "{name}");
+        }
     }
 }

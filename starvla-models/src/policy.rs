@@ -53,7 +53,7 @@ use starvla_core::statistics::DatasetStatistics;
 use starvla_core::tensor_io::{LoadOptions, load_module};
 use starvla_core::{Error, Example, Framework, Matrix, Result, RgbImage};
 
-use crate::frameworks::{AnyFramework, build};
+use crate::frameworks::{AnyFramework, BuildContext, build_framework};
 
 /// What a policy tells its users about the model and the run it came from.
 #[derive(Debug, Clone, PartialEq)]
@@ -106,7 +106,9 @@ impl<B: Backend> Policy<B> {
         };
         let cfg = run.read_config()?;
         let stats = run.read_statistics()?;
-        let model: AnyFramework<B> = build(&cfg, device)?;
+        // The framework from its saved section (and the data settings its prompt depends on);
+        // each head from its own part of `framework.action_model`.
+        let model: AnyFramework<B> = build_framework(&cfg.framework, &BuildContext::of(&cfg), device)?;
         let (model, report) = load_module(model, &run.load_model(step)?, &LoadOptions::default())?;
         report.strict(&run.model_path(step).display().to_string())?;
         let mut policy = Self::new(model, &cfg, stats)?;

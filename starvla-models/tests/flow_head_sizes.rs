@@ -6,7 +6,7 @@ use burn::backend::NdArray;
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::tensor::Tensor;
 use burn::tensor::backend::Backend;
-use starvla_core::config::TrainConfig;
+use starvla_core::config::{ActionModelConfig, FlowConfig, TrainConfig};
 use starvla_models::heads::{FlowMatchingHead, PiVariant, gr00t_head_config, pi_head_config};
 
 type B = NdArray<f32>;
@@ -46,6 +46,14 @@ fn cfg(yaml: &str) -> TrainConfig {
     TrainConfig::from_yaml_str(yaml, "defaults.yaml").unwrap()
 }
 
+fn am(cfg: &TrainConfig) -> &ActionModelConfig {
+    &cfg.framework.action_model
+}
+
+fn flow(cfg: &TrainConfig) -> &FlowConfig {
+    cfg.framework.action_model.flow().expect("a flow framework")
+}
+
 fn report(label: &str, c: &Count) {
     let parts: Vec<String> = c.by_module.iter().map(|(k, v)| format!("{k} {v}")).collect();
     println!("{label}: {} parameters ({})", c.total, parts.join(", "));
@@ -56,7 +64,7 @@ fn flow_heads_at_starvla_default_sizes() {
     let dev = Default::default();
     // QwenGR00T's defaults: DiT-B, 16 layers, output 1024, hidden 1024, state 7, action 7.
     let gr00t = cfg("framework: {name: QwenGR00T, action_model: {action_model_type: DiT-B, action_dim: 7, state_dim: 7, action_horizon: 8}}");
-    let head = gr00t_head_config(&gr00t, QWEN3_VL_4B_HIDDEN).unwrap().init::<B>(&dev).unwrap();
+    let head = gr00t_head_config(am(&gr00t), flow(&gr00t), QWEN3_VL_4B_HIDDEN, "defaults.yaml").unwrap().init::<B>(&dev).unwrap();
     let c = count(&head);
     report("GR00T head (DiT-B, cross_attention_dim 2560)", &c);
     assert_eq!(head.width(), 768);
@@ -65,7 +73,8 @@ fn flow_heads_at_starvla_default_sizes() {
 
     // QwenPI on Qwen3-VL-4B: DiT at 2560 = 40 x 64, 36 layers.
     let pi = cfg("framework: {name: QwenPI, action_model: {action_model_type: LayerwiseFM, action_dim: 7, state_dim: 7, action_horizon: 16}}");
-    let head = pi_head_config(&pi, QWEN3_VL_4B_HIDDEN, QWEN3_VL_4B_LAYERS, PiVariant::Layerwise).unwrap().init::<B>(&dev).unwrap();
+    let head =
+        pi_head_config(am(&pi), flow(&pi), QWEN3_VL_4B_HIDDEN, QWEN3_VL_4B_LAYERS, PiVariant::Layerwise, "defaults.yaml").unwrap().init::<B>(&dev).unwrap();
     let c = count(&head);
     report("PI head (layer-wise, Qwen3-VL-4B)", &c);
     assert_eq!(head.width(), 2560);
@@ -74,7 +83,7 @@ fn flow_heads_at_starvla_default_sizes() {
     // QwenPI_v3 on Qwen3-VL-4B: StarVLA's docstring prints action_model 538,678,305 and
     // project_layers 94,593,024 for exactly this configuration.
     let v3 = cfg("framework: {name: QwenPI_v3, action_model: {action_model_type: LayerwiseFM, action_dim: 7, state_dim: 7, action_horizon: 16}}");
-    let head = pi_head_config(&v3, QWEN3_VL_4B_HIDDEN, QWEN3_VL_4B_LAYERS, PiVariant::V3).unwrap().init::<B>(&dev).unwrap();
+    let head = pi_head_config(am(&v3), flow(&v3), QWEN3_VL_4B_HIDDEN, QWEN3_VL_4B_LAYERS, PiVariant::V3, "defaults.yaml").unwrap().init::<B>(&dev).unwrap();
     let c = count(&head);
     report("PI_v3 head (projectors to 1024, Qwen3-VL-4B)", &c);
     assert_eq!(c.by_module.get("project_layers").copied(), Some(94_593_024));

@@ -11,7 +11,7 @@ use starvla_core::conversation::{Conversation, Segment};
 use starvla_core::framework::IntoScalarF64;
 use starvla_core::tensor_io::TensorSource;
 use starvla_core::{Backbone, BackboneRequest, Example, RgbImage};
-use starvla_models::frameworks::{AnyFramework, build, qwen_backbone};
+use starvla_models::frameworks::{AnyFramework, BuildContext, build, qwen_backbone};
 use starvla_models::qwen3_vl::{Precision, QwenBackbone};
 
 type B = NdArray<f32>;
@@ -164,12 +164,17 @@ fn cfg(extra: &str) -> TrainConfig {
     TrainConfig::from_yaml_str(&text, "test.yaml").unwrap()
 }
 
+/// The Qwen-VL backbone of a config's framework section.
+fn qwen(cfg: &TrainConfig) -> QwenBackbone<B> {
+    qwen_backbone::<B>(&cfg.framework, &BuildContext::of(cfg), &Default::default()).unwrap()
+}
+
 #[test]
 fn qwen_frameworks_build_from_snapshots_or_random_weights() {
     let device = Default::default();
     // From the snapshot's weights: the same numbers as the snapshot.
-    let loaded = qwen_backbone::<B>(&cfg(""), &device).unwrap();
-    let random = qwen_backbone::<B>(&cfg(", random_init: true"), &device).unwrap();
+    let loaded = qwen(&cfg(""));
+    let random = qwen(&cfg(", random_init: true"));
     let w = |b: &QwenBackbone<B>| -> Vec<f32> { b.model.model.language_model.embed_tokens.weight.val().into_data().iter::<f32>().take(64).collect() };
     assert_eq!(w(&loaded), w(&model_a()));
     assert_ne!(w(&random), w(&model_a()));
@@ -182,7 +187,7 @@ fn qwen_frameworks_build_from_snapshots_or_random_weights() {
     // A disagreeing `vl_hidden_dim` is overwritten by the snapshot's size, as StarVLA does
     // (its own LIBERO config says 2048 for the 4B model); a missing directory and unknown keys
     // are named.
-    let b = qwen_backbone::<B>(&cfg(", vl_hidden_dim: 32"), &device).unwrap();
+    let b = qwen(&cfg(", vl_hidden_dim: 32"));
     assert_eq!(b.hidden_size(), 64);
     let missing = TrainConfig::from_yaml_str("framework: {name: QwenFast, qwenvl: {base_vlm: /no/such/Qwen3-VL-4B}}", "t.yaml").unwrap();
     let err = build::<B>(&missing, &device).unwrap_err().to_string();

@@ -16,7 +16,7 @@ use burn::optim::{AdamWConfig, GradientsParams, Optimizer};
 use starvla_core::config::TrainConfig;
 use starvla_core::framework::IntoScalarF64;
 use starvla_core::{Backbone, Example, Framework, Matrix, RgbImage};
-use starvla_models::frameworks::{AnyFramework, build};
+use starvla_models::frameworks::{AnyFramework, BuildContext, build};
 use starvla_models::heads::OftHeadConfig;
 
 type AB = Autodiff<NdArray<f32>>;
@@ -327,7 +327,7 @@ fn head_parameter_counts_at_starvla_default_sizes() {
     // after the tokenizer's last id; the embedding and the LM head each grow by the rows past the
     // snapshot's vocabulary, and nothing else is added.
     let fast_cfg = cfg("QwenFast", "");
-    let plain = starvla_models::frameworks::qwen_backbone::<NdArray<f32>>(&fast_cfg, &Default::default()).unwrap();
+    let plain = starvla_models::frameworks::qwen_backbone::<NdArray<f32>>(&fast_cfg.framework, &BuildContext::of(&fast_cfg), &Default::default()).unwrap();
     let (vocab, hidden, tied) = (plain.config.text_config.vocab_size, plain.hidden_size(), plain.config.tied_embeddings());
     let model = build::<NdArray<f32>>(&fast_cfg, &Default::default()).unwrap();
     let (head, qwen) = (model.action_model.fast().expect("the FAST head"), model.qwen_vl_interface.qwen().expect("a Qwen-VL backbone"));

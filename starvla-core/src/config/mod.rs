@@ -1,10 +1,12 @@
 //! StarVLA's training YAML as typed structs.
 //!
-//! Loading runs in four steps, so that a file and a command-line override are checked alike:
+//! Loading runs in five steps, so that a file and a command-line override are checked alike:
 //! YAML -> tree, `--a.b value` overrides applied to the tree, StarVLA keys that have no effect set
-//! aside (each one reported in [`TrainConfig::ignored`]), then typed deserialisation in which any
-//! other unknown key is an error naming its full dotted path.
+//! aside (each one reported in [`TrainConfig::ignored`]), typed deserialisation in which any other
+//! unknown key is an error naming its full dotted path, then `framework.action_model`: the keys
+//! every head shares and the section of the head `framework.name` uses ([`action_model`]).
 
+pub mod action_model;
 pub mod datasets;
 pub mod framework;
 pub mod lenient;
@@ -14,11 +16,15 @@ pub mod trainer;
 
 use std::path::Path;
 
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+pub use action_model::{
+    ActionModelConfig, AttentionMode, DiffusionModelConfig, FastConfig, FlowConfig, HeadConfig, HeadFamily, OftConfig, PrefixSchedule, RtcMode, RtcOptions,
+};
 pub use datasets::{DatasetsConfig, VlaDataConfig, VlmDataConfig};
-pub use framework::{ActionModelConfig, AttentionMode, DiffusionModelConfig, FrameworkConfig, PrefixSchedule, QwenVlConfig, RtcMode, RtcOptions, VitConfig};
+pub use framework::{FrameworkConfig, QwenVlConfig, VitConfig};
 pub use lora::{LoraConfig, LoraSave};
 pub use overrides::{Override, apply_override, parse_override_args};
 pub use trainer::{LossScale, OptimizerConfig, Schedule, SchedulerKwargs, SchedulerType, SimEvalConfig, TrainerConfig};
@@ -85,6 +91,9 @@ pub struct TrainConfig {
     /// The merged tree (file + overrides), as written to `config.full.yaml`.
     #[serde(skip)]
     pub full_tree: Value,
+    /// The file it was read from, for errors found later (building the model names it too).
+    #[serde(skip)]
+    pub source: String,
 }
 
 fn d_seed() -> u64 {
@@ -101,6 +110,24 @@ fn d_run_id() -> String {
 pub fn yaml_to_tree(text: &str, file: &str) -> Result<Value> {
     let tree: Value = serde_saphyr::from_str(text).map_err(|e| Error::Parse { file: file.to_string(), message: e.to_string() })?;
     Ok(if tree.is_null() { Value::Object(Default::default()) } else { tree })
+}
+
+/// Types `tree`, the value at the dotted path `at` (`""`: the root) of `file`; an error names the
+/// full path of the offending key, an unknown field included.
+pub(crate) fn typed<T: DeserializeOwned>(tree: Value, at: &str, file: &str) -> Result<T> {
+    serde_path_to_error::deserialize(tree).map_err(|e| {
+        // serde reports an unknown field at its parent's path: put the field on the path.
+        let path = e.path().to_string();
+        let inner = e.inner().to_string();
+        let key = match (at, path.as_str()) {
+            ("", ".") => "<root>".to_string(),
+            (at, ".") => at.to_string(),
+            ("", path) => path.to_string(),
+            (at, path) => format!("{at}.{path}"),
+        };
+        let message = if inner.starts_with("unknown field") { format!("unknown key ({inner})") } else { inner };
+        Error::config(file, key, message)
+    })
 }
 
 /// Removes `dotted` from the tree, returning whether it was there.
@@ -144,11 +171,12 @@ impl TrainConfig {
             return Err(Error::config(file, "<root>", "the config must be a map"));
         }
         // The framework first: its name decides which keys its head has.
-        match tree.get("framework").and_then(|f| f.get("name")) {
-            Some(Value::String(name)) => framework::check_framework_name(name).map_err(|m| Error::config(file, "framework.name", m))?,
-            Some(other) => return Err(Error::config(file, "framework.name", format!("must be a framework's name, got {other}"))),
-            None => {} // reported as missing by the typed pass
-        }
+        let family = match tree.get("framework").map(|f| f.get("name")) {
+            Some(Some(Value::String(name))) => Some(framework::check_framework_name(name).map_err(|m| Error::config(file, "framework.name", m))?),
+            Some(Some(other)) => return Err(Error::config(file, "framework.name", format!("must be a framework's name, got {other}"))),
+            Some(None) => return Err(Error::config(file, "framework.name", "is missing: it names the framework to build")),
+            None => None, // reported as missing by the typed pass
+        };
         let full_tree = tree.clone();
         let mut typed_tree = tree;
         let mut ignored = Vec::new();
@@ -157,17 +185,14 @@ impl TrainConfig {
                 ignored.push((key.to_string(), why.to_string()));
             }
         }
-        let mut cfg: TrainConfig = serde_path_to_error::deserialize(typed_tree).map_err(|e| {
-            let path = e.path().to_string();
-            let inner = e.inner().to_string();
-            // serde reports an unknown field at its parent's path: put the field on the path.
-            // The path ends at the offending key (an unknown field included).
-            let key = if path == "." { "<root>".to_string() } else { path };
-            let message = if inner.starts_with("unknown field") { format!("unknown key ({inner})") } else { inner };
-            Error::config(file, key, message)
-        })?;
+        let action_model = typed_tree.get_mut("framework").and_then(|f| f.as_object_mut()).and_then(|f| f.remove("action_model")).unwrap_or(Value::Null);
+        let mut cfg: TrainConfig = typed(typed_tree, "", file)?;
+        if let Some(family) = family {
+            cfg.framework.action_model = ActionModelConfig::from_tree(action_model, &cfg.framework.name, family, file, &mut ignored)?;
+        }
         cfg.ignored = ignored;
         cfg.full_tree = full_tree;
+        cfg.source = file.to_string();
         cfg.validate(file)?;
         Ok(cfg)
     }

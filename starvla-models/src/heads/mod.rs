@@ -1,5 +1,7 @@
 //! Action heads behind starvla-core's `ActionHead` trait, and [`AnyHead`], the one type the
-//! frameworks hold (FAST answers through the backbone's language-model head).
+//! frameworks hold (FAST answers through the backbone's language-model head). Each head is built
+//! from the shared keys of `framework.action_model` and its own section of them
+//! ([`starvla_core::config::HeadConfig`]) plus the sizes of the backbone it reads.
 
 pub mod any;
 pub mod fast;

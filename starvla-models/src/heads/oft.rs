@@ -10,6 +10,7 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Tensor, activation::relu, backend::Backend};
+use starvla_core::config::{ActionModelConfig, OftConfig};
 use starvla_core::head::{ActionBatch, ActionHead, masked_mean_error};
 use starvla_core::nn::{LayerNorm, LayerNormConfig};
 use starvla_core::{BackboneOutput, Error, Example, Losses, Result};
@@ -90,7 +91,17 @@ pub struct OftHead<B: Backend> {
     pub state_as_text: bool,
 }
 
+/// StarVLA's QwenOFT chunk length when `framework.action_model` gives none.
+pub const OFT_DEFAULT_HORIZON: usize = 8;
+
 impl OftHeadConfig {
+    /// The OFT head's config from the shared keys of `framework.action_model` (`am`) and the OFT
+    /// section (`oft`), reading states of width `backbone_hidden`.
+    pub fn from_section(am: &ActionModelConfig, oft: &OftConfig, backbone_hidden: usize) -> Self {
+        let hidden = oft.action_hidden_dim.unwrap_or(2 * backbone_hidden);
+        Self::new(backbone_hidden, hidden, am.padded_action_dim(), am.horizon_or(OFT_DEFAULT_HORIZON))
+    }
+
     pub fn init<B: Backend>(&self, device: &B::Device) -> OftHead<B> {
         OftHead {
             layer_norm1: LayerNormConfig::new(self.input_dim).init(device),

@@ -19,6 +19,7 @@ use std::path::Path;
 
 use burn::module::Module;
 use burn::tensor::{Tensor, TensorData, backend::Backend};
+use starvla_core::config::{ActionModelConfig, FastConfig};
 use starvla_core::example::validate_batch;
 use starvla_core::head::ActionBatch;
 use starvla_core::{ActionHead, Backbone, BackboneOutput, BackboneRequest, Error, Example, Losses, Matrix, Result};
@@ -47,7 +48,22 @@ pub fn action_token_names() -> Vec<String> {
     (0..ACTION_TOKEN_COUNT).map(action_token).collect()
 }
 
+/// StarVLA's QwenFast chunk length when `framework.action_model` gives none.
+pub const FAST_DEFAULT_HORIZON: usize = 16;
+
 impl<B: Backend> FastHead<B> {
+    /// The head from the shared keys of `framework.action_model` (`am`) and the FAST section
+    /// (`fast`: the tokenizer directory to load, if any), answering with action tokens from id
+    /// `action_token_base` on and ending with `end_token` (text `end_text`).
+    pub fn from_section(am: &ActionModelConfig, fast: &FastConfig, action_token_base: u32, end_token: u32, end_text: String) -> Result<Self> {
+        let (horizon, action_dim) = (am.horizon_or(FAST_DEFAULT_HORIZON), am.padded_action_dim());
+        let head = Self::new(action_token_base, end_token, end_text, horizon, action_dim);
+        match &fast.fast_tokenizer {
+            Some(dir) => head.with_action_tokenizer(FastTokenizer::from_dir(Path::new(dir), horizon, action_dim)?),
+            None => Ok(head),
+        }
+    }
+
     /// A head answering with action tokens from id `action_token_base` on, ending with
     /// `end_token` (whose text is `end_text`).
     pub fn new(action_token_base: u32, end_token: u32, end_text: String, action_horizon: usize, action_dim: usize) -> Self {

@@ -8,6 +8,7 @@
 //! through per-layer projectors, QwenPI_v3) and decodes the last block's output. See
 //! [`super::gr00t`] and [`super::pi`] for the presets.
 
+pub mod config;
 pub mod dit;
 pub mod encoders;
 pub mod rtc;
@@ -23,7 +24,7 @@ use starvla_core::nn::{LayerNorm, LayerNormConfig};
 use starvla_core::{BackboneOutput, Error, Losses, Result};
 
 pub use encoders::{ActionEncoder, ActionEncoderConfig, Mlp, MlpConfig, sinusoidal_encoding};
-pub use rtc::{PrefixSchedule, RtcMode, RtcOptions, prefix_weights, rtc_options};
+pub use rtc::{PrefixSchedule, RtcMode, RtcOptions, prefix_weights};
 pub use time::{SplitMix64, device_flow_times, sample_flow_times};
 
 /// Which VLM states the DiT reads.
@@ -35,7 +36,8 @@ pub enum Conditioning {
     Layerwise,
 }
 
-/// Config of [`FlowMatchingHead`]; presets in [`super::gr00t`] and [`super::pi`].
+/// Config of [`FlowMatchingHead`]; from the YAML in [`config`], presets in [`super::gr00t`] and
+/// [`super::pi`].
 #[derive(Config, Debug)]
 pub struct FlowMatchingHeadConfig {
     /// The DiT; its `inner_dim()` is the token width (`input_embedding_dim`).
@@ -121,31 +123,39 @@ pub struct FlowMatchingHead<B: Backend> {
 }
 
 impl FlowMatchingHeadConfig {
-    /// Checks the numbers a head cannot run with.
-    pub fn validate(&self) -> Result<()> {
-        let bad = |m: String| Err(Error::Input(format!("framework.action_model: {m}")));
-        if self.action_horizon == 0 || self.action_dim == 0 {
-            return bad("action_horizon and action_dim must be positive".into());
+    /// Checks the numbers a head cannot run with; `file` names the config the numbers came from.
+    pub fn validate_in(&self, file: &str) -> Result<()> {
+        let bad = |key: &str, m: String| Err(Error::config(file, format!("framework.action_model.{key}"), m));
+        if self.action_horizon == 0 {
+            return bad("action_horizon", "must be positive".into());
+        }
+        if self.action_dim == 0 {
+            return bad("action_dim", "must be positive".into());
         }
         if self.num_inference_timesteps == 0 {
-            return bad("num_inference_timesteps must be at least 1".into());
+            return bad("num_inference_timesteps", "must be at least 1".into());
         }
         if self.repeated_diffusion_steps == 0 {
-            return bad("repeated_diffusion_steps must be at least 1".into());
+            return bad("repeated_diffusion_steps", "must be at least 1".into());
         }
         if self.add_pos_embed && self.action_horizon > self.max_seq_len {
-            return bad(format!("action_horizon {} exceeds max_seq_len {}", self.action_horizon, self.max_seq_len));
+            return bad("max_seq_len", format!("{} is shorter than action_horizon {}", self.max_seq_len, self.action_horizon));
         }
-        if !(self.noise_beta_alpha > 0.0 && self.noise_beta_beta > 0.0 && self.noise_s > 0.0 && self.noise_s <= 1.0) {
-            return bad(format!(
-                "noise_beta_alpha {} and noise_beta_beta {} must be > 0 and noise_s {} in (0, 1]",
-                self.noise_beta_alpha, self.noise_beta_beta, self.noise_s
-            ));
+        if !(self.noise_beta_alpha > 0.0 && self.noise_beta_beta > 0.0) {
+            return bad("noise_beta_alpha", format!("{} and noise_beta_beta {} must be > 0", self.noise_beta_alpha, self.noise_beta_beta));
+        }
+        if !(self.noise_s > 0.0 && self.noise_s <= 1.0) {
+            return bad("noise_s", format!("{} is not in (0, 1]", self.noise_s));
         }
         if self.dit.num_layers == 0 || self.dit.inner_dim() == 0 {
-            return bad("diffusion_model_cfg: num_layers, num_attention_heads and attention_head_dim must be positive".into());
+            return bad("diffusion_model_cfg", "num_layers, num_attention_heads and attention_head_dim must be positive".into());
         }
         Ok(())
+    }
+
+    /// [`Self::validate_in`] for a config built in code.
+    pub fn validate(&self) -> Result<()> {
+        self.validate_in("<code>")
     }
 
     pub fn init<B: Backend>(&self, device: &B::Device) -> Result<FlowMatchingHead<B>> {

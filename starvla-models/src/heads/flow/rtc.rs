@@ -161,12 +161,6 @@ impl<B: AutodiffBackend> FlowMatchingHead<B> {
     }
 }
 
-/// The real-time chunking options a config asks for: `framework.action_model.rtc`, else
-/// StarVLA's defaults (`inference_delay` 1, ΠGDM, exp schedule, max guidance 10).
-pub fn rtc_options(cfg: &starvla_core::config::TrainConfig) -> RtcOptions {
-    cfg.framework.action_model.rtc.clone().unwrap_or_else(|| RtcOptions::new(1, RtcMode::Guided))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
