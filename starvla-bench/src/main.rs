@@ -208,17 +208,31 @@ where
         let snapshot = workload::Snapshot::new(size)?;
         let sampler = memory::MemorySampler::start(memory::pool_probe::<AB>(&device));
         for spec in &cli.frameworks {
+            // NAME[:VARIANT...]: `frozen` (the VLM frozen), `recompute` (per-layer recomputation),
+            // `f32head` (the action head kept in f32 beside a bf16 backbone, the A/B of bf16 heads).
             let (name, variant) = match spec.split_once(':') {
                 Some((n, v)) => (n, Some(v.to_string())),
                 None => (spec.as_str(), None),
             };
-            let mut overrides = match variant.as_deref() {
-                None => Vec::new(),
-                Some("frozen") => vec!["--trainer.freeze_modules".into(), "qwen_vl_interface".into()],
-                // StarVLA's switch for per-layer recomputation (PyTorch: HF's gradient checkpointing).
-                Some("recompute") => vec!["--framework.qwenvl.enable_gradient_checkpointing".into(), "true".into()],
-                Some(other) => return Err(Error::config("command line", "--frameworks", format!("unknown variant `{other}` (known: frozen, recompute)"))),
-            };
+            let mut overrides = Vec::new();
+            for part in variant.as_deref().map(|v| v.split(':').collect()).unwrap_or_else(Vec::new) {
+                overrides.extend(
+                    match part {
+                        "frozen" => ["--trainer.freeze_modules", "qwen_vl_interface"],
+                        // StarVLA's switch for per-layer recomputation (PyTorch: HF's gradient checkpointing).
+                        "recompute" => ["--framework.qwenvl.enable_gradient_checkpointing", "true"],
+                        "f32head" => ["--framework.action_model.use_bf16", "false"],
+                        other => {
+                            return Err(Error::config(
+                                "command line",
+                                "--frameworks",
+                                format!("unknown variant `{other}` (known: frozen, recompute, f32head)"),
+                            ));
+                        }
+                    }
+                    .map(String::from),
+                );
+            }
             if size == Size::Tiny {
                 overrides.extend(workload::tiny_head_overrides(name));
             }

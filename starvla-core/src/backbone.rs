@@ -40,26 +40,37 @@ pub struct BackboneOutput<B: Backend> {
     pub named_positions: BTreeMap<String, Vec<Vec<usize>>>,
 }
 
-/// The action heads keep f32 parameters: a head reads f32 states (the gradient flows back through
-/// the cast in the backbone's dtype), so no product mixes two dtypes. Cast only what a head
-/// reads: a 4B Qwen-VL has 37 hidden states and a head one to a few.
-fn as_f32<B: Backend>(h: &Tensor<B, 3>) -> Tensor<B, 3> {
-    if h.dtype() == DType::F32 { h.clone() } else { h.clone().cast(DType::F32) }
+/// `h` in `dtype`: a head reads the states in its own precision (f32, or bf16 beside a bf16
+/// backbone; the gradient flows back through the cast in the backbone's dtype), so no product
+/// mixes two dtypes. Cast only what a head reads: a 4B Qwen-VL has 37 hidden states and a head
+/// one to a few.
+fn in_dtype<B: Backend>(h: &Tensor<B, 3>, dtype: DType) -> Tensor<B, 3> {
+    if h.dtype() == dtype { h.clone() } else { h.clone().cast(dtype) }
 }
 
 impl<B: Backend> BackboneOutput<B> {
     /// The last layer's hidden states `[B, L, H]`, in f32.
     pub fn last_hidden(&self) -> Tensor<B, 3> {
-        as_f32(self.hidden_states.last().expect("a backbone returns at least one hidden state"))
+        self.last_hidden_in(DType::F32)
+    }
+
+    /// The last layer's hidden states `[B, L, H]`, in `dtype` (the reading head's).
+    pub fn last_hidden_in(&self, dtype: DType) -> Tensor<B, 3> {
+        in_dtype(self.hidden_states.last().expect("a backbone returns at least one hidden state"), dtype)
     }
 
     /// The outputs of the last `n` layers (PI's layer-wise cross-attention), in f32.
     pub fn last_layers(&self, n: usize) -> Result<Vec<Tensor<B, 3>>> {
+        self.last_layers_in(n, DType::F32)
+    }
+
+    /// [`Self::last_layers`] in `dtype` (the reading head's).
+    pub fn last_layers_in(&self, n: usize, dtype: DType) -> Result<Vec<Tensor<B, 3>>> {
         let layers = self.hidden_states.len().saturating_sub(1);
         if n > layers {
             return Err(Error::Input(format!("asked for the last {n} layers of a backbone with {layers}")));
         }
-        Ok(self.hidden_states[self.hidden_states.len() - n..].iter().map(as_f32).collect())
+        Ok(self.hidden_states[self.hidden_states.len() - n..].iter().map(|h| in_dtype(h, dtype)).collect())
     }
 
     /// Positions of `token` per example, or an error naming it.

@@ -120,7 +120,9 @@ pub trait ActionHead<B: Backend> {
 /// head uses so that padded action dimensions never contribute.
 pub fn masked_mean_error<B: Backend>(pred: Tensor<B, 3>, target: Tensor<B, 3>, mask: Tensor<B, 3>, squared: bool) -> Tensor<B, 1> {
     let [_, t, _] = pred.dims();
-    let diff = pred - target;
+    // The error and its mean in f32 whatever the head's precision.
+    let f32 = burn::tensor::DType::F32;
+    let diff = crate::nn::in_dtype(pred, f32) - crate::nn::in_dtype(target, f32);
     let err = if squared { diff.clone() * diff } else { diff.abs() };
     let weighted = err * mask.clone();
     let count = mask.sum().mul_scalar(t as f64).clamp_min(1.0);

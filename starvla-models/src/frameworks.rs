@@ -27,6 +27,7 @@ use crate::heads::fast::{FastHead, action_token_names};
 use crate::heads::flow::RtcOptions;
 use crate::heads::{AnyHead, FlowMatchingHead, OftHeadConfig, PiVariant, gr00t_head_config, pi_head_config};
 use crate::qwen3_vl::chat::IM_END;
+use crate::qwen3_vl::weights::cast_module;
 use crate::qwen3_vl::{Precision, QwenBackbone};
 use crate::vit::VitBackboneConfig;
 
@@ -293,6 +294,11 @@ fn compose<B: Backend>(framework: &FrameworkConfig, ctx: &BuildContext, device: 
         }
         (head, section) => unreachable!("build_framework checked that {head:?} reads {:?}", section.family()),
     };
+    // Cast before any checkpoint is read: loading converts each tensor to its parameter's dtype.
+    let head = match head_precision::<B>(framework, kind, device) {
+        Precision::F32 => head,
+        low => cast_module(head, low.dtype()),
+    };
     Ok(Vla { qwen_vl_interface: backbone, action_model: head, action_horizon: horizon, action_dim, state_dim, name: name.into(), phantom: PhantomData })
 }
 
@@ -357,15 +363,38 @@ pub fn qwen_backbone<B: Backend>(framework: &FrameworkConfig, ctx: &BuildContext
 /// Qwen config and StarVLA's own keep `use_bf16: true`, so the CPU backend (burn-ndarray has no
 /// bf16 tensors) runs them in f32 and says so once per process rather than failing.
 pub fn backbone_precision<B: Backend>(use_bf16: bool, device: &B::Device) -> Precision {
+    precision_on::<B>(use_bf16, "framework.qwenvl.use_bf16", "the Qwen-VL backbone", device)
+}
+
+/// bf16 when asked for (by `key`, for `what`) and the backend has it; f32 otherwise, said once
+/// per process and key.
+fn precision_on<B: Backend>(use_bf16: bool, key: &'static str, what: &str, device: &B::Device) -> Precision {
     if !use_bf16 {
         return Precision::F32;
     }
     if B::supports_dtype(device, burn::tensor::DType::BF16) {
         return Precision::Bf16;
     }
-    static SAID: std::sync::Once = std::sync::Once::new();
-    SAID.call_once(|| eprintln!("starvla: note: framework.qwenvl.use_bf16 is true, but this backend has no bf16 tensors; the Qwen-VL backbone runs in f32"));
+    static SAID: std::sync::Mutex<Vec<&str>> = std::sync::Mutex::new(Vec::new());
+    let mut said = SAID.lock().unwrap_or_else(|e| e.into_inner());
+    if !said.contains(&key) {
+        said.push(key);
+        eprintln!("starvla: note: {key} is true, but this backend has no bf16 tensors; {what} runs in f32");
+    }
     Precision::F32
+}
+
+/// The action head's precision: `framework.action_model.use_bf16`, else the backbone's
+/// (`framework.qwenvl.use_bf16` for a Qwen-VL backbone; the small ViT is f32).
+fn head_precision<B: Backend>(framework: &FrameworkConfig, backbone: BackboneKind, device: &B::Device) -> Precision {
+    let backbone_bf16 = backbone == BackboneKind::QwenVl && framework.qwenvl.as_ref().and_then(|q| q.use_bf16).unwrap_or(false);
+    match framework.action_model.use_bf16 {
+        Some(asked) => precision_on::<B>(asked, "framework.action_model.use_bf16", "the action head", device),
+        // Following the backbone: what it was told, and the backbone's note covers a backend
+        // without bf16.
+        None if backbone_bf16 && B::supports_dtype(device, burn::tensor::DType::BF16) => Precision::Bf16,
+        None => Precision::F32,
+    }
 }
 
 impl<B: Backend> AnyFramework<B> {

@@ -7,6 +7,7 @@ mod dit_parity;
 mod fast_tokenizer;
 mod flow_head_parity;
 mod flow_head_sizes;
+mod head_precision;
 mod head_sections;
 mod param_paths;
 mod qwen2_5_vl_parity;

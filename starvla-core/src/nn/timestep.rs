@@ -87,7 +87,9 @@ pub struct TimestepEmbedding<B: Backend> {
 
 impl<B: Backend> TimestepEmbedding<B> {
     /// `[N, in_channels]` -> `[N, time_embed_dim]`.
+    /// `[N, in_channels]` (any float dtype; computed in the parameters') -> `[N, time_embed_dim]`.
     pub fn forward(&self, x: Tensor<B, 2>) -> Tensor<B, 2> {
+        let x = super::in_dtype(x, self.linear_1.weight.val().dtype());
         self.linear_2.forward(silu(self.linear_1.forward(x)))
     }
 }

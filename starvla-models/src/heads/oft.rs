@@ -9,7 +9,7 @@
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
-use burn::tensor::{Tensor, activation::relu, backend::Backend};
+use burn::tensor::{DType, Tensor, activation::relu, backend::Backend};
 use starvla_core::config::{ActionModelConfig, OftConfig};
 use starvla_core::head::{ActionBatch, ActionHead, masked_mean_error};
 use starvla_core::nn::{LayerNorm, LayerNormConfig};
@@ -131,10 +131,13 @@ impl<B: Backend> OftHead<B> {
         self.fc2.forward(self.layer_norm2.forward(x))
     }
 
+    /// The actions `[B, T, D]` in f32, computed in the parameters' dtype (f32, or bf16 beside a
+    /// bf16 backbone).
     fn predict(&self, backbone: &BackboneOutput<B>) -> Result<Tensor<B, 3>> {
         let positions = backbone.positions(&self.placeholder)?;
-        let states = gather_positions(&backbone.last_hidden(), positions, self.action_horizon)?;
-        Ok(self.forward(states))
+        let dtype = self.fc1.weight.val().dtype();
+        let states = gather_positions(&backbone.last_hidden_in(dtype), positions, self.action_horizon)?;
+        Ok(starvla_core::nn::in_dtype(self.forward(states), DType::F32))
     }
 }
 

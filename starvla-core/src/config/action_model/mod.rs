@@ -113,6 +113,13 @@ pub struct ActionModelConfig {
     /// Pad every embodiment's actions to this width (cross-embodiment); defaults to `action_dim`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_action_dim: Option<usize>,
+    /// The head's parameters, and so its products, in bf16 (the optimizer keeps f32 master
+    /// weights; noise, flow times, actions and the loss stay f32). Absent: as the backbone
+    /// (`framework.qwenvl.use_bf16`), as StarVLA's bf16 training step runs its head. Not a
+    /// StarVLA key; a backend without bf16 (the CPU's) runs the head in f32 and says so. FAST has
+    /// no parameters of its own (the backbone's language model answers).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub use_bf16: Option<bool>,
     /// The head's own keys, written back into the same flat mapping. Typed by
     /// [`ActionModelConfig::from_tree`] once `framework.name` has said which head reads them.
     #[serde(flatten, skip_deserializing, default = "unchosen_head")]
@@ -133,8 +140,16 @@ impl ActionModelConfig {
     pub const PATH: &str = "framework.action_model";
 
     /// The keys every head reads.
-    pub const KEYS: &[&str] =
-        &["action_model_type", "action_dim", "state_dim", "action_horizon", "future_action_window_size", "past_action_window_size", "max_action_dim"];
+    pub const KEYS: &[&str] = &[
+        "action_model_type",
+        "action_dim",
+        "state_dim",
+        "action_horizon",
+        "future_action_window_size",
+        "past_action_window_size",
+        "max_action_dim",
+        "use_bf16",
+    ];
 
     /// The shared keys at their defaults, with `head`'s section.
     pub fn new(head: HeadConfig) -> Self {
@@ -146,6 +161,7 @@ impl ActionModelConfig {
             future_action_window_size: None,
             past_action_window_size: None,
             max_action_dim: None,
+            use_bf16: None,
             head,
         }
     }
@@ -262,6 +278,7 @@ mod tests {
         let mut shared = ActionModelConfig::new(HeadConfig::empty(HeadFamily::Fast));
         (shared.action_model_type, shared.state_dim, shared.action_horizon) = (Some("FAST".into()), Some(1), Some(1));
         (shared.future_action_window_size, shared.past_action_window_size, shared.max_action_dim) = (Some(0), Some(0), Some(7));
+        shared.use_bf16 = Some(true);
         assert_eq!(all(serde_json::to_value(shared).unwrap()), sorted(ActionModelConfig::KEYS));
         // No key belongs to two sections: which head reads a key is never ambiguous.
         for (i, a) in HeadFamily::ALL.iter().enumerate() {

@@ -6,6 +6,7 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Tensor, TensorData, activation::relu, activation::silu, backend::Backend};
+use starvla_core::nn::in_dtype;
 
 /// GR00T's `SinusoidalPositionalEncoding`: `timesteps` `[B, T]` -> `[B, T, dim]` as
 /// `[sin(t * f_i) | cos(t * f_i)]`, `f_i = exp(-i * ln(10000) / (dim / 2))`.
@@ -48,11 +49,13 @@ pub struct ActionEncoder<B: Backend> {
 
 impl<B: Backend> ActionEncoder<B> {
     /// `actions` `[B, T, D]`, `timesteps` `[B, T]` (buckets, per token so that real-time chunking
-    /// can give the executed prefix its own time) -> `[B, T, W]`.
+    /// can give the executed prefix its own time) -> `[B, T, W]`, in the parameters' dtype. The
+    /// sinusoid is computed from the times as given (f32: a bucket near 1000 needs it).
     pub fn forward(&self, actions: Tensor<B, 3>, timesteps: Tensor<B, 2>) -> Tensor<B, 3> {
-        let a = self.layer1.forward(actions);
+        let dtype = self.layer1.weight.val().dtype();
+        let a = self.layer1.forward(in_dtype(actions, dtype));
         let w = a.dims()[2];
-        let tau = sinusoidal_encoding(timesteps, w);
+        let tau = in_dtype(sinusoidal_encoding(timesteps, w), dtype);
         let x = silu(self.layer2.forward(Tensor::cat(vec![a, tau], 2)));
         self.layer3.forward(x)
     }
@@ -83,7 +86,9 @@ pub struct Mlp<B: Backend> {
 }
 
 impl<B: Backend> Mlp<B> {
+    /// `[..., input_dim]` (any float dtype; computed in the parameters') -> `[..., output_dim]`.
     pub fn forward<const D: usize>(&self, x: Tensor<B, D>) -> Tensor<B, D> {
+        let x = in_dtype(x, self.layer1.weight.val().dtype());
         self.layer2.forward(relu(self.layer1.forward(x)))
     }
 }

@@ -17,7 +17,7 @@ pub mod time;
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{Embedding, EmbeddingConfig, Initializer, Linear, LinearConfig};
-use burn::tensor::{Bool, Distribution, Int, Tensor, TensorData, backend::Backend};
+use burn::tensor::{Bool, DType, Distribution, Int, Tensor, TensorData, backend::Backend};
 use dit::{Dit, DitConfig, DitEncoder, EncoderKv};
 use starvla_core::head::{ActionBatch, ActionHead, masked_mean_error};
 use starvla_core::nn::{LayerNorm, LayerNormConfig};
@@ -249,13 +249,20 @@ impl<B: Backend> FlowMatchingHead<B> {
         self.future_tokens.weight.device()
     }
 
+    /// The dtype of the parameters (f32, or bf16 beside a bf16 backbone): the DiT runs in it; the
+    /// flow path, the noise, the times and the loss stay f32.
+    pub fn dtype(&self) -> DType {
+        self.future_tokens.weight.val().dtype()
+    }
+
     /// Picks (and projects) the VLM states this head reads from a backbone's output.
     pub fn condition(&self, backbone: &BackboneOutput<B>, batch: &ActionBatch<B>) -> Result<Condition<B>> {
+        let dtype = self.dtype();
         let layers = match self.settings.conditioning {
-            Conditioning::LastLayer => vec![backbone.last_hidden()],
+            Conditioning::LastLayer => vec![backbone.last_hidden_in(dtype)],
             Conditioning::Layerwise => {
                 let n = self.model.transformer_blocks.len();
-                let layers = backbone.last_layers(n)?;
+                let layers = backbone.last_layers_in(n, dtype)?;
                 if self.project_layers.is_empty() {
                     layers
                 } else {
@@ -286,7 +293,7 @@ impl<B: Backend> FlowMatchingHead<B> {
         Ok(Condition { layers, mask: backbone.attention_mask.clone(), state, action_mask })
     }
 
-    /// The predicted velocity `[B, T, D]` at noisy actions `x_t` `[B, T, D]` with per-token
+    /// The predicted velocity `[B, T, D]` (f32) at noisy actions `x_t` `[B, T, D]` with per-token
     /// timestep buckets `token_t` `[B, T]` and the DiT's (AdaLN) timestep `dit_t` `[B]`.
     pub fn velocity(&self, x_t: Tensor<B, 3>, token_t: Tensor<B, 2>, dit_t: Tensor<B, 1>, cond: &Condition<B>) -> Result<Tensor<B, 3>> {
         let kv = self.encoder_kv(cond)?;
@@ -325,7 +332,8 @@ impl<B: Backend> FlowMatchingHead<B> {
         let out = self.model.forward_kv(seq, kv, dit_t, Some(&cond.mask), self.settings.pre_output)?;
         let len = out.dims()[1];
         let pred = self.action_decoder.forward(out.narrow(1, len - t, t));
-        Ok(pred)
+        // The Euler steps and the loss add it to f32 actions: back to f32 here, once.
+        Ok(starvla_core::nn::in_dtype(pred, DType::F32))
     }
 
     fn bucket(&self, t: f64) -> f32 {
