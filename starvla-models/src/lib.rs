@@ -42,4 +42,5 @@ pub mod policy;
 pub mod qwen2_5_vl;
 pub mod qwen3_5;
 pub mod qwen3_vl;
+pub mod t5;
 pub mod vit;

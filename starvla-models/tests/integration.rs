@@ -17,3 +17,4 @@ mod qwen_frameworks;
 mod qwen_training;
 mod recompute;
 mod starvla_vlm_cli;
+mod t5_parity;
