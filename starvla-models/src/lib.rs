@@ -36,6 +36,7 @@
 //! ```
 
 pub mod backbones;
+pub mod cosmos;
 pub mod frameworks;
 pub mod heads;
 pub mod policy;

@@ -3,6 +3,7 @@
 //! is most of what a clean `cargo test --release --workspace` spends. Run one module with
 //! `cargo test --release -p starvla-models --test integration <module>::`.
 
+mod cosmos_parity;
 mod dit_parity;
 mod fast_tokenizer;
 mod flow_head_parity;

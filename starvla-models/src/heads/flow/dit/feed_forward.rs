@@ -1,5 +1,6 @@
-//! diffusers' `FeedForward` with `activation_fn="gelu-approximate"`: `net = [GELU(proj, tanh),
-//! Dropout, Linear, Dropout?]`, kept as a list so the parameters are `net.0.proj.*` and `net.2.*`.
+//! diffusers' `FeedForward` with `activation_fn="gelu-approximate"` (GR00T's DiT) or `"gelu"`
+//! (Cosmos' DiT): `net = [GELU(proj), Dropout, Linear, Dropout?]`, kept as a list so the
+//! parameters are `net.0.proj.*` and `net.2.*`.
 
 use burn::config::Config;
 use burn::module::Module;
@@ -21,13 +22,16 @@ pub struct FeedForwardConfig {
     pub final_dropout: bool,
     #[config(default = true)]
     pub bias: bool,
+    /// The tanh approximation of GELU (`gelu-approximate`); `false`: the exact erf GELU (`gelu`).
+    #[config(default = true)]
+    pub approximate: bool,
 }
 
 impl FeedForwardConfig {
     pub fn init<B: Backend>(&self, device: &B::Device) -> FeedForward<B> {
         let inner = self.inner_dim.unwrap_or(4 * self.dim);
         let mut net = vec![
-            FeedForwardLayer::Gelu(GeluProj { proj: LinearConfig::new(self.dim, inner).with_bias(self.bias).init(device) }),
+            FeedForwardLayer::Gelu(GeluProj { proj: LinearConfig::new(self.dim, inner).with_bias(self.bias).init(device), approximate: self.approximate }),
             FeedForwardLayer::Dropout(DropoutConfig::new(self.dropout).init()),
             FeedForwardLayer::Linear(LinearConfig::new(inner, self.dim).with_bias(self.bias).init(device)),
         ];
@@ -38,10 +42,11 @@ impl FeedForwardConfig {
     }
 }
 
-/// diffusers' `GELU` module: `gelu_tanh(proj(x))`.
+/// diffusers' `GELU` module: `gelu(proj(x))`, tanh-approximated or exact.
 #[derive(Module, Debug)]
 pub struct GeluProj<B: Backend> {
     pub proj: Linear<B>,
+    pub approximate: bool,
 }
 
 /// One entry of [`FeedForward::net`] (enum variants add no component to parameter paths).
@@ -63,7 +68,8 @@ impl<B: Backend> FeedForward<B> {
     pub fn forward(&self, mut x: Tensor<B, 3>) -> Tensor<B, 3> {
         for layer in &self.net {
             x = match layer {
-                FeedForwardLayer::Gelu(g) => gelu_tanh(g.proj.forward(x)),
+                FeedForwardLayer::Gelu(g) if g.approximate => gelu_tanh(g.proj.forward(x)),
+                FeedForwardLayer::Gelu(g) => burn::tensor::activation::gelu(g.proj.forward(x)),
                 FeedForwardLayer::Dropout(d) => d.forward(x),
                 FeedForwardLayer::Linear(l) => l.forward(x),
             };
