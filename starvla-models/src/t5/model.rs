@@ -123,6 +123,7 @@ impl<B: Backend> T5Attention<B> {
 /// `T5DenseActDense` (`wi`, `wo`) or `T5DenseGatedActDense` (`wi_0`, `wi_1`, `wo`); the variants
 /// add nothing to parameter paths.
 #[derive(Module, Debug)]
+#[allow(clippy::large_enum_variant)] // a few per block, built once: not worth a box
 pub enum DenseReluDense<B: Backend> {
     Plain(DenseActDense<B>),
     Gated(DenseGatedActDense<B>),
@@ -175,6 +176,7 @@ pub struct T5LayerFf<B: Backend> {
 
 /// One entry of a block's `layer` list.
 #[derive(Module, Debug)]
+#[allow(clippy::large_enum_variant)] // a few per block, built once: not worth a box
 pub enum T5Layer<B: Backend> {
     SelfAttention(T5LayerSelfAttention<B>),
     Ff(T5LayerFf<B>),
