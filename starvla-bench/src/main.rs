@@ -16,6 +16,7 @@ mod check;
 mod gemm;
 mod host;
 mod memory;
+mod panics;
 mod profile;
 mod table;
 mod vla;
@@ -315,6 +316,7 @@ fn run_backend(cli: &Cli) -> Result<()> {
 }
 
 fn main() {
+    panics::install();
     let args: Vec<String> = std::env::args().skip(1).collect();
     if let Err(e) = run(&args) {
         eprintln!("starvla-bench: error: {e}");

@@ -65,6 +65,9 @@ pub fn render(ours: &Path, torch: &Path) -> Result<String> {
         if result.is_none() {
             name.push_str(" (ours failed: see its log)");
         }
+        if let Some(n) = o["panics"].as_u64().filter(|&n| n > 0) {
+            let _ = write!(name, " ({n} panics during the run: not trustworthy)");
+        }
         let ratio = |a: Option<f64>, b: Option<f64>| a.zip(b).map(|(a, b)| a / b);
         let _ = writeln!(
             s,

@@ -243,6 +243,7 @@ where
     AnyFramework<AB>: AutodiffModule<AB, InnerModule = AnyFramework<AB::InnerBackend>>,
 {
     let cfg = workload::framework_config(framework, snapshot, args.batch, args.bf16, &args.overrides)?;
+    let panics_before = crate::panics::count();
     let t0 = Instant::now();
     let model = build::<AB>(&cfg, device)?;
     let (horizon, action_dim) = (model.action_horizon(), model.action_dim());
@@ -365,6 +366,13 @@ where
     for (k, x) in infer {
         v[k] = x;
     }
+    let panics = crate::panics::count() - panics_before;
+    if panics > 0 {
+        eprintln!(
+            "[{framework}] warning: {panics} panics during this run (cubecl's device thread drops a task it cannot allocate for): these figures are not trustworthy"
+        );
+    }
+    v["panics"] = json!(panics);
     if let Some((batch, named)) = &prompt {
         v["workload"] = workload_json(batch, named);
     }

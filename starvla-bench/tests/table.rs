@@ -46,3 +46,20 @@ fn step_split_pairs_both_sides() {
     let line = table.lines().filter(|l| l.starts_with("| QwenOFT (recompute)")).nth(1).unwrap_or_default().to_string();
     assert_eq!(line, "| QwenOFT (recompute) | 0.250 / 0.125 | 0.200 / - | 0.790 / 0.574 | 0.200 / 0.054 | 0.100 / - |", "{table}");
 }
+
+/// A run during which anything panicked (cubecl's device thread on a failed allocation) is
+/// marked as untrustworthy; one without panics is not.
+#[test]
+fn runs_with_panics_are_marked() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ours, torch) = (dir.path().join("ours.jsonl"), dir.path().join("torch.jsonl"));
+    let row = |fw: &str, panics: usize| {
+        format!(r#"{{"bench":"vla_train","framework":"{fw}","variant":null,"batch":8,"samples_per_s":20.0,"backend":"x","panics":{panics}}}"#)
+    };
+    std::fs::write(&ours, [row("QwenFast", 2619), row("QwenOFT", 0)].join("\n")).unwrap();
+    std::fs::write(&torch, "").unwrap();
+    let table = table(&ours, &torch);
+    let line = |fw: &str| table.lines().find(|l| l.starts_with(&format!("| {fw}"))).unwrap().to_string();
+    assert!(line("QwenFast").contains("2619 panics during the run: not trustworthy"), "{table}");
+    assert!(!line("QwenOFT").contains("panics"), "{table}");
+}
