@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use burn::backend::NdArray;
 use burn::tensor::Tensor;
-use starvla_core::{Backbone, BackboneRequest, Example, RgbImage};
+use starvla_core::{Backbone, BackboneRequest, Example};
 use starvla_models::qwen3_vl::config::Family;
 use starvla_models::qwen3_vl::generate::{GenerateOptions, greedy};
 use starvla_models::qwen3_vl::{Precision, Qwen3Vl, QwenBackbone};
@@ -20,32 +20,32 @@ fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/qwen2_5_vl")
 }
 
-fn prompts() -> Vec<(Vec<RgbImage>, String)> {
-    prompts_in(&fixtures())
-}
-
-fn check_model(kind: &str) {
-    let dir = fixtures().join(format!("model_{kind}"));
+/// One snapshot `root/model_{kind}` of a Qwen-VL `family` against its reference
+/// `root/ref_{kind}.safetensors` (the prompts and images of `root`): ids, mask, grids, pixel values,
+/// image features, positions, every hidden state, logits and greedy tokens. Shared by the
+/// Qwen2.5-VL and Qwen3.5 fixtures, whose scripts save the same names.
+pub(crate) fn check_family_model(root: &Path, kind: &str, family: Family) {
+    let dir = root.join(format!("model_{kind}"));
     let device = Default::default();
     let vlm = Qwen3Vl::<B>::from_dir(&dir, Precision::F32, &device).expect("snapshot loads");
-    assert_eq!(vlm.config.family, Family::Qwen2_5Vl);
-    let r = Ref::open_at(&fixtures().join(format!("ref_{kind}.safetensors")));
-    let batch = vlm.prepare(&prompts()).unwrap();
+    assert_eq!(vlm.config.family, family);
+    let r = Ref::open_at(&root.join(format!("ref_{kind}.safetensors")));
+    let batch = vlm.prepare(&prompts_in(root)).unwrap();
 
     let (ids, shape) = r.i64("input_ids");
     let ours: Vec<i64> = batch.input_ids.iter().flatten().map(|&x| x as i64).collect();
-    assert_eq!(ours, ids, "input ids of model {kind} (chat template with its system turn, image pads)");
+    assert_eq!(ours, ids, "input ids of model {kind} (chat template, image pads)");
     let (mask, _) = r.i64("attention_mask");
     let ours_mask: Vec<i64> = batch.attention_mask.iter().flatten().map(|&m| m as i64).collect();
     assert_eq!(ours_mask, mask);
     let (grids, _) = r.i64("image_grid_thw");
     let ours_grids: Vec<i64> = batch.images.iter().flat_map(|i| i.grid_thw.map(|x| x as i64)).collect();
-    assert_eq!(ours_grids, grids, "patch-14 smart_resize grids");
+    assert_eq!(ours_grids, grids, "smart_resize grids");
     let (pv, pv_shape) = r.f32("pixel_values");
     let (ours_pv, row_len, grid_list) = batch.pixel_values();
     assert_eq!(ours_pv.len(), pv.len());
     let max_pv = ours_pv.iter().zip(&pv).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
-    assert!(max_pv <= 1e-6, "pixel values differ by {max_pv} (CLIP mean/std)");
+    assert!(max_pv <= 1e-6, "pixel values differ by {max_pv} (the processor's mean/std)");
 
     // The vision tower alone.
     let pixels = Tensor::<B, 2>::from_data(burn::tensor::TensorData::new(ours_pv, [pv_shape[0], row_len]), &device);
@@ -86,19 +86,18 @@ fn check_model(kind: &str) {
 
 #[test]
 fn model_a_bf16_file_v5_layout_untied() {
-    check_model("a");
+    check_family_model(&fixtures(), "a", Family::Qwen2_5Vl);
 }
 
 #[test]
 fn model_b_sharded_hub_layout_tied() {
-    check_model("b");
+    check_family_model(&fixtures(), "b", Family::Qwen2_5Vl);
 }
 
-/// The StarVLA backbone on a Qwen2.5-VL snapshot: every layer's states and the named positions.
-#[test]
-fn backbone_encode_on_qwen2_5_vl() {
+/// The StarVLA backbone on `dir`: every layer's states and the named positions.
+pub(crate) fn check_backbone_encode(dir: &Path) {
     let device = Default::default();
-    let backbone = QwenBackbone::<B>::from_dir(&fixtures().join("model_a"), Precision::F32, &device).unwrap();
+    let backbone = QwenBackbone::<B>::from_dir(dir, Precision::F32, &device).unwrap();
     let img = load_png("img_128x128.png");
     let examples = vec![Example::new(vec![img.clone(), img], "put the bowl on the plate")];
     let request = BackboneRequest { examples: &examples, prompt_suffixes: vec![" <|box_start|>".into()], named_tokens: vec!["<|box_start|>".into()] };
@@ -106,4 +105,10 @@ fn backbone_encode_on_qwen2_5_vl() {
     assert_eq!(out.hidden_states.len(), backbone.num_layers() + 1);
     assert_eq!(out.hidden_states[0].dims()[2], backbone.hidden_size());
     assert_eq!(out.positions("<|box_start|>").unwrap()[0].len(), 1);
+}
+
+/// The StarVLA backbone on a Qwen2.5-VL snapshot.
+#[test]
+fn backbone_encode_on_qwen2_5_vl() {
+    check_backbone_encode(&fixtures().join("model_a"));
 }

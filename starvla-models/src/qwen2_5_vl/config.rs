@@ -10,10 +10,11 @@
 //! Keys a file leaves out take transformers' Qwen2.5-VL defaults (`Qwen2_5_VLTextConfig`,
 //! `Qwen2_5_VLVisionConfig`), not Qwen3-VL's.
 
-use serde_json::{Map, Value, json};
+use serde_json::{Value, json};
 use starvla_core::{Error, Result};
 
 use crate::qwen3_vl::config::Qwen3VlConfig;
+use crate::qwen3_vl::config::{fill_defaults, json_object};
 
 /// Top-level keys of `Qwen2_5_VLConfig` itself; every other top-level key of a hub-layout file
 /// belongs to the text model.
@@ -41,21 +42,9 @@ fn text_defaults() -> Value {
            "num_attention_heads": 64, "num_key_value_heads": 8, "rms_norm_eps": 1e-5})
 }
 
-fn fill(target: &mut Map<String, Value>, defaults: Value) {
-    if let Value::Object(d) = defaults {
-        for (k, v) in d {
-            target.entry(k).or_insert(v);
-        }
-    }
-}
-
-fn object<'a>(v: &'a mut Value, origin: &str, key: &str) -> Result<&'a mut Map<String, Value>> {
-    v.as_object_mut().ok_or_else(|| Error::config(origin, key, "must be a JSON object"))
-}
-
 /// A Qwen2.5-VL `config.json` (either layout) as the shared structure reads it.
 pub fn normalize(mut value: Value, origin: &str) -> Result<Value> {
-    let root = object(&mut value, origin, "(root)")?;
+    let root = json_object(&mut value, origin, "(root)")?;
     let mut text = match root.remove("text_config") {
         Some(Value::Object(t)) => t,
         Some(_) => return Err(Error::config(origin, "text_config", "must be a JSON object")),
@@ -71,7 +60,7 @@ pub fn normalize(mut value: Value, origin: &str) -> Result<Value> {
             text.insert(key.to_string(), v.clone());
         }
     }
-    fill(&mut text, text_defaults());
+    fill_defaults(&mut text, text_defaults());
     // HF rewrites `rope_scaling.type == "mrope"` to the default RoPE with sections, and takes
     // `rope_theta` (default 1e6) from beside it.
     for key in ["rope_scaling", "rope_parameters"] {
@@ -98,11 +87,11 @@ pub fn normalize(mut value: Value, origin: &str) -> Result<Value> {
     // The text model's own type, whatever the file's top-level type.
     text.insert("model_type".into(), json!("qwen2_5_vl_text"));
     let vision = root.entry("vision_config").or_insert_with(|| json!({}));
-    let vision = object(vision, origin, "vision_config")?;
+    let vision = json_object(vision, origin, "vision_config")?;
     if let Some(c) = vision.remove("in_chans") {
         vision.entry("in_channels").or_insert(c);
     }
-    fill(vision, vision_defaults());
+    fill_defaults(vision, vision_defaults());
     // No deepstack, no learned position table in this family.
     vision.insert("deepstack_visual_indexes".into(), json!([]));
     vision.insert("num_position_embeddings".into(), json!(1));

@@ -6,10 +6,11 @@
 //! layer attends), `partial_rotary_factor` 0.25, `mrope_section` `[11, 11, 10]` (always
 //! interleaved), no deepstack.
 
-use serde_json::{Map, Value, json};
+use serde_json::{Value, json};
 use starvla_core::{Error, Result};
 
 use crate::qwen3_vl::config::{Family, Qwen3VlConfig};
+use crate::qwen3_vl::config::{fill_defaults, json_object};
 
 /// `Qwen3_5TextConfig`'s defaults that differ from the shared structure's.
 fn text_defaults() -> Value {
@@ -26,30 +27,18 @@ fn vision_defaults() -> Value {
            "out_hidden_size": 3584, "num_position_embeddings": 2304})
 }
 
-fn fill(target: &mut Map<String, Value>, defaults: Value) {
-    if let Value::Object(d) = defaults {
-        for (k, v) in d {
-            target.entry(k).or_insert(v);
-        }
-    }
-}
-
-fn object<'a>(v: &'a mut Value, origin: &str, key: &str) -> Result<&'a mut Map<String, Value>> {
-    v.as_object_mut().ok_or_else(|| Error::config(origin, key, "must be a JSON object"))
-}
-
 /// A Qwen3.5 `config.json` as the shared structure reads it.
 pub fn normalize(mut value: Value, origin: &str) -> Result<Value> {
-    let root = object(&mut value, origin, "(root)")?;
+    let root = json_object(&mut value, origin, "(root)")?;
     let text = root.entry("text_config").or_insert_with(|| json!({}));
-    let text = object(text, origin, "text_config")?;
+    let text = json_object(text, origin, "text_config")?;
     if let Some(mt) = text.get("model_type").and_then(|m| m.as_str())
         && mt != "qwen3_5_text"
     {
         return Err(Error::config(origin, "text_config.model_type", format!("`{mt}` is not supported (expected `qwen3_5_text`)")));
     }
     text.insert("model_type".into(), json!("qwen3_5_text"));
-    fill(text, text_defaults());
+    fill_defaults(text, text_defaults());
     let layers = text.get("num_hidden_layers").and_then(|n| n.as_u64()).unwrap_or(0) as usize;
     if text.get("layer_types").is_none_or(|t| t.is_null()) {
         let interval = match text.get("full_attention_interval") {
@@ -65,13 +54,13 @@ pub fn normalize(mut value: Value, origin: &str) -> Result<Value> {
     // HF moves a top-level `partial_rotary_factor` into `rope_parameters` (default 0.25).
     let top_factor = text.get("partial_rotary_factor").cloned().unwrap_or(json!(0.25));
     let rope = text.entry("rope_parameters").or_insert_with(|| json!({}));
-    let rope = object(rope, origin, "text_config.rope_parameters")?;
+    let rope = json_object(rope, origin, "text_config.rope_parameters")?;
     rope.entry("partial_rotary_factor").or_insert(top_factor);
     rope.entry("rope_theta").or_insert(json!(10000.0));
     rope.entry("mrope_section").or_insert(json!([11, 11, 10]));
     let vision = root.entry("vision_config").or_insert_with(|| json!({}));
-    let vision = object(vision, origin, "vision_config")?;
-    fill(vision, vision_defaults());
+    let vision = json_object(vision, origin, "vision_config")?;
+    fill_defaults(vision, vision_defaults());
     if vision.get("deepstack_visual_indexes").and_then(|d| d.as_array()).is_some_and(|d| !d.is_empty()) {
         return Err(Error::config(origin, "vision_config.deepstack_visual_indexes", "Qwen3.5's vision tower has no deepstack levels"));
     }

@@ -159,6 +159,21 @@ pub struct Qwen3VlConfig {
     pub family: Family,
 }
 
+/// Inserts each key of `defaults` that `target` lacks (the family configs' normalisation into the
+/// shared structure).
+pub(crate) fn fill_defaults(target: &mut serde_json::Map<String, serde_json::Value>, defaults: serde_json::Value) {
+    if let serde_json::Value::Object(d) = defaults {
+        for (k, v) in d {
+            target.entry(k).or_insert(v);
+        }
+    }
+}
+
+/// `v` as a JSON object, or an error naming `key` of `origin`.
+pub(crate) fn json_object<'a>(v: &'a mut serde_json::Value, origin: &str, key: &str) -> Result<&'a mut serde_json::Map<String, serde_json::Value>> {
+    v.as_object_mut().ok_or_else(|| Error::config(origin, key, "must be a JSON object"))
+}
+
 fn default_silu() -> String {
     "silu".into()
 }

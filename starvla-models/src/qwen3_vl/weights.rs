@@ -11,7 +11,13 @@ use starvla_core::{Error, Result};
 
 /// The weight files of a snapshot, in load order.
 pub fn weight_files(dir: &Path) -> Result<Vec<PathBuf>> {
-    let index = dir.join("model.safetensors.index.json");
+    weight_files_named(dir, "model")
+}
+
+/// The weight files `{stem}.safetensors`, or the shards `{stem}.safetensors.index.json` lists
+/// (transformers' stem is `model`, diffusers' `diffusion_pytorch_model`).
+pub fn weight_files_named(dir: &Path, stem: &str) -> Result<Vec<PathBuf>> {
+    let index = dir.join(format!("{stem}.safetensors.index.json"));
     if index.exists() {
         let text = std::fs::read_to_string(&index).map_err(|e| Error::io(&index, e))?;
         let json: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Parse { file: index.display().to_string(), message: e.to_string() })?;
@@ -20,19 +26,27 @@ pub fn weight_files(dir: &Path) -> Result<Vec<PathBuf>> {
             .and_then(|m| m.as_object())
             .ok_or_else(|| Error::Parse { file: index.display().to_string(), message: "no `weight_map` object".into() })?;
         let files: BTreeSet<&str> = map.values().filter_map(|v| v.as_str()).collect();
+        if files.is_empty() {
+            return Err(Error::Parse { file: index.display().to_string(), message: "an empty `weight_map`".into() });
+        }
         return Ok(files.into_iter().map(|f| dir.join(f)).collect());
     }
-    let single = dir.join("model.safetensors");
+    let single = dir.join(format!("{stem}.safetensors"));
     if single.exists() {
         return Ok(vec![single]);
     }
-    Err(Error::Checkpoint { file: dir.display().to_string(), message: "neither model.safetensors nor model.safetensors.index.json found".into() })
+    Err(Error::Checkpoint { file: dir.display().to_string(), message: format!("neither {stem}.safetensors nor {stem}.safetensors.index.json found") })
 }
 
 /// Every tensor of a snapshot, shards merged (a name in two shards is an error).
 pub fn load_snapshot_tensors(dir: &Path) -> Result<TensorSource> {
-    let mut files = weight_files(dir)?.into_iter();
-    let first = files.next().expect("weight_files returns at least one file");
+    load_tensor_files(dir, weight_files(dir)?)
+}
+
+/// Every tensor of `files` (from [`weight_files_named`]), merged; `dir` names the source.
+pub fn load_tensor_files(dir: &Path, files: Vec<PathBuf>) -> Result<TensorSource> {
+    let mut files = files.into_iter();
+    let first = files.next().ok_or_else(|| Error::Checkpoint { file: dir.display().to_string(), message: "no weight files".into() })?;
     let mut source = TensorSource::from_file(&first)?;
     for f in files {
         source.merge(TensorSource::from_file(&f)?)?;
